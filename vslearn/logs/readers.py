@@ -1,0 +1,316 @@
+"""One reader interface over MCAP files, ROS1/ROS2 bags and folders of image files.
+
+``open_log(path)`` returns a :class:`LogReader`; ``messages()`` yields :class:`Message`
+objects in time order with decoded payloads: images as (H, W, 3) uint8 RGB arrays,
+JSON as dicts, other ROS messages as their decoded objects.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vslearn.errors import BadInput
+from vslearn.logs.images import IMAGE_SUFFIXES, decode_image_message, read_image_file
+from vslearn.logs.ros_msgs import IMAGE_TYPES, normalise_msgtype
+
+IMAGE_FOLDER_TOPIC = "/image"
+IMAGE_FILE_TYPE = "image_file"
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    name: str
+    msgtype: str
+    count: int
+    encoding: str = ""
+
+
+@dataclass
+class Message:
+    topic: str
+    t_ns: int
+    msgtype: str
+    data: Any
+
+    @property
+    def is_image(self) -> bool:
+        return self.msgtype in IMAGE_TYPES or self.msgtype == IMAGE_FILE_TYPE
+
+
+@dataclass
+class LogReader:
+    """Base of every reader: a path, its kind, and the three questions users ask."""
+
+    path: Path
+    kind: str = "log"
+    _topics: list[TopicInfo] = field(default_factory=list)
+
+    def topics(self) -> list[TopicInfo]:
+        return list(self._topics)
+
+    def metadata(self) -> dict[str, dict[str, str]]:
+        return {}
+
+    def time_range_ns(self) -> tuple[int, int] | None:
+        return None
+
+    def messages(self, topics: Iterable[str] | None = None, decode: bool = True) -> Iterator[Message]:
+        raise NotImplementedError
+
+
+# --------------------------------------------------------------------------- MCAP
+class McapLog(LogReader):
+    """An MCAP file: ours (ros2 Image + JSON channels) or foreign (ros2msg / json)."""
+
+    def __init__(self, path: Path):
+        super().__init__(Path(path), "mcap")
+        from mcap.reader import make_reader
+
+        self._make_reader = make_reader
+        try:
+            with open(self.path, "rb") as fh:
+                magic = fh.read(8)
+                if magic != b"\x89MCAP0\r\n":
+                    raise BadInput(self.path, "not an MCAP file (bad magic bytes)")
+                fh.seek(0)
+                reader = make_reader(fh)
+                summary = reader.get_summary()
+                self._meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()} if summary else None
+        except BadInput:
+            raise
+        except Exception as exc:  # mcap raises many types for damaged files
+            raise BadInput(self.path, f"damaged MCAP file ({type(exc).__name__}: {exc})") from None
+        if summary is None:
+            raise BadInput(self.path, "MCAP file has no summary: truncated or not finished (was the writer closed?)")
+        self._summary = summary
+        counts = summary.statistics.channel_message_counts if summary.statistics else {}
+        self._topics = [
+            TopicInfo(ch.topic, self._msgtype(ch.schema_id), counts.get(cid, 0), ch.message_encoding)
+            for cid, ch in sorted(summary.channels.items())
+        ]
+        self._check_complete()
+
+    def _check_complete(self) -> None:
+        """A file cut short keeps its footer only by luck; verify the data end is consistent."""
+        size = self.path.stat().st_size
+        for index in self._summary.chunk_indexes:
+            if index.chunk_start_offset + index.chunk_length > size:
+                raise BadInput(self.path, "MCAP file is truncated (a chunk extends past the end)")
+
+    def _msgtype(self, schema_id: int) -> str:
+        schema = self._summary.schemas.get(schema_id)
+        if schema is None:
+            return "json" if schema_id == 0 else "unknown"
+        if schema.encoding == "jsonschema":
+            return "json"
+        return normalise_msgtype(schema.name)
+
+    def metadata(self) -> dict[str, dict[str, str]]:
+        return dict(self._meta or {})
+
+    def time_range_ns(self) -> tuple[int, int] | None:
+        stats = self._summary.statistics
+        if stats is None or stats.message_count == 0:
+            return None
+        return int(stats.message_start_time), int(stats.message_end_time)
+
+    def messages(self, topics: Iterable[str] | None = None, decode: bool = True) -> Iterator[Message]:
+        from mcap_ros2.decoder import DecoderFactory
+
+        wanted = set(topics) if topics is not None else None
+        factory = DecoderFactory()
+        decoders: dict[int, Any] = {}
+        try:
+            with open(self.path, "rb") as fh:
+                reader = self._make_reader(fh)
+                for schema, channel, message in reader.iter_messages(
+                    topics=list(wanted) if wanted is not None else None, log_time_order=True
+                ):
+                    msgtype = self._msgtype(channel.schema_id)
+                    data: Any = message.data
+                    if decode:
+                        data = self._decode(factory, decoders, schema, channel, msgtype, message.data)
+                    yield Message(channel.topic, int(message.log_time), msgtype, data)
+        except BadInput:
+            raise
+        except Exception as exc:
+            raise BadInput(self.path, f"damaged MCAP data ({type(exc).__name__}: {exc})") from None
+
+    def _decode(self, factory, decoders, schema, channel, msgtype, payload):
+        if channel.message_encoding == "json":
+            return json.loads(payload)
+        if channel.message_encoding == "cdr" and schema is not None and schema.encoding == "ros2msg":
+            if schema.id not in decoders:
+                decoders[schema.id] = factory.decoder_for(channel.message_encoding, schema)
+            msg = decoders[schema.id](payload)
+            if msgtype in IMAGE_TYPES:
+                return decode_image_message(msgtype, msg, f"{self.path} {channel.topic}")
+            return msg
+        return payload
+
+
+# --------------------------------------------------------------------------- ROS bags
+def _typestore():
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_HUMBLE)
+
+
+class RosbagLog(LogReader):
+    """A ROS1 bag (.bag) or a ROS2 bag folder (sqlite3 or mcap storage) through rosbags."""
+
+    def __init__(self, path: Path):
+        super().__init__(Path(path), "ros1 bag" if Path(path).suffix == ".bag" else "ros2 bag")
+        from rosbags.highlevel import AnyReader
+
+        self._AnyReader = AnyReader
+        try:
+            with AnyReader([self.path], default_typestore=_typestore()) as reader:
+                self._topics = [
+                    TopicInfo(c.topic, normalise_msgtype(c.msgtype), c.msgcount, "ros1" if self.kind == "ros1 bag" else "cdr")
+                    for c in reader.connections
+                ]
+                self._range = (int(reader.start_time), int(reader.end_time)) if reader.message_count else None
+        except Exception as exc:
+            raise BadInput(self.path, f"not a readable ROS bag ({type(exc).__name__}: {exc})") from None
+
+    def time_range_ns(self) -> tuple[int, int] | None:
+        return self._range
+
+    def messages(self, topics: Iterable[str] | None = None, decode: bool = True) -> Iterator[Message]:
+        wanted = set(topics) if topics is not None else None
+        try:
+            with self._AnyReader([self.path], default_typestore=_typestore()) as reader:
+                conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
+                for conn, t_ns, raw in reader.messages(connections=conns):
+                    msgtype = normalise_msgtype(conn.msgtype)
+                    data: Any = raw
+                    if decode:
+                        msg = reader.deserialize(raw, conn.msgtype)
+                        data = decode_image_message(msgtype, msg, f"{self.path} {conn.topic}") if msgtype in IMAGE_TYPES else msg
+                    yield Message(conn.topic, int(t_ns), msgtype, data)
+        except BadInput:
+            raise
+        except Exception as exc:
+            raise BadInput(self.path, f"damaged ROS bag data ({type(exc).__name__}: {exc})") from None
+
+
+# --------------------------------------------------------------------------- image folders
+class ImageFolderLog(LogReader):
+    """A folder of image files, frames in file-name order at a nominal rate (default 10 Hz)."""
+
+    def __init__(self, path: Path, dt: float = 0.1):
+        super().__init__(Path(path), "image folder")
+        self.files = sorted(p for p in self.path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file())
+        if not self.files:
+            raise BadInput(self.path, "folder holds no image files")
+        self.dt = dt
+        self._topics = [TopicInfo(IMAGE_FOLDER_TOPIC, IMAGE_FILE_TYPE, len(self.files), "file")]
+
+    def time_range_ns(self) -> tuple[int, int] | None:
+        return 0, int(round((len(self.files) - 1) * self.dt * 1e9))
+
+    def messages(self, topics: Iterable[str] | None = None, decode: bool = True) -> Iterator[Message]:
+        if topics is not None and IMAGE_FOLDER_TOPIC not in set(topics):
+            return
+        for i, file in enumerate(self.files):
+            data = read_image_file(file) if decode else file
+            yield Message(IMAGE_FOLDER_TOPIC, int(round(i * self.dt * 1e9)), IMAGE_FILE_TYPE, data)
+
+
+# --------------------------------------------------------------------------- discovery
+def is_ros2_bag(path: Path) -> bool:
+    return path.is_dir() and (path / "metadata.yaml").is_file()
+
+
+def is_image_folder(path: Path) -> bool:
+    return path.is_dir() and any(p.suffix.lower() in IMAGE_SUFFIXES for p in path.iterdir())
+
+
+def open_log(path: str | Path) -> LogReader:
+    """Open a log of any supported kind, judged by its name and contents."""
+    path = Path(path)
+    if not path.exists():
+        raise BadInput(path, "no such file or folder")
+    if path.is_file():
+        if path.suffix == ".mcap":
+            return McapLog(path)
+        if path.suffix == ".bag":
+            return RosbagLog(path)
+        with open(path, "rb") as fh:
+            head = fh.read(13)
+        if head.startswith(b"\x89MCAP0"):
+            return McapLog(path)
+        if head.startswith(b"#ROSBAG V2.0"):
+            return RosbagLog(path)
+        raise BadInput(path, "not a log: expected .mcap, .bag, a ROS2 bag folder or an image folder")
+    if is_ros2_bag(path):
+        return RosbagLog(path)
+    if is_image_folder(path):
+        return ImageFolderLog(path)
+    raise BadInput(path, "folder holds no logs, bags or image files")
+
+
+LOG_SUFFIXES = {".mcap", ".bag"}
+TABLE_SUFFIXES = {".parquet", ".csv"}
+
+
+def find_inputs(paths: Iterable[str | Path], suffixes: set[str] | None = None) -> list[Path]:
+    """Expand files and folders into the logs (or tables) they hold, sorted, without duplicates.
+
+    A folder is searched recursively for .mcap and .bag files and ROS2 bag folders; a
+    folder whose only content is image files is itself one input (an image folder).
+    """
+    suffixes = suffixes if suffixes is not None else LOG_SUFFIXES
+    found: list[Path] = []
+    for raw in paths:
+        path = Path(raw)
+        if not path.exists():
+            raise BadInput(path, "no such file or folder")
+        if path.is_file():
+            found.append(path)
+            continue
+        if is_ros2_bag(path):
+            found.append(path)
+            continue
+        hits = _walk(path, suffixes)
+        if not hits:
+            kinds = ", ".join(sorted(suffixes))
+            raise BadInput(path, f"folder holds no inputs ({kinds}, ROS2 bag folders or image files)")
+        found.extend(hits)
+    seen: set[Path] = set()
+    unique = []
+    for p in found:
+        key = p.resolve()
+        if key not in seen:
+            seen.add(key)
+            unique.append(p)
+    return unique
+
+
+def _walk(folder: Path, suffixes: set[str]) -> list[Path]:
+    hits: list[Path] = []
+    has_images = False
+    for child in sorted(folder.iterdir()):
+        if child.name.startswith("."):
+            continue
+        if child.is_dir():
+            hits.extend([child] if is_ros2_bag(child) else _walk(child, suffixes))
+        elif child.suffix.lower() in suffixes:
+            hits.append(child)
+        elif child.suffix.lower() in IMAGE_SUFFIXES:
+            has_images = True
+    if not hits and has_images and LOG_SUFFIXES & suffixes:
+        hits.append(folder)
+    return hits
+
+
+def image_size(data: np.ndarray) -> tuple[int, int]:
+    """(width, height) of a decoded frame."""
+    return int(data.shape[1]), int(data.shape[0])

@@ -1,0 +1,197 @@
+"""The Parquet feature table of DESIGN.md: schema, validation, streaming writes.
+
+In memory a table is a :class:`pyarrow.Table` (or a dict of numpy columns); no pandas.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from vslearn.errors import BadInput
+from vslearn.logs.artifacts import atomic_path
+
+BALL_FEATURES = ["ball_area", "ball_cx", "ball_cy", "ball_r"]
+GOAL_FEATURES = ["goal_area", "goal_cx", "goal_cy"] + [
+    f"goal_{axis}{i}" for i in range(1, 5) for axis in ("x", "y")
+]
+ROBOT_FEATURES = ["robot_area", "robot_cx", "robot_cy", "robot_h", "robot_w"]
+TARGET_FEATURES: dict[str, list[str]] = {
+    "ball": BALL_FEATURES,
+    "goal": GOAL_FEATURES,
+    "robot": ROBOT_FEATURES,
+}
+TARGETS = tuple(TARGET_FEATURES)
+INPUT_COLUMNS = ["u_v", "u_phi"]
+ROLES = ("shooter", "passer")
+
+#: name -> arrow type, in the contract's order.
+FEATURE_SCHEMA = pa.schema(
+    [
+        ("log", pa.string()),
+        ("episode", pa.int64()),
+        ("step", pa.int64()),
+        ("t", pa.float64()),
+        ("observer", pa.string()),
+        ("u_v", pa.int8()),
+        ("u_phi", pa.int8()),
+        *[(c, pa.float64()) for c in BALL_FEATURES + GOAL_FEATURES + ROBOT_FEATURES],
+        ("ball_visible", pa.bool_()),
+        ("goal_visible", pa.bool_()),
+        ("robot_visible", pa.bool_()),
+        ("reward", pa.float64()),
+        ("event", pa.string()),
+        ("done", pa.bool_()),
+    ]
+)
+FEATURE_COLUMNS = FEATURE_SCHEMA.names
+
+
+def other_role(role: str) -> str:
+    return "passer" if role == "shooter" else "shooter"
+
+
+def target_name(observer: str, target: str) -> str:
+    """The model name of a target: the ``robot`` columns are named by the other robot's role."""
+    return other_role(observer) if target == "robot" else target
+
+
+def target_columns(target: str) -> str:
+    """Inverse of :func:`target_name`: which column group ('ball', 'goal', 'robot') a model reads."""
+    return "robot" if target in ROLES else target
+
+
+def _compatible(actual: pa.DataType, expected: pa.DataType) -> bool:
+    if actual == expected:
+        return True
+    if pa.types.is_integer(expected):
+        return pa.types.is_integer(actual)
+    if pa.types.is_floating(expected):
+        return pa.types.is_floating(actual) or pa.types.is_integer(actual) or pa.types.is_null(actual)
+    if pa.types.is_string(expected):
+        return pa.types.is_string(actual) or pa.types.is_large_string(actual) or pa.types.is_dictionary(actual)
+    return False
+
+
+def validate_feature_table(table: pa.Table, source: str | Path) -> pa.Table:
+    """Check the contract columns and types; return the table cast to the contract schema.
+
+    Extra columns are kept. The error names every missing or mistyped column.
+    """
+    missing = [c for c in FEATURE_COLUMNS if c not in table.column_names]
+    if missing:
+        raise BadInput(source, "not a vslearn feature table: missing column(s) " + ", ".join(missing))
+    wrong = [
+        f"{f.name} is {table.schema.field(f.name).type}, expected {f.type}"
+        for f in FEATURE_SCHEMA
+        if not _compatible(table.schema.field(f.name).type, f.type)
+    ]
+    if wrong:
+        raise BadInput(source, "mistyped column(s): " + "; ".join(wrong))
+    columns = []
+    names = []
+    for f in FEATURE_SCHEMA:
+        col = table.column(f.name)
+        columns.append(col if col.type == f.type else col.cast(f.type))
+        names.append(f.name)
+    for name in table.column_names:
+        if name not in FEATURE_SCHEMA.names:
+            columns.append(table.column(name))
+            names.append(name)
+    return pa.table(columns, names=names)
+
+
+def read_parquet(path: str | Path, columns: list[str] | None = None) -> pa.Table:
+    """Read any Parquet file with errors that name it."""
+    path = Path(path)
+    if not path.exists():
+        raise BadInput(path, "no such file")
+    try:
+        return pq.read_table(path, columns=columns)
+    except (pa.ArrowInvalid, OSError) as exc:
+        raise BadInput(path, f"not a readable Parquet file ({str(exc).splitlines()[0]})") from None
+    except KeyError as exc:
+        raise BadInput(path, f"no column {exc}") from None
+
+
+def read_feature_table(path: str | Path) -> pa.Table:
+    return validate_feature_table(read_parquet(path), path)
+
+
+def columns_to_table(columns: Mapping[str, Iterable], schema: pa.Schema = FEATURE_SCHEMA) -> pa.Table:
+    """Build a contract table from numpy columns; missing feature columns must be given."""
+    arrays = []
+    names = []
+    for f in schema:
+        if f.name not in columns:
+            raise KeyError(f"column {f.name!r} missing")
+        arrays.append(pa.array(np.asarray(columns[f.name]) if f.type != pa.string() else list(columns[f.name]), type=f.type))
+        names.append(f.name)
+    for name, values in columns.items():
+        if name not in schema.names:
+            arrays.append(pa.array(values))
+            names.append(name)
+    return pa.table(arrays, names=names)
+
+
+def table_to_numpy(table: pa.Table, columns: list[str]) -> np.ndarray:
+    """Stack numeric columns as a float64 (rows x columns) array; nulls become NaN."""
+    out = np.empty((table.num_rows, len(columns)), dtype=np.float64)
+    for j, name in enumerate(columns):
+        out[:, j] = table.column(name).to_numpy(zero_copy_only=False).astype(np.float64)
+    return out
+
+
+class FeatureTableWriter:
+    """Stream row batches into one Parquet file; it appears under its name only on close().
+
+    Memory stays bounded by one batch whatever the log size. Use as a context manager:
+    an exception discards the partial file.
+    """
+
+    def __init__(self, path: str | Path, schema: pa.Schema = FEATURE_SCHEMA):
+        self.path = Path(path)
+        self.schema = schema
+        self.rows = 0
+        self._ctx = atomic_path(self.path)
+        self._tmp = self._ctx.__enter__()
+        self._writer = pq.ParquetWriter(self._tmp, schema, compression="zstd")
+
+    def write(self, batch: pa.Table | Mapping[str, Iterable]) -> None:
+        table = batch if isinstance(batch, pa.Table) else columns_to_table(batch, self.schema)
+        table = table.select(self.schema.names).cast(self.schema)
+        if table.num_rows:
+            self._writer.write_table(table)
+            self.rows += table.num_rows
+
+    def close(self) -> Path:
+        self._writer.close()
+        self._ctx.__exit__(None, None, None)
+        return self.path
+
+    def abort(self, exc: BaseException | None = None) -> None:
+        self._writer.close()
+        self._ctx.__exit__(type(exc) if exc else RuntimeError, exc or RuntimeError("aborted"), None)
+
+    def __enter__(self) -> FeatureTableWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc_type is None:
+            self.close()
+        else:
+            try:
+                self.abort(exc)
+            except BaseException:
+                pass
+        return False
+
+
+def write_table_atomic(table: pa.Table, path: str | Path) -> Path:
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp, compression="zstd")
+    return Path(path)

@@ -1,0 +1,1 @@
+"""Library functions behind each CLI command; every stage reads files and writes files."""

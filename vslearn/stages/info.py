@@ -1,0 +1,105 @@
+"""``vslearn info``: what a log, bag, image folder, Parquet table, model or policy holds."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from vslearn.errors import BadInput
+from vslearn.logs.readers import image_size, open_log
+
+
+def describe(path: str | Path) -> dict[str, Any]:
+    """A JSON-able description of one path; raises BadInput for anything unreadable."""
+    path = Path(path)
+    if not path.exists():
+        raise BadInput(path, "no such file or folder")
+    if path.is_file() and path.suffix == ".parquet":
+        return describe_table(path)
+    if path.is_file() and path.suffix == ".json":
+        return describe_json(path)
+    if path.is_dir() and (path / "policy.json").is_file():
+        return describe_json(path / "policy.json")
+    if path.is_dir() and any(path.glob("*.json")) and not any(path.glob("*.mcap")):
+        models = sorted(path.glob("*.json"))
+        return {"path": str(path), "kind": "folder of JSON artifacts",
+                "files": [describe_json(m) for m in models]}
+    return describe_log(path)
+
+
+def describe_log(path: Path) -> dict[str, Any]:
+    log = open_log(path)
+    span = log.time_range_ns()
+    topics = []
+    image_topics = {t.name for t in log.topics() if t.msgtype.endswith("Image") or t.msgtype == "image_file"}
+    sizes: dict[str, tuple[int, int]] = {}
+    if image_topics:
+        for msg in log.messages(topics=image_topics):
+            if msg.topic not in sizes:
+                sizes[msg.topic] = image_size(msg.data)
+            if len(sizes) == len(image_topics):
+                break
+    for t in log.topics():
+        entry: dict[str, Any] = {"topic": t.name, "type": t.msgtype, "count": t.count}
+        if t.name in sizes:
+            entry["image_size"] = f"{sizes[t.name][0]}x{sizes[t.name][1]}"
+        topics.append(entry)
+    meta = log.metadata()
+    out: dict[str, Any] = {
+        "path": str(path),
+        "kind": log.kind,
+        "messages": sum(t.count for t in log.topics()),
+        "duration_s": round((span[1] - span[0]) / 1e9, 3) if span else 0.0,
+        "topics": topics,
+    }
+    if meta:
+        out["metadata"] = {name: {k: _maybe_json(v) for k, v in values.items()} for name, values in meta.items()}
+    return out
+
+
+def _maybe_json(text: str) -> Any:
+    try:
+        return json.loads(text)
+    except (ValueError, TypeError):
+        return text
+
+
+def describe_table(path: Path) -> dict[str, Any]:
+    import pyarrow.compute as pc
+
+    from vslearn.logs.tables import FEATURE_COLUMNS, read_parquet
+
+    table = read_parquet(path)
+    out: dict[str, Any] = {
+        "path": str(path), "kind": "parquet table", "rows": table.num_rows,
+        "columns": [{"name": f.name, "type": str(f.type)} for f in table.schema],
+    }
+    if all(c in table.column_names for c in FEATURE_COLUMNS):
+        out["kind"] = "feature table"
+        out["observers"] = sorted(pc.unique(table.column("observer")).to_pylist())
+        out["logs"] = len(pc.unique(table.column("log")))
+        out["episodes"] = len(pc.unique(table.column("episode")))
+        out["visible"] = {
+            t: round(float(pc.mean(table.column(f"{t}_visible").cast("float64")).as_py() or 0.0), 4)
+            for t in ("ball", "goal", "robot")
+        }
+    return out
+
+
+def describe_json(path: Path) -> dict[str, Any]:
+    from vslearn.logs.artifacts import read_json
+
+    data = read_json(path)
+    if not isinstance(data, dict) or "format" not in data:
+        raise BadInput(path, "not a vslearn model or policy file (no 'format' field)")
+    fmt = str(data["format"])
+    out: dict[str, Any] = {"path": str(path), "kind": fmt}
+    keys = {
+        "vslearn.cva": ["observer", "target", "inputs", "outputs", "l", "k", "n", "log_det_R", "aic", "n_samples", "n_windows"],
+        "vslearn.policy": ["role", "models", "modules", "seed"],
+    }.get(fmt.split("/")[0], [])
+    for key in keys:
+        if key in data:
+            out[key] = data[key]
+    return out
