@@ -8,7 +8,13 @@ from __future__ import annotations
 import numpy as np
 
 ACTION_NAMES = (
-    "stop", "forward", "forward-left", "forward-right", "backward", "backward-left", "backward-right",
+    "stop",
+    "forward",
+    "forward-left",
+    "forward-right",
+    "backward",
+    "backward-left",
+    "backward-right",
 )
 #: (v, phi) per action index.
 ACTIONS = np.array([(0, 0), (1, 0), (1, 1), (1, -1), (-1, 0), (-1, 1), (-1, -1)], dtype=np.int8)

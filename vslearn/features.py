@@ -22,7 +22,7 @@ from vslearn.logs.tables import TARGET_FEATURES
 
 #: per target, the JSON keys in column order (column = f"{target}_{key}").
 TARGET_KEYS: dict[str, list[str]] = {
-    t: [c[len(t) + 1:] for c in cols] for t, cols in TARGET_FEATURES.items()
+    t: [c[len(t) + 1 :] for c in cols] for t, cols in TARGET_FEATURES.items()
 }
 FEATURE_DIMS = {t: len(k) for t, k in TARGET_KEYS.items()}  # ball 4, goal 11, robot 5
 

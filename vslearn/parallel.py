@@ -33,7 +33,9 @@ class LocalExecutor:
     def __init__(self, workers: int | None = None):
         self.workers = workers or default_workers()
 
-    def map(self, fn: Callable[[Any], Any], items: Iterable[Any], description: str = "working") -> list[Any]:
+    def map(
+        self, fn: Callable[[Any], Any], items: Iterable[Any], description: str = "working"
+    ) -> list[Any]:
         items = list(items)
         results: list[Any] = [None] * len(items)
         with progress_bar(description, total=len(items)) as advance:
@@ -82,15 +84,24 @@ class DaskExecutor:
             try:
                 self.client = Client(scheduler, timeout="10s")
             except OSError as exc:
-                raise VslearnError(f"cannot reach the Dask scheduler at {scheduler}: {exc}") from None
+                raise VslearnError(
+                    f"cannot reach the Dask scheduler at {scheduler}: {exc}"
+                ) from None
         else:
             self._cluster = LocalCluster(
-                n_workers=workers or default_workers(), threads_per_worker=1,
-                processes=True, dashboard_address=None,
+                n_workers=workers or default_workers(),
+                threads_per_worker=1,
+                processes=True,
+                dashboard_address=None,
             )
             self.client = Client(self._cluster)
 
-    def map(self, fn: Callable[[Any], Any], items: Sequence[Any] | Iterable[Any], description: str = "working") -> list[Any]:
+    def map(
+        self,
+        fn: Callable[[Any], Any],
+        items: Sequence[Any] | Iterable[Any],
+        description: str = "working",
+    ) -> list[Any]:
         from dask.distributed import as_completed as dask_completed
 
         items = list(items)

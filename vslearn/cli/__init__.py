@@ -5,10 +5,14 @@ from __future__ import annotations
 import os
 import sys
 
-import click
-
 from vslearn.cli.app import app
 from vslearn.errors import VslearnError
+
+try:  # typer >= 0.20 vendors click
+    from typer._click import exceptions as _click_exc
+except ImportError:  # pragma: no cover - older typer on real click
+    from click import exceptions as _click_exc
+import typer
 
 # Each module adds its commands to `app`; a command is listed here only once it works.
 from vslearn.cli import info  # noqa: E402,F401
@@ -18,12 +22,15 @@ def run(argv: list[str] | None = None) -> int:
     """Run the CLI on ``argv`` and return the exit code (0 ok, 2 bad input/usage, 1 unexpected)."""
     try:
         result = app(args=argv, prog_name="vslearn", standalone_mode=False)
-    except click.exceptions.Exit as exc:
-        return int(exc.exit_code)
-    except click.exceptions.Abort:
+    except typer.Exit as exc:
+        return int(getattr(exc, "exit_code", 0) or 0)
+    except typer.Abort:
         print("vslearn: aborted", file=sys.stderr)
         return 130
-    except click.ClickException as exc:
+    except _click_exc.NoArgsIsHelpError as exc:
+        exc.show(file=sys.stderr) if hasattr(exc, "show") else None
+        return 0
+    except _click_exc.ClickException as exc:
         exc.show(file=sys.stderr)
         return 2
     except VslearnError as exc:
@@ -35,8 +42,10 @@ def run(argv: list[str] | None = None) -> int:
     except Exception as exc:  # an unexpected failure: say what, keep the traceback for debugging
         if os.environ.get("VSLEARN_DEBUG"):
             raise
-        print(f"vslearn: unexpected error: {type(exc).__name__}: {exc} (set VSLEARN_DEBUG=1 for a traceback)",
-              file=sys.stderr)
+        print(
+            f"vslearn: unexpected error: {type(exc).__name__}: {exc} (set VSLEARN_DEBUG=1 for a traceback)",
+            file=sys.stderr,
+        )
         return 1
     return int(result) if isinstance(result, int) else 0
 

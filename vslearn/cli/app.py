@@ -18,7 +18,9 @@ app = typer.Typer(
 )
 
 ExecutorOpt = typer.Option("local", "--executor", help="local (process pool on all cores) or dask")
-SchedulerOpt = typer.Option(None, "--scheduler", help="Dask scheduler address (default: a LocalCluster)")
+SchedulerOpt = typer.Option(
+    None, "--scheduler", help="Dask scheduler address (default: a LocalCluster)"
+)
 WorkersOpt = typer.Option(None, "--workers", help="worker processes (default: all cores)")
 SeedOpt = typer.Option(0, "--seed", help="random seed: same inputs and seed, same outputs")
 JsonOpt = typer.Option(False, "--json", help="print machine-readable JSON on stdout")
@@ -65,6 +67,8 @@ def _version(value: bool) -> None:
 
 @app.callback()
 def _root(
-    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="print the version and exit"),
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="print the version and exit"
+    ),
 ) -> None:
     """vslearn: vision-based RL from camera logs (CVA local predictive models + modular Q-learning)."""

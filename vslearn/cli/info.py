@@ -11,7 +11,10 @@ from vslearn.cli.app import JsonOpt, app, emit_json
 
 @app.command()
 def info(
-    paths: list[Path] = typer.Argument(..., help="logs (.mcap, .bag, ROS2 bag folders), image folders, .parquet tables, model .json files or policy folders"),
+    paths: list[Path] = typer.Argument(
+        ...,
+        help="logs (.mcap, .bag, ROS2 bag folders), image folders, .parquet tables, model .json files or policy folders",
+    ),
     json_out: bool = JsonOpt,
 ) -> None:
     """Say what a log, bag, folder, table or model holds: the first command to run on your own data."""
@@ -37,6 +40,8 @@ def _print(result: dict, indent: str = "") -> None:
     if "columns" in result:
         typer.echo(f"{indent}  columns: " + ", ".join(c["name"] for c in result["columns"]))
     for name, values in result.get("metadata", {}).items():
-        typer.echo(f"{indent}  metadata {name}: " + ", ".join(f"{k}={v}" for k, v in values.items()))
+        typer.echo(
+            f"{indent}  metadata {name}: " + ", ".join(f"{k}={v}" for k, v in values.items())
+        )
     for sub in result.get("files", []):
         _print(sub, indent + "  ")

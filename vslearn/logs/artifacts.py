@@ -106,8 +106,10 @@ def read_versioned_json(path: str | Path, family: str, supported: tuple[int, ...
         raise BadInput(path, f"format is {fmt!r}, expected {family}/N")
     if not version.isdigit() or int(version) not in supported:
         raise BadInput(
-            path, f"format version {fmt!r} is not supported (this vslearn reads {family}/"
-            + ",".join(map(str, supported)) + ")"
+            path,
+            f"format version {fmt!r} is not supported (this vslearn reads {family}/"
+            + ",".join(map(str, supported))
+            + ")",
         )
     return data
 

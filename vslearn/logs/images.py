@@ -18,13 +18,34 @@ _BAYER = {
 }
 
 
-def raw_to_rgb(data: bytes | np.ndarray, height: int, width: int, encoding: str, step: int = 0,
-               is_bigendian: int = 0, source: str = "<message>") -> np.ndarray:
+def raw_to_rgb(
+    data: bytes | np.ndarray,
+    height: int,
+    width: int,
+    encoding: str,
+    step: int = 0,
+    is_bigendian: int = 0,
+    source: str = "<message>",
+) -> np.ndarray:
     """sensor_msgs/Image payload -> (H, W, 3) uint8 RGB. Unknown encodings are a clear error."""
     enc = encoding.lower()
-    buf = np.frombuffer(data, dtype=np.uint8) if not isinstance(data, np.ndarray) else data.view(np.uint8).ravel()
-    channels = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1, "8uc1": 1, "8uc3": 3,
-                "mono16": 2, "16uc1": 2, **{k: 1 for k in _BAYER}}.get(enc)
+    buf = (
+        np.frombuffer(data, dtype=np.uint8)
+        if not isinstance(data, np.ndarray)
+        else data.view(np.uint8).ravel()
+    )
+    channels = {
+        "rgb8": 3,
+        "bgr8": 3,
+        "rgba8": 4,
+        "bgra8": 4,
+        "mono8": 1,
+        "8uc1": 1,
+        "8uc3": 3,
+        "mono16": 2,
+        "16uc1": 2,
+        **{k: 1 for k in _BAYER},
+    }.get(enc)
     if channels is None and enc in ("yuv422", "uyvy", "yuyv", "yuv422_yuy2"):
         channels = 2
     if channels is None:
@@ -50,17 +71,25 @@ def raw_to_rgb(data: bytes | np.ndarray, height: int, width: int, encoding: str,
         mono = np.ascontiguousarray(rows).view(dtype).reshape(height, width)
         return np.repeat((mono >> 8).astype(np.uint8)[:, :, None], 3, axis=2)
     if enc in _BAYER:
-        return cv2.cvtColor(np.ascontiguousarray(rows.reshape(height, width)), getattr(cv2, _BAYER[enc]))
+        return cv2.cvtColor(
+            np.ascontiguousarray(rows.reshape(height, width)), getattr(cv2, _BAYER[enc])
+        )
     pairs = np.ascontiguousarray(rows.reshape(height, width, 2))
     code = cv2.COLOR_YUV2RGB_UYVY if enc in ("yuv422", "uyvy") else cv2.COLOR_YUV2RGB_YUY2
     return cv2.cvtColor(pairs, code)
 
 
-def compressed_to_rgb(data: bytes | np.ndarray, fmt: str = "", source: str = "<message>") -> np.ndarray:
+def compressed_to_rgb(
+    data: bytes | np.ndarray, fmt: str = "", source: str = "<message>"
+) -> np.ndarray:
     """sensor_msgs/CompressedImage (JPEG, PNG, ...) -> (H, W, 3) uint8 RGB."""
     import cv2
 
-    buf = np.frombuffer(bytes(data), dtype=np.uint8) if not isinstance(data, np.ndarray) else data.astype(np.uint8, copy=False)
+    buf = (
+        np.frombuffer(bytes(data), dtype=np.uint8)
+        if not isinstance(data, np.ndarray)
+        else data.astype(np.uint8, copy=False)
+    )
     bgr = cv2.imdecode(buf, cv2.IMREAD_COLOR) if buf.size else None
     if bgr is None:
         raise BadInput(source, f"compressed image could not be decoded (format {fmt!r})")
@@ -81,5 +110,12 @@ def decode_image_message(msgtype: str, msg, source: str) -> np.ndarray:
     """Any decoded Image or CompressedImage message object (rosbags or mcap_ros2) -> RGB."""
     if msgtype.endswith("CompressedImage"):
         return compressed_to_rgb(msg.data, getattr(msg, "format", ""), source)
-    return raw_to_rgb(msg.data, int(msg.height), int(msg.width), str(msg.encoding), int(msg.step),
-                      int(getattr(msg, "is_bigendian", 0)), source)
+    return raw_to_rgb(
+        msg.data,
+        int(msg.height),
+        int(msg.width),
+        str(msg.encoding),
+        int(msg.step),
+        int(getattr(msg, "is_bigendian", 0)),
+        source,
+    )

@@ -27,7 +27,10 @@ JSON_SCHEMAS: dict[str, dict] = {
     "cmd": {
         "title": "vslearn.Command",
         "type": "object",
-        "properties": {"v": {"type": "integer", "enum": [-1, 0, 1]}, "phi": {"type": "integer", "enum": [-1, 0, 1]}},
+        "properties": {
+            "v": {"type": "integer", "enum": [-1, 0, 1]},
+            "phi": {"type": "integer", "enum": [-1, 0, 1]},
+        },
         "required": ["v", "phi"],
     },
     "truth": {"title": "vslearn.WorldTruth", "type": "object"},
@@ -50,7 +53,9 @@ JSON_SCHEMAS: dict[str, dict] = {
 def schema_kind(topic: str) -> str:
     """Which JSON schema a topic uses, from its last path element."""
     last = topic.rstrip("/").rsplit("/", 1)[-1]
-    return {"features": "features", "cmd": "cmd", "truth": "truth", "episode": "episode"}.get(last, "generic")
+    return {"features": "features", "cmd": "cmd", "truth": "truth", "episode": "episode"}.get(
+        last, "generic"
+    )
 
 
 class McapLogWriter:
@@ -61,7 +66,9 @@ class McapLogWriter:
     ...     w.write_image("/shooter/camera/image", t_ns, rgb, frame_id="shooter_camera")
     """
 
-    def __init__(self, path: str | Path, metadata: dict[str, Any] | None = None, chunk_size: int = 1 << 20):
+    def __init__(
+        self, path: str | Path, metadata: dict[str, Any] | None = None, chunk_size: int = 1 << 20
+    ):
         self.path = Path(path)
         self._ctx = atomic_path(self.path)
         self._tmp = self._ctx.__enter__()
@@ -82,7 +89,8 @@ class McapLogWriter:
     def add_metadata(self, name: str, values: dict[str, Any]) -> None:
         """MCAP metadata maps str to str: non-strings are stored as JSON text."""
         self._writer.add_metadata(
-            name, {k: v if isinstance(v, str) else json.dumps(_jsonable(v)) for k, v in values.items()}
+            name,
+            {k: v if isinstance(v, str) else json.dumps(_jsonable(v)) for k, v in values.items()},
         )
 
     def _channel(self, topic: str, encoding: str, schema_id: int) -> int:
@@ -97,7 +105,11 @@ class McapLogWriter:
         seq = self._sequence[topic]
         self._sequence[topic] = seq + 1
         self._writer.add_message(
-            channel_id=channel_id, log_time=int(t_ns), publish_time=int(t_ns), sequence=seq, data=payload
+            channel_id=channel_id,
+            log_time=int(t_ns),
+            publish_time=int(t_ns),
+            sequence=seq,
+            data=payload,
         )
 
     def write_json(self, topic: str, t_ns: int, obj: Any) -> None:
@@ -117,7 +129,10 @@ class McapLogWriter:
             raise ValueError(f"expected an (H, W, 3) rgb image, got shape {rgb.shape}")
         height, width = rgb.shape[:2]
         msg = {
-            "header": {"stamp": {"sec": int(t_ns // 1_000_000_000), "nanosec": int(t_ns % 1_000_000_000)}, "frame_id": frame_id},
+            "header": {
+                "stamp": {"sec": int(t_ns // 1_000_000_000), "nanosec": int(t_ns % 1_000_000_000)},
+                "frame_id": frame_id,
+            },
             "height": height,
             "width": width,
             "encoding": "rgb8",

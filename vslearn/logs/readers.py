@@ -60,7 +60,9 @@ class LogReader:
     def time_range_ns(self) -> tuple[int, int] | None:
         return None
 
-    def messages(self, topics: Iterable[str] | None = None, decode: bool = True) -> Iterator[Message]:
+    def messages(
+        self, topics: Iterable[str] | None = None, decode: bool = True
+    ) -> Iterator[Message]:
         raise NotImplementedError
 
 
@@ -81,17 +83,24 @@ class McapLog(LogReader):
                 fh.seek(0)
                 reader = make_reader(fh)
                 summary = reader.get_summary()
-                self._meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()} if summary else None
+                self._meta = (
+                    {m.name: dict(m.metadata) for m in reader.iter_metadata()} if summary else None
+                )
         except BadInput:
             raise
         except Exception as exc:  # mcap raises many types for damaged files
             raise BadInput(self.path, f"damaged MCAP file ({type(exc).__name__}: {exc})") from None
         if summary is None:
-            raise BadInput(self.path, "MCAP file has no summary: truncated or not finished (was the writer closed?)")
+            raise BadInput(
+                self.path,
+                "MCAP file has no summary: truncated or not finished (was the writer closed?)",
+            )
         self._summary = summary
         counts = summary.statistics.channel_message_counts if summary.statistics else {}
         self._topics = [
-            TopicInfo(ch.topic, self._msgtype(ch.schema_id), counts.get(cid, 0), ch.message_encoding)
+            TopicInfo(
+                ch.topic, self._msgtype(ch.schema_id), counts.get(cid, 0), ch.message_encoding
+            )
             for cid, ch in sorted(summary.channels.items())
         ]
         self._check_complete()
@@ -120,7 +129,9 @@ class McapLog(LogReader):
             return None
         return int(stats.message_start_time), int(stats.message_end_time)
 
-    def messages(self, topics: Iterable[str] | None = None, decode: bool = True) -> Iterator[Message]:
+    def messages(
+        self, topics: Iterable[str] | None = None, decode: bool = True
+    ) -> Iterator[Message]:
         from mcap_ros2.decoder import DecoderFactory
 
         wanted = set(topics) if topics is not None else None
@@ -135,7 +146,9 @@ class McapLog(LogReader):
                     msgtype = self._msgtype(channel.schema_id)
                     data: Any = message.data
                     if decode:
-                        data = self._decode(factory, decoders, schema, channel, msgtype, message.data)
+                        data = self._decode(
+                            factory, decoders, schema, channel, msgtype, message.data
+                        )
                     yield Message(channel.topic, int(message.log_time), msgtype, data)
         except BadInput:
             raise
@@ -145,7 +158,11 @@ class McapLog(LogReader):
     def _decode(self, factory, decoders, schema, channel, msgtype, payload):
         if channel.message_encoding == "json":
             return json.loads(payload)
-        if channel.message_encoding == "cdr" and schema is not None and schema.encoding == "ros2msg":
+        if (
+            channel.message_encoding == "cdr"
+            and schema is not None
+            and schema.encoding == "ros2msg"
+        ):
             if schema.id not in decoders:
                 decoders[schema.id] = factory.decoder_for(channel.message_encoding, schema)
             msg = decoders[schema.id](payload)
@@ -173,17 +190,28 @@ class RosbagLog(LogReader):
         try:
             with AnyReader([self.path], default_typestore=_typestore()) as reader:
                 self._topics = [
-                    TopicInfo(c.topic, normalise_msgtype(c.msgtype), c.msgcount, "ros1" if self.kind == "ros1 bag" else "cdr")
+                    TopicInfo(
+                        c.topic,
+                        normalise_msgtype(c.msgtype),
+                        c.msgcount,
+                        "ros1" if self.kind == "ros1 bag" else "cdr",
+                    )
                     for c in reader.connections
                 ]
-                self._range = (int(reader.start_time), int(reader.end_time)) if reader.message_count else None
+                self._range = (
+                    (int(reader.start_time), int(reader.end_time)) if reader.message_count else None
+                )
         except Exception as exc:
-            raise BadInput(self.path, f"not a readable ROS bag ({type(exc).__name__}: {exc})") from None
+            raise BadInput(
+                self.path, f"not a readable ROS bag ({type(exc).__name__}: {exc})"
+            ) from None
 
     def time_range_ns(self) -> tuple[int, int] | None:
         return self._range
 
-    def messages(self, topics: Iterable[str] | None = None, decode: bool = True) -> Iterator[Message]:
+    def messages(
+        self, topics: Iterable[str] | None = None, decode: bool = True
+    ) -> Iterator[Message]:
         wanted = set(topics) if topics is not None else None
         try:
             with self._AnyReader([self.path], default_typestore=_typestore()) as reader:
@@ -193,12 +221,18 @@ class RosbagLog(LogReader):
                     data: Any = raw
                     if decode:
                         msg = reader.deserialize(raw, conn.msgtype)
-                        data = decode_image_message(msgtype, msg, f"{self.path} {conn.topic}") if msgtype in IMAGE_TYPES else msg
+                        data = (
+                            decode_image_message(msgtype, msg, f"{self.path} {conn.topic}")
+                            if msgtype in IMAGE_TYPES
+                            else msg
+                        )
                     yield Message(conn.topic, int(t_ns), msgtype, data)
         except BadInput:
             raise
         except Exception as exc:
-            raise BadInput(self.path, f"damaged ROS bag data ({type(exc).__name__}: {exc})") from None
+            raise BadInput(
+                self.path, f"damaged ROS bag data ({type(exc).__name__}: {exc})"
+            ) from None
 
 
 # --------------------------------------------------------------------------- image folders
@@ -207,7 +241,9 @@ class ImageFolderLog(LogReader):
 
     def __init__(self, path: Path, dt: float = 0.1):
         super().__init__(Path(path), "image folder")
-        self.files = sorted(p for p in self.path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file())
+        self.files = sorted(
+            p for p in self.path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()
+        )
         if not self.files:
             raise BadInput(self.path, "folder holds no image files")
         self.dt = dt
@@ -216,7 +252,9 @@ class ImageFolderLog(LogReader):
     def time_range_ns(self) -> tuple[int, int] | None:
         return 0, int(round((len(self.files) - 1) * self.dt * 1e9))
 
-    def messages(self, topics: Iterable[str] | None = None, decode: bool = True) -> Iterator[Message]:
+    def messages(
+        self, topics: Iterable[str] | None = None, decode: bool = True
+    ) -> Iterator[Message]:
         if topics is not None and IMAGE_FOLDER_TOPIC not in set(topics):
             return
         for i, file in enumerate(self.files):
@@ -249,7 +287,9 @@ def open_log(path: str | Path) -> LogReader:
             return McapLog(path)
         if head.startswith(b"#ROSBAG V2.0"):
             return RosbagLog(path)
-        raise BadInput(path, "not a log: expected .mcap, .bag, a ROS2 bag folder or an image folder")
+        raise BadInput(
+            path, "not a log: expected .mcap, .bag, a ROS2 bag folder or an image folder"
+        )
     if is_ros2_bag(path):
         return RosbagLog(path)
     if is_image_folder(path):
@@ -282,7 +322,9 @@ def find_inputs(paths: Iterable[str | Path], suffixes: set[str] | None = None) -
         hits = _walk(path, suffixes)
         if not hits:
             kinds = ", ".join(sorted(suffixes))
-            raise BadInput(path, f"folder holds no inputs ({kinds}, ROS2 bag folders or image files)")
+            raise BadInput(
+                path, f"folder holds no inputs ({kinds}, ROS2 bag folders or image files)"
+            )
         found.extend(hits)
     seen: set[Path] = set()
     unique = []

@@ -40,7 +40,12 @@ uint32 nanosec
 
 IMAGE_TYPE = "sensor_msgs/msg/Image"
 COMPRESSED_IMAGE_TYPE = "sensor_msgs/msg/CompressedImage"
-IMAGE_TYPES = {IMAGE_TYPE, COMPRESSED_IMAGE_TYPE, "sensor_msgs/Image", "sensor_msgs/CompressedImage"}
+IMAGE_TYPES = {
+    IMAGE_TYPE,
+    COMPRESSED_IMAGE_TYPE,
+    "sensor_msgs/Image",
+    "sensor_msgs/CompressedImage",
+}
 
 
 def normalise_msgtype(msgtype: str) -> str:

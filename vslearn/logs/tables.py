@@ -71,9 +71,15 @@ def _compatible(actual: pa.DataType, expected: pa.DataType) -> bool:
     if pa.types.is_integer(expected):
         return pa.types.is_integer(actual)
     if pa.types.is_floating(expected):
-        return pa.types.is_floating(actual) or pa.types.is_integer(actual) or pa.types.is_null(actual)
+        return (
+            pa.types.is_floating(actual) or pa.types.is_integer(actual) or pa.types.is_null(actual)
+        )
     if pa.types.is_string(expected):
-        return pa.types.is_string(actual) or pa.types.is_large_string(actual) or pa.types.is_dictionary(actual)
+        return (
+            pa.types.is_string(actual)
+            or pa.types.is_large_string(actual)
+            or pa.types.is_dictionary(actual)
+        )
     return False
 
 
@@ -84,7 +90,9 @@ def validate_feature_table(table: pa.Table, source: str | Path) -> pa.Table:
     """
     missing = [c for c in FEATURE_COLUMNS if c not in table.column_names]
     if missing:
-        raise BadInput(source, "not a vslearn feature table: missing column(s) " + ", ".join(missing))
+        raise BadInput(
+            source, "not a vslearn feature table: missing column(s) " + ", ".join(missing)
+        )
     wrong = [
         f"{f.name} is {table.schema.field(f.name).type}, expected {f.type}"
         for f in FEATURE_SCHEMA
@@ -122,14 +130,21 @@ def read_feature_table(path: str | Path) -> pa.Table:
     return validate_feature_table(read_parquet(path), path)
 
 
-def columns_to_table(columns: Mapping[str, Iterable], schema: pa.Schema = FEATURE_SCHEMA) -> pa.Table:
+def columns_to_table(
+    columns: Mapping[str, Iterable], schema: pa.Schema = FEATURE_SCHEMA
+) -> pa.Table:
     """Build a contract table from numpy columns; missing feature columns must be given."""
     arrays = []
     names = []
     for f in schema:
         if f.name not in columns:
             raise KeyError(f"column {f.name!r} missing")
-        arrays.append(pa.array(np.asarray(columns[f.name]) if f.type != pa.string() else list(columns[f.name]), type=f.type))
+        arrays.append(
+            pa.array(
+                np.asarray(columns[f.name]) if f.type != pa.string() else list(columns[f.name]),
+                type=f.type,
+            )
+        )
         names.append(f.name)
     for name, values in columns.items():
         if name not in schema.names:

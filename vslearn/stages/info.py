@@ -23,8 +23,11 @@ def describe(path: str | Path) -> dict[str, Any]:
         return describe_json(path / "policy.json")
     if path.is_dir() and any(path.glob("*.json")) and not any(path.glob("*.mcap")):
         models = sorted(path.glob("*.json"))
-        return {"path": str(path), "kind": "folder of JSON artifacts",
-                "files": [describe_json(m) for m in models]}
+        return {
+            "path": str(path),
+            "kind": "folder of JSON artifacts",
+            "files": [describe_json(m) for m in models],
+        }
     return describe_log(path)
 
 
@@ -32,7 +35,9 @@ def describe_log(path: Path) -> dict[str, Any]:
     log = open_log(path)
     span = log.time_range_ns()
     topics = []
-    image_topics = {t.name for t in log.topics() if t.msgtype.endswith("Image") or t.msgtype == "image_file"}
+    image_topics = {
+        t.name for t in log.topics() if t.msgtype.endswith("Image") or t.msgtype == "image_file"
+    }
     sizes: dict[str, tuple[int, int]] = {}
     if image_topics:
         for msg in log.messages(topics=image_topics):
@@ -54,7 +59,9 @@ def describe_log(path: Path) -> dict[str, Any]:
         "topics": topics,
     }
     if meta:
-        out["metadata"] = {name: {k: _maybe_json(v) for k, v in values.items()} for name, values in meta.items()}
+        out["metadata"] = {
+            name: {k: _maybe_json(v) for k, v in values.items()} for name, values in meta.items()
+        }
     return out
 
 
@@ -72,7 +79,9 @@ def describe_table(path: Path) -> dict[str, Any]:
 
     table = read_parquet(path)
     out: dict[str, Any] = {
-        "path": str(path), "kind": "parquet table", "rows": table.num_rows,
+        "path": str(path),
+        "kind": "parquet table",
+        "rows": table.num_rows,
         "columns": [{"name": f.name, "type": str(f.type)} for f in table.schema],
     }
     if all(c in table.column_names for c in FEATURE_COLUMNS):
@@ -96,7 +105,19 @@ def describe_json(path: Path) -> dict[str, Any]:
     fmt = str(data["format"])
     out: dict[str, Any] = {"path": str(path), "kind": fmt}
     keys = {
-        "vslearn.cva": ["observer", "target", "inputs", "outputs", "l", "k", "n", "log_det_R", "aic", "n_samples", "n_windows"],
+        "vslearn.cva": [
+            "observer",
+            "target",
+            "inputs",
+            "outputs",
+            "l",
+            "k",
+            "n",
+            "log_det_R",
+            "aic",
+            "n_samples",
+            "n_windows",
+        ],
         "vslearn.policy": ["role", "models", "modules", "seed"],
     }.get(fmt.split("/")[0], [])
     for key in keys:
