@@ -1,0 +1,188 @@
+"""Colour profiles: which HSV ranges are the ball, the goal and each robot.
+
+A profile is a TOML file with one table per target (DESIGN.md, contract)::
+
+    [ball]
+    hsv_min = [5, 120, 100]     # OpenCV HSV: h in 0..179, s and v in 0..255
+    hsv_max = [25, 255, 255]
+
+Targets are ``ball``, ``goal``, ``shooter``, ``passer`` (our two robots, by role) and
+``robot`` (any other robot, for foreign logs). Additions to the contract, all optional:
+``min_area`` per target (components smaller than this many pixels are noise), a hue range
+that wraps around 180 when ``hsv_min[0] > hsv_max[0]`` (reds), top-level ``name`` and
+``description``, and a ``[cleaning]`` table (``median`` blur and morphological ``open``
+kernel sizes, 0 = off). Unknown keys are rejected so that a typo never silently does nothing.
+
+Shipped profiles live in ``vslearn/data/colors/NAME.toml``: ``sim`` (the contract colours
+of our rendered world, the default), ``real`` (the same colours with wider ranges and
+cleaning, for the world's ``real`` profile and real cameras painted in those colours) and
+``msl`` (the yellow ball of the RoboCup MSL frames in ../shared/data/robocup-msl).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+from vslearn.errors import BadInput, VslearnError
+
+DATA_DIR = Path(__file__).resolve().parents[1] / "data" / "colors"
+DEFAULT_PROFILE = "sim"
+TARGET_TABLES = ("ball", "goal", "shooter", "passer", "robot")
+_TARGET_KEYS = {"hsv_min", "hsv_max", "min_area"}
+_CLEANING_KEYS = {"median", "open"}
+_TOP_KEYS = {"name", "description", "cleaning", *TARGET_TABLES}
+
+#: The contract colours (DESIGN.md "Default colours"), RGB.
+CONTRACT_RGB: dict[str, tuple[int, int, int]] = {
+    "ball": (255, 128, 0),
+    "goal": (30, 60, 230),
+    "shooter": (230, 0, 230),
+    "passer": (0, 220, 220),
+    "field": (40, 140, 40),
+    "wall": (255, 255, 255),
+}
+
+
+@dataclass(frozen=True)
+class HsvRange:
+    """An inclusive OpenCV HSV box; the hue wraps around 180 when h_min > h_max."""
+
+    hsv_min: tuple[int, int, int]
+    hsv_max: tuple[int, int, int]
+    min_area: int = 1
+
+    @property
+    def wraps(self) -> bool:
+        return self.hsv_min[0] > self.hsv_max[0]
+
+    def contains(self, h: int, s: int, v: int) -> bool:
+        """Scalar membership test (the vectorised one is vision.segment.target_mask)."""
+        lo, hi = self.hsv_min, self.hsv_max
+        hue_ok = (h >= lo[0] or h <= hi[0]) if self.wraps else lo[0] <= h <= hi[0]
+        return hue_ok and lo[1] <= s <= hi[1] and lo[2] <= v <= hi[2]
+
+
+@dataclass(frozen=True)
+class ColorProfile:
+    """Named HSV ranges per target plus the mask cleaning to apply. Picklable (sent to workers)."""
+
+    name: str
+    ranges: dict[str, HsvRange]
+    median: int = 0
+    open: int = 0
+    description: str = ""
+    source: str = ""
+
+    def robot_range(self, observer: str) -> HsvRange | None:
+        """The colour of "the other robot" seen by ``observer``.
+
+        Our shooter sees the passer and the passer sees the shooter; any other observer
+        (a foreign camera) uses ``[robot]`` if the profile has it.
+        """
+        other = {"shooter": "passer", "passer": "shooter"}.get(observer)
+        if other is not None and other in self.ranges:
+            return self.ranges[other]
+        return self.ranges.get("robot")
+
+
+def _triple(value, where: str, key: str) -> tuple[int, int, int]:
+    if (
+        not isinstance(value, list)
+        or len(value) != 3
+        or not all(isinstance(x, int) and not isinstance(x, bool) for x in value)
+    ):
+        raise VslearnError(f"{where}.{key} must be a list of three integers [h, s, v], got {value!r}")
+    h, s, v = value
+    if not (0 <= h <= 179 and 0 <= s <= 255 and 0 <= v <= 255):
+        raise VslearnError(
+            f"{where}.{key} = {value!r} is out of range (OpenCV HSV: h 0..179, s and v 0..255)"
+        )
+    return (h, s, v)
+
+
+def parse_profile(data: dict, name: str, source: str) -> ColorProfile:
+    """Validate a parsed TOML document; raise BadInput naming ``source`` on any problem."""
+    try:
+        unknown = sorted(set(data) - _TOP_KEYS)
+        if unknown:
+            raise VslearnError(
+                f"unknown key(s) {', '.join(unknown)} (tables: {', '.join(TARGET_TABLES)}, cleaning)"
+            )
+        ranges: dict[str, HsvRange] = {}
+        for target in TARGET_TABLES:
+            if target not in data:
+                continue
+            table = data[target]
+            if not isinstance(table, dict):
+                raise VslearnError(f"[{target}] must be a table with hsv_min and hsv_max")
+            bad = sorted(set(table) - _TARGET_KEYS)
+            if bad:
+                raise VslearnError(f"[{target}] has unknown key(s) {', '.join(bad)}")
+            for key in ("hsv_min", "hsv_max"):
+                if key not in table:
+                    raise VslearnError(f"[{target}] needs {key} = [h, s, v]")
+            lo = _triple(table["hsv_min"], target, "hsv_min")
+            hi = _triple(table["hsv_max"], target, "hsv_max")
+            if lo[1] > hi[1] or lo[2] > hi[2]:
+                raise VslearnError(f"[{target}] hsv_min s/v must not exceed hsv_max s/v")
+            min_area = table.get("min_area", 1)
+            if not isinstance(min_area, int) or isinstance(min_area, bool) or min_area < 1:
+                raise VslearnError(f"[{target}] min_area must be a positive integer (pixels)")
+            ranges[target] = HsvRange(lo, hi, min_area)
+        if not ranges:
+            raise VslearnError(f"no target tables (expected some of {', '.join(TARGET_TABLES)})")
+        cleaning = data.get("cleaning", {})
+        if not isinstance(cleaning, dict):
+            raise VslearnError("[cleaning] must be a table")
+        bad = sorted(set(cleaning) - _CLEANING_KEYS)
+        if bad:
+            raise VslearnError(f"[cleaning] has unknown key(s) {', '.join(bad)}")
+        kernels = {}
+        for key in _CLEANING_KEYS:
+            k = cleaning.get(key, 0)
+            if not isinstance(k, int) or isinstance(k, bool) or k < 0 or (k and k % 2 == 0):
+                raise VslearnError(f"[cleaning] {key} must be 0 (off) or an odd kernel size")
+            kernels[key] = k
+        return ColorProfile(
+            name=str(data.get("name", name)),
+            ranges=ranges,
+            median=kernels["median"],
+            open=kernels["open"],
+            description=str(data.get("description", "")),
+            source=source,
+        )
+    except BadInput:
+        raise
+    except VslearnError as exc:
+        raise BadInput(source, f"bad colour profile: {exc}") from None
+
+
+def list_profiles() -> list[str]:
+    """Names of the shipped colour profiles."""
+    return sorted(p.stem for p in DATA_DIR.glob("*.toml"))
+
+
+def load_profile(spec: str | Path | None = None) -> ColorProfile:
+    """A shipped profile by name (default ``sim``) or a user TOML file by path."""
+    spec = DEFAULT_PROFILE if spec is None else spec
+    text_spec = str(spec)
+    path = Path(text_spec)
+    if path.suffix != ".toml" and "/" not in text_spec:
+        shipped = DATA_DIR / f"{text_spec}.toml"
+        if not shipped.is_file():
+            raise VslearnError(
+                f"unknown colour profile {text_spec!r} (shipped: {', '.join(list_profiles())}; "
+                "or give a FILE.toml)"
+            )
+        path = shipped
+    if not path.is_file():
+        raise BadInput(path, "no such colour profile file")
+    try:
+        data = tomllib.loads(path.read_text())
+    except UnicodeDecodeError:
+        raise BadInput(path, "not a text file (expected a TOML colour profile)") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise BadInput(path, f"not valid TOML ({exc})") from None
+    return parse_profile(data, path.stem, str(path))
