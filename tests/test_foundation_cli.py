@@ -117,3 +117,25 @@ def test_info_on_plain_parquet_and_missing_path(cli, tmp_path):
 def test_unknown_option_is_usage_error(cli):
     code, _, err = cli("info", "--bogus")
     assert code == 2 and "bogus" in err
+
+
+def test_console_script_help():
+    import shutil
+    from pathlib import Path
+
+    script = Path(sys.executable).with_name("vslearn")
+    exe = str(script) if script.exists() else shutil.which("vslearn")
+    assert exe, "the vslearn console script is not installed"
+    result = subprocess.run([exe, "--help"], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0 and "info" in result.stdout
+
+
+def test_cli_start_up_imports_no_heavy_engine():
+    code = (
+        "import sys, vslearn.cli; "
+        "heavy = [m for m in ('pymunk', 'cv2', 'dask', 'distributed', 'matplotlib', 'scipy', 'gymnasium') "
+        "if m in sys.modules]; print(','.join(heavy))"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.strip() == ""
