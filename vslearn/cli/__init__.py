@@ -16,6 +16,10 @@ import typer
 
 # Each module adds its commands to `app`; a command is listed here only once it works.
 from vslearn.cli import info  # noqa: E402,F401
+from vslearn.cli import extract  # noqa: E402,F401
+from vslearn.cli import collect  # noqa: E402,F401
+from vslearn.cli import identify  # noqa: E402,F401
+from vslearn.cli import train  # noqa: E402,F401
 
 
 def run(argv: list[str] | None = None) -> int:

@@ -8,7 +8,14 @@ A profile is a TOML file with one table per target (DESIGN.md, contract)::
 
 Targets are ``ball``, ``goal``, ``shooter``, ``passer`` (our two robots, by role) and
 ``robot`` (any other robot, for foreign logs). Additions to the contract, all optional:
-``min_area`` per target (components smaller than this many pixels are noise), a hue range
+``min_area`` per target (components smaller than this many pixels are noise), a ``[field]``
+table (the floor colour: then the ball must lie inside the convex hull of the field, grown by
+``margin`` pixels; this rejects yellow banners and lights above a real field), for the ball
+``min_roundness`` (0..1, area over the disk spanning the longer box side; drops elongated
+blobs away from the border) and ``border = "fit" | "visible"`` (the radius of a ball cut by the
+image border or a robot: fit a circle to its free outline, the default, or take sqrt(area/pi)
+of the visible part, for wide-angle lenses whose border distortion makes a circle fit
+meaningless), a hue range
 that wraps around 180 when ``hsv_min[0] > hsv_max[0]`` (reds), top-level ``name`` and
 ``description``, and a ``[cleaning]`` table (``median`` blur and morphological ``open``
 kernel sizes, 0 = off). Unknown keys are rejected so that a typo never silently does nothing.
@@ -29,8 +36,11 @@ from vslearn.errors import BadInput, VslearnError
 
 DATA_DIR = Path(__file__).resolve().parents[1] / "data" / "colors"
 DEFAULT_PROFILE = "sim"
-TARGET_TABLES = ("ball", "goal", "shooter", "passer", "robot")
+TARGET_TABLES = ("ball", "goal", "shooter", "passer", "robot", "field")
 _TARGET_KEYS = {"hsv_min", "hsv_max", "min_area"}
+_BALL_KEYS = {*_TARGET_KEYS, "min_roundness", "border"}
+BORDER_MODES = ("fit", "visible")
+_FIELD_KEYS = {"hsv_min", "hsv_max", "margin"}
 _CLEANING_KEYS = {"median", "open"}
 _TOP_KEYS = {"name", "description", "cleaning", *TARGET_TABLES}
 
@@ -52,6 +62,11 @@ class HsvRange:
     hsv_min: tuple[int, int, int]
     hsv_max: tuple[int, int, int]
     min_area: int = 1
+    margin: int = 0  # [field] only: grow the field by this many pixels
+    min_roundness: float = 0.0  # [ball] only: drop elongated blobs (1 = disk)
+    border: str = (
+        "fit"  # [ball] only: radius of a cut ball from a circle "fit" or the "visible" area
+    )
 
     @property
     def wraps(self) -> bool:
@@ -93,7 +108,9 @@ def _triple(value, where: str, key: str) -> tuple[int, int, int]:
         or len(value) != 3
         or not all(isinstance(x, int) and not isinstance(x, bool) for x in value)
     ):
-        raise VslearnError(f"{where}.{key} must be a list of three integers [h, s, v], got {value!r}")
+        raise VslearnError(
+            f"{where}.{key} must be a list of three integers [h, s, v], got {value!r}"
+        )
     h, s, v = value
     if not (0 <= h <= 179 and 0 <= s <= 255 and 0 <= v <= 255):
         raise VslearnError(
@@ -117,7 +134,8 @@ def parse_profile(data: dict, name: str, source: str) -> ColorProfile:
             table = data[target]
             if not isinstance(table, dict):
                 raise VslearnError(f"[{target}] must be a table with hsv_min and hsv_max")
-            bad = sorted(set(table) - _TARGET_KEYS)
+            allowed = {"field": _FIELD_KEYS, "ball": _BALL_KEYS}.get(target, _TARGET_KEYS)
+            bad = sorted(set(table) - allowed)
             if bad:
                 raise VslearnError(f"[{target}] has unknown key(s) {', '.join(bad)}")
             for key in ("hsv_min", "hsv_max"):
@@ -130,8 +148,21 @@ def parse_profile(data: dict, name: str, source: str) -> ColorProfile:
             min_area = table.get("min_area", 1)
             if not isinstance(min_area, int) or isinstance(min_area, bool) or min_area < 1:
                 raise VslearnError(f"[{target}] min_area must be a positive integer (pixels)")
-            ranges[target] = HsvRange(lo, hi, min_area)
-        if not ranges:
+            margin = table.get("margin", 0)
+            if not isinstance(margin, int) or isinstance(margin, bool) or margin < 0:
+                raise VslearnError(f"[{target}] margin must be a non-negative integer (pixels)")
+            roundness = table.get("min_roundness", 0.0)
+            if (
+                not isinstance(roundness, int | float)
+                or isinstance(roundness, bool)
+                or not 0 <= roundness <= 1
+            ):
+                raise VslearnError(f"[{target}] min_roundness must be a number in [0, 1]")
+            border = table.get("border", "fit")
+            if border not in BORDER_MODES:
+                raise VslearnError(f"[{target}] border must be one of {', '.join(BORDER_MODES)}")
+            ranges[target] = HsvRange(lo, hi, min_area, margin, float(roundness), border)
+        if not set(ranges) - {"field"}:
             raise VslearnError(f"no target tables (expected some of {', '.join(TARGET_TABLES)})")
         cleaning = data.get("cleaning", {})
         if not isinstance(cleaning, dict):

@@ -1,0 +1,228 @@
+"""RL benchmarks and the sim study of docs/learning.md.
+
+    python benchmarks/bench_rl.py speed            # Q updates/s (--env log), sim steps/s
+    python benchmarks/bench_rl.py study --out DIR  # data -> identify -> train passer, shooter -> 200 trials
+
+Speed: the replay sweep of eq. (7) on 1M synthetic transitions over a 4913 x 7 table (one
+core), and sim steps per second with the state estimators in the loop beside the bare world.
+The study writes a feature table of random play, identifies the models, trains both robots
+with the defaults and evaluates them against the random and scripted behaviours.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("VSLEARN_QUIET", "1")
+
+import numpy as np  # noqa: E402
+
+
+def bench_updates(n: int = 1_000_000, states: int = 4913, sweeps: int = 20) -> float:
+    from vslearn.rl.qlearning import QTable, Schedule, batch_update, td_targets
+
+    rng = np.random.default_rng(0)
+    S = rng.integers(states, size=n)
+    A = rng.integers(7, size=n)
+    S2 = rng.integers(states, size=n)
+    R = (rng.random(n) < 0.01).astype(np.float64)
+    T = rng.random(n) < 0.01
+    q = QTable(states)
+    sched = Schedule()
+    batch_update(q, S, A, td_targets(R, q.value(S2), T, sched.gamma), sched)  # warm up
+    t0 = time.perf_counter()
+    for _ in range(sweeps):
+        batch_update(q, S, A, td_targets(R, q.value(S2), T, sched.gamma), sched)
+    dt = time.perf_counter() - t0
+    return n * sweeps / dt
+
+
+def bench_sim(models_dir: Path | None, steps: int = 3000) -> dict:
+    from vslearn.rl.envs import SimEnv
+    from vslearn.rl.estimator import load_models
+    from vslearn.world import SoccerWorld
+
+    world = SoccerWorld("sim", seed=0)
+    rng = np.random.default_rng(0)
+    world.reset(scenario="pass_shoot", seed=0)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        st = world.step({"passer": int(rng.integers(7)), "shooter": int(rng.integers(7))})
+        if st.done:
+            world.reset(scenario="pass_shoot", seed=int(rng.integers(1 << 30)))
+    bare = steps / (time.perf_counter() - t0)
+    out = {"world_steps_per_s": bare}
+    if models_dir is not None:
+        models = load_models(models_dir)
+        env = SimEnv("shooter", models)
+        env.reset("pass_shoot", 0)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            res = env.step(int(rng.integers(7)))
+            if res.done:
+                env.reset("pass_shoot", int(rng.integers(1 << 30)))
+        out["sim_env_steps_per_s"] = steps / (time.perf_counter() - t0)
+        out["estimators"] = len(env.estimators)
+    return out
+
+
+def simulate_table(path: Path, episodes: int, seed: int = 0) -> Path:
+    """A feature table of random play (the world's ``random`` behaviour for both robots)."""
+    from vslearn.features import features_to_row
+    from vslearn.logs.tables import FEATURE_COLUMNS, FeatureTableWriter
+    from vslearn.world import SoccerWorld, make_behaviour
+
+    world = SoccerWorld("sim", seed=seed)
+    cols = {c: [] for c in FEATURE_COLUMNS}
+    scenarios = ("pass", "shoot", "pass_shoot")
+    with FeatureTableWriter(path) as writer:
+        for ep in range(episodes):
+            scenario = scenarios[ep % 3]
+            ss = np.random.SeedSequence([seed, ep])
+            wss, ass = ss.spawn(2)
+            obs = world.reset(scenario=scenario, seed=wss)
+            agents = {r: make_behaviour("random", r) for r in ("passer", "shooter")}
+            rngs = {r: np.random.default_rng(s) for r, s in zip(agents, ass.spawn(2), strict=True)}
+            step_i, done = 0, False
+            while not done:
+                acts = {r: a.act(obs[r], rngs[r]) for r, a in agents.items()}
+                st = world.step(acts)
+                for role in ("shooter", "passer"):
+                    row = features_to_row(obs[role].features)
+                    from vslearn.actions import ACTIONS
+
+                    v, p = ACTIONS[acts[role]]
+                    cols["log"].append(f"random_{scenario}")
+                    cols["episode"].append(ep)
+                    cols["step"].append(step_i)
+                    cols["t"].append(0.1 * step_i)
+                    cols["observer"].append(role)
+                    cols["u_v"].append(int(v))
+                    cols["u_phi"].append(int(p))
+                    for k, val in row.items():
+                        cols[k].append(val)
+                    cols["reward"].append(st.rewards[role])
+                    cols["event"].append(",".join(st.events))
+                    cols["done"].append(bool(st.done))
+                obs = st.observations
+                done = st.done
+                step_i += 1
+            if (ep + 1) % 50 == 0 or ep == episodes - 1:
+                writer.write(
+                    {
+                        k: (np.asarray(v) if k not in ("log", "observer", "event") else v)
+                        for k, v in cols.items()
+                    }
+                )
+                cols = {c: [] for c in FEATURE_COLUMNS}
+    return path
+
+
+def study(
+    out: Path,
+    seed: int,
+    data_episodes: int,
+    trials: int,
+    passer_episodes: int | None,
+    shooter_episodes: int | None,
+) -> dict:
+    from vslearn.rl.evaluation import run_trials
+    from vslearn.stages.identify import SearchOptions, identify
+    from vslearn.stages.train import train
+
+    out.mkdir(parents=True, exist_ok=True)
+    report: dict = {}
+    table = out / "random_play.parquet"
+    if not table.exists():
+        t0 = time.perf_counter()
+        simulate_table(table, data_episodes, seed)
+        report["data_s"] = time.perf_counter() - t0
+    models = out / "models"
+    if not models.exists():
+        t0 = time.perf_counter()
+        identify([table], models, options=SearchOptions(lmax=4, nmax=6), workers=1)
+        report["identify_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    report["passer_train"] = train(
+        models, "passer", out / "passer", episodes=passer_episodes, seed=seed
+    )
+    report["passer_train"]["total_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    report["shooter_train"] = train(
+        models,
+        "shooter",
+        out / "shooter",
+        episodes=shooter_episodes,
+        passer=out / "passer",
+        seed=seed,
+    )
+    report["shooter_train"]["total_s"] = time.perf_counter() - t0
+    ev = {}
+    for name, p, s in (
+        ("learned", out / "passer", out / "shooter"),
+        ("scripted", "scripted", "scripted"),
+        ("random", "random", "random"),
+    ):
+        ev[name] = {
+            "pass": run_trials("pass", trials, seed + 1, passer=p, shooter=None, keep_rows=False),
+            "shoot": run_trials("shoot", trials, seed + 1, passer=None, shooter=s, keep_rows=False),
+            "pass_shoot": run_trials(
+                "pass_shoot", trials, seed + 1, passer=p, shooter=s, keep_rows=False
+            ),
+        }
+    report["evaluation"] = ev
+    (out / "study.json").write_text(json.dumps(report, indent=2, default=str))
+    return report
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    sp = sub.add_parser("speed")
+    sp.add_argument("--models", type=Path, default=None, help="model folder for the sim-env figure")
+    st = sub.add_parser("study")
+    st.add_argument("--out", type=Path, required=True)
+    st.add_argument("--seed", type=int, default=0)
+    st.add_argument("--data-episodes", type=int, default=300)
+    st.add_argument("--trials", type=int, default=200)
+    st.add_argument("--passer-episodes", type=int, default=None)
+    st.add_argument("--shooter-episodes", type=int, default=None)
+    args = ap.parse_args(argv)
+    if args.cmd == "speed":
+        ups = bench_updates()
+        print(f"Q updates/s (--env log replay sweep, 1M transitions, 4913x7 table): {ups:,.0f}")
+        sim = bench_sim(args.models)
+        for k, v in sim.items():
+            print(f"{k}: {v:,.0f}" if isinstance(v, float) else f"{k}: {v}")
+        return 0
+    report = study(
+        args.out,
+        args.seed,
+        args.data_episodes,
+        args.trials,
+        args.passer_episodes,
+        args.shooter_episodes,
+    )
+    for name, ev in report["evaluation"].items():
+        print(
+            f"{name:>9}: pass {ev['pass']['pass_success']}/{ev['pass']['trials']}  "
+            f"shoot {ev['shoot']['shoot_success']}/{ev['shoot']['trials']}  "
+            f"pass_shoot pass {ev['pass_shoot']['pass_success']} goal {ev['pass_shoot']['shoot_success']}"
+        )
+    for role in ("passer", "shooter"):
+        t = report[f"{role}_train"]
+        print(
+            f"{role} training: episodes {t['episodes']} steps {t['steps']} wall {t['total_s']:.1f} s"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

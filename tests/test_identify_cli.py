@@ -1,0 +1,271 @@
+"""``vslearn identify``: features mode over a feature table, generic mode, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from vslearn.logs.tables import (
+    FEATURE_SCHEMA,
+    ROLES,
+    TARGET_FEATURES,
+    columns_to_table,
+    write_table_atomic,
+)
+from vslearn.sysid import load_model
+from vslearn.sysid.synthetic import random_system, simulate_system
+
+ORDERS = {"ball": 2, "goal": 1, "robot": 3}
+EIGS = {"ball": [0.9, 0.6], "goal": [0.7], "robot": [0.85, -0.5, 0.4]}
+STEPS = 400
+
+
+def systems():
+    out = {}
+    for i, role in enumerate(ROLES):
+        for j, group in enumerate(TARGET_FEATURES):
+            q = len(TARGET_FEATURES[group])
+            out[role, group] = random_system(
+                ORDERS[group], 2, q, 10 * i + j, eigenvalues=EIGS[group]
+            )
+    return out
+
+
+def hidden(step: np.ndarray, group: str) -> np.ndarray:
+    """A fixed pattern of invisible steps per target."""
+    return {"ball": step % 97 == 13, "goal": step % 151 == 40, "robot": (step // 50) % 5 == 4}[
+        group
+    ]
+
+
+def feature_table(seed: int, episodes: int = 3):
+    """Per observer and episode: random actions, a known linear system per target (pixel-like units)."""
+    rng = np.random.default_rng(seed)
+    sys_ = systems()
+    cols: dict[str, list] = {c: [] for c in FEATURE_SCHEMA.names}
+    for role in ROLES:
+        for ep in range(episodes):
+            u = rng.integers(-1, 2, size=(STEPS, 2)).astype(float)
+            step = np.arange(STEPS)
+            for group, names in TARGET_FEATURES.items():
+                _, y = simulate_system(
+                    sys_[role, group], STEPS, int(rng.integers(1 << 30)), 0.3, 0.3, u=u
+                )
+                y = 20.0 * y + 80.0
+                vis = ~hidden(step, group)
+                y[~vis] = np.nan
+                for k, c in enumerate(names):
+                    cols[c].append(y[:, k])
+                cols[f"{group}_visible"].append(vis)
+            cols["log"] += ["run0"] * STEPS
+            cols["observer"] += [role] * STEPS
+            cols["event"] += [""] * STEPS
+            cols["episode"].append(np.full(STEPS, ep))
+            cols["step"].append(step)
+            cols["t"].append(step * 0.1)
+            cols["u_v"].append(u[:, 0].astype(np.int8))
+            cols["u_phi"].append(u[:, 1].astype(np.int8))
+            cols["reward"].append(np.zeros(STEPS))
+            cols["done"].append(step == STEPS - 1)
+    flat = {
+        k: (v if k in ("log", "observer", "event") else np.concatenate(v)) for k, v in cols.items()
+    }
+    return columns_to_table(flat)
+
+
+@pytest.fixture(scope="module")
+def tables(tmp_path_factory):
+    root = tmp_path_factory.mktemp("features")
+    train, held = root / "train.parquet", root / "held.parquet"
+    write_table_atomic(feature_table(1), train)
+    write_table_atomic(feature_table(2), held)
+    return train, held
+
+
+def test_features_mode_fits_table_1_and_writes_one_model_per_pair(cli, tables, tmp_path):
+    train, held = tables
+    out = tmp_path / "models"
+    code, stdout, stderr = cli(
+        "identify", train, "--out", out, "--lmax", "5", "--nmax", "6", "--validate", held
+    )
+    assert code == 0, stderr
+    names = sorted(p.name for p in out.glob("*.json"))
+    assert names == [
+        "passer_ball.json",
+        "passer_shooter.json",
+        "shooter_ball.json",
+        "shooter_goal.json",
+        "shooter_passer.json",
+        "validation.json",
+    ]
+    for header in ("observer", "target", "log|R|", "AIC"):
+        assert header in stdout
+    ball = load_model(out / "shooter_ball.json")
+    assert ball.inputs_ == ["u_v", "u_phi"] and ball.outputs_ == TARGET_FEATURES["ball"]
+    raw = json.loads((out / "passer_shooter.json").read_text())
+    assert raw["observer"] == "passer" and raw["target"] == "shooter"
+    assert raw["outputs"] == TARGET_FEATURES["robot"]
+    # the windows used are exactly those inside one episode with the target visible
+    l, k = raw["l"], raw["k"]  # noqa: E741
+    vis = ~hidden(np.arange(STEPS), "robot")
+    per_episode = sum(vis[t - l : t + k].all() for t in range(l, STEPS - k + 1))
+    assert raw["n_windows"] == 3 * per_episode
+    assert raw["n_windows_dropped"] == 3 * (STEPS - l - k + 1) - raw["n_windows"]
+    # the held-out data come from the same systems: good one-step fits, and the plots exist
+    report = json.loads((out / "validation.json").read_text())
+    fits = {(m["observer"], m["target"]): m["one_step_fit"] for m in report["models"]}
+    assert min(fits["shooter", "ball"]) > 50
+    assert (out / "shooter_ball_validation.png").stat().st_size > 1000
+    assert (out / "shooter_ball_search.png").stat().st_size > 1000
+
+
+def test_features_mode_json_and_fixed_order(cli, tables, tmp_path):
+    train, _ = tables
+    code, stdout, stderr = cli(
+        "identify", train, "--out", tmp_path, "--l", "2", "--n", "2", "--json", "--workers", "1"
+    )
+    assert code == 0, stderr
+    result = json.loads(stdout)
+    assert {(r["observer"], r["target"]) for r in result["models"]} == {
+        ("shooter", "ball"),
+        ("shooter", "goal"),
+        ("shooter", "passer"),
+        ("passer", "ball"),
+        ("passer", "shooter"),
+    }
+    assert all((r["l"], r["n"]) == (2, 2) for r in result["models"])
+
+
+def test_features_mode_recovers_the_known_orders(tables):
+    from vslearn.stages.identify import SearchOptions, fit_series, load_features
+
+    train, _ = tables
+    options = SearchOptions(lmax=6, nmax=6, logdet_stop=-np.inf)
+    series = {(s.observer, s.target): s for s in load_features([train])}
+    found = {key: fit_series(s, options).best_n_ for key, s in series.items()}
+    assert found["shooter", "ball"] == 2 and found["passer", "ball"] == 2
+    assert found["shooter", "passer"] == 3
+
+
+def _csv(path, columns: dict[str, np.ndarray]):
+    names = list(columns)
+    rows = np.column_stack([columns[c] for c in names])
+    path.write_text(
+        ",".join(names) + "\n" + "\n".join(",".join(f"{v:.17g}" for v in r) for r in rows) + "\n"
+    )
+    return path
+
+
+@pytest.fixture
+def series_csv(tmp_path):
+    system = random_system(2, 2, 2, 3, eigenvalues=[0.8, -0.5])
+    u, y = simulate_system(system, 1200, 4, state_noise=0.1, output_noise=0.1)
+    ep = np.repeat([0, 1, 2], 400)
+    return _csv(
+        tmp_path / "data.csv",
+        {"u1": u[:, 0], "u2": u[:, 1], "y1": y[:, 0], "y2": y[:, 1], "ep": ep},
+    )
+
+
+def test_generic_mode_on_csv_and_parquet(cli, series_csv, tmp_path):
+    import pyarrow.csv as pcsv
+
+    out = tmp_path / "out"
+    code, stdout, stderr = cli(
+        "identify",
+        series_csv,
+        "--inputs",
+        "u1,u2",
+        "--outputs",
+        "y1,y2",
+        "--episode-column",
+        "ep",
+        "--out",
+        out,
+        "--lmax",
+        "4",
+        "--json",
+    )
+    assert code == 0, stderr
+    model = json.loads((out / "model.json").read_text())
+    assert model["format"] == "vslearn.cva/1" and model["inputs"] == ["u1", "u2"]
+    assert model["n_windows"] == 3 * (400 - 2 * model["l"] + 1)
+    pq_path = tmp_path / "data.parquet"
+    write_table_atomic(pcsv.read_csv(series_csv), pq_path)
+    code, _, stderr = cli(
+        "identify",
+        pq_path,
+        "--inputs",
+        "u1,u2",
+        "--outputs",
+        "y1,y2",
+        "--out",
+        out,
+        "--name",
+        "plant",
+        "--l",
+        "3",
+        "--validate",
+        pq_path,
+    )
+    assert code == 0, stderr
+    assert (out / "plant.json").is_file() and (out / "plant_validation.png").is_file()
+
+
+def test_nan_and_inf_outputs_drop_windows_and_report_them(cli, tmp_path):
+    system = random_system(2, 2, 2, 5, eigenvalues=[0.8, -0.5])
+    u, y = simulate_system(system, 1000, 6, state_noise=0.1, output_noise=0.1)
+    y[200, 0], y[600, 1] = np.nan, np.inf
+    path = _csv(tmp_path / "d.csv", {"u1": u[:, 0], "u2": u[:, 1], "y1": y[:, 0], "y2": y[:, 1]})
+    code, stdout, stderr = cli(
+        "identify",
+        path,
+        "--inputs",
+        "u1,u2",
+        "--outputs",
+        "y1,y2",
+        "--out",
+        tmp_path / "o",
+        "--l",
+        "2",
+        "--json",
+    )
+    assert code == 0, stderr
+    row = json.loads(stdout)["models"][0]
+    assert row["dropped"] == 2 * 4 and row["windows"] == 1000 - 3 - 8
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--inputs", "u1,nope", "--outputs", "y1"], "unknown column(s) nope"),
+        (["--inputs", "u1,u2", "--outputs", "y1,c"], "'c' is constant"),
+        (["--inputs", "u1,u2", "--outputs", "y1,d"], "'d' duplicates 'y1'"),
+        (["--inputs", "u1,u2", "--outputs", "y1,y2", "--l", "90"], "l=90 needs at least"),
+        (["--inputs", "u1,u2", "--outputs", "y1,y2", "--criterion", "xic"], "--criterion"),
+        ([], "generic mode: give --inputs and --outputs"),
+    ],
+)
+def test_bad_input_exits_2_and_writes_nothing(cli, series_csv, tmp_path, args, message):
+    import pyarrow.csv as pcsv
+
+    table = pcsv.read_csv(series_csv)
+    cols = {c: table.column(c).to_numpy() for c in table.column_names}
+    cols["c"] = np.full(table.num_rows, 5.0)
+    cols["d"] = 3.0 * cols["y1"] - 1.0
+    path = _csv(tmp_path / "bad.csv", cols)
+    out = tmp_path / "never"
+    code, stdout, stderr = cli("identify", path, "--out", out, *args)
+    assert code == 2, (stdout, stderr)
+    assert message in stderr and len(stderr.strip().splitlines()) == 1
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_logs_without_features_are_bad_input(cli, tmp_path):
+    (tmp_path / "logs").mkdir()
+    (tmp_path / "logs" / "junk.mcap").write_bytes(b"not an mcap file")
+    code, _, stderr = cli("identify", tmp_path / "logs", "--out", tmp_path / "m")
+    assert code == 2 and stderr.strip()
+    assert not (tmp_path / "m").exists() or not any((tmp_path / "m").iterdir())

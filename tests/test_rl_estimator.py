@@ -1,0 +1,132 @@
+"""Run-time state estimation: the contract recipe, the batch form, the lost state, bad files."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from rl_helpers import write_model
+
+from vslearn.errors import BadInput
+from vslearn.rl.estimator import StateEstimator, batch_states, load_model, load_models
+
+
+def _contract_mu(data: dict, U: np.ndarray, Y: np.ndarray, t: int) -> np.ndarray:
+    """mu(t) straight from the DESIGN.md recipe, independent of the package."""
+    lag = data["l"]
+    us = (U - np.array(data["input_mean"])) / np.array(data["input_scale"])
+    ys = (Y - np.array(data["output_mean"])) / np.array(data["output_scale"])
+    p = np.concatenate(
+        [us[t - j] for j in range(1, lag + 1)] + [ys[t - j] for j in range(1, lag + 1)]
+    )
+    return np.array(data["state_projection"]) @ (p - np.array(data["past_mean"]))
+
+
+@pytest.mark.parametrize("lag", [1, 2, 3])
+def test_mu_follows_the_contract_and_state_is_mu_next_without_the_action(tmp_path, lag):
+    path = write_model(tmp_path, "shooter", "ball", l=lag, n=2)
+    data = json.loads(path.read_text())
+    model = load_model(path)
+    rng = np.random.default_rng(lag)
+    T = 12
+    U = rng.integers(-1, 2, size=(T, 2)).astype(float)
+    Y = 5 + rng.standard_normal((T, 4))
+    est = StateEstimator(model, fill=False)
+    P = np.array(data["state_projection"])
+    for t in range(T):
+        s = est.update(U[t - 1] if t else None, Y[t])
+        if t >= lag:
+            np.testing.assert_allclose(est.mu(), _contract_mu(data, U, Y, t), atol=1e-12)
+        if t < lag - 1:
+            assert s is None  # fewer than l frames: target lost
+        elif t + 1 < T:
+            # s(t) = mu(t+1) minus the term of u~(t), which is not chosen yet
+            u_s = (U[t] - np.array(data["input_mean"])) / np.array(data["input_scale"])
+            mu_next = _contract_mu(data, U, Y, t + 1)
+            np.testing.assert_allclose(s + P[:, :2] @ u_s, mu_next, atol=1e-12)
+
+
+def test_strict_lost_until_l_consecutive_frames(tmp_path):
+    model = load_model(write_model(tmp_path, "passer", "ball", l=2))
+    est = StateEstimator(model, fill=False)
+    y = np.full(4, 5.0)
+    assert est.update(None, y) is None
+    assert est.update([1, 0], y) is not None
+    assert est.update([1, 0], None) is None  # not visible
+    assert est.update([1, 0], np.array([5.0, np.nan, 5.0, 5.0])) is None  # partly missing
+    assert est.update([1, 0], y) is None  # one frame back, l = 2 needed
+    assert est.update([1, 0], y) is not None
+    est.reset()
+    assert est.state() is None
+
+
+def test_fill_gives_a_state_as_soon_as_the_target_is_back(tmp_path):
+    model = load_model(write_model(tmp_path, "passer", "ball", l=3))
+    est = StateEstimator(model)  # fill=True
+    y1, y2 = np.full(4, 5.0), np.full(4, 7.0)
+    s1 = est.update(None, y1)
+    assert s1 is not None  # first frame: older slots hold it, inputs at the mean
+    held = StateEstimator(model, fill=False)
+    for _ in range(3):
+        s_strict = held.update(None if _ == 0 else model.input_mean, y1)
+    np.testing.assert_allclose(s1, s_strict, atol=1e-12)  # = three identical frames at rest
+    assert est.update([1, 0], None) is None
+    s3 = est.update([1, 0], y2)
+    assert s3 is not None and not np.allclose(s3, s1)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    lag=st.integers(1, 4),
+    seed=st.integers(0, 10_000),
+    p_missing=st.floats(0.0, 0.5),
+    fill=st.booleans(),
+)
+def test_batch_states_match_the_ring_buffer(tmp_path_factory, lag, seed, p_missing, fill):
+    folder = tmp_path_factory.mktemp("m")
+    model = load_model(write_model(folder, "shooter", "goal", l=lag, n=3, seed=seed))
+    rng = np.random.default_rng(seed)
+    N = 40
+    episode = np.repeat([0, 1, 2], [15, 10, 15])
+    step = np.concatenate(
+        [np.arange(15), np.arange(10), np.r_[np.arange(7), np.arange(9, 17)]]
+    )  # a gap
+    U = rng.integers(-1, 2, size=(N, 2)).astype(float)
+    Y = 5 + rng.standard_normal((N, 11))
+    Y[rng.random(N) < p_missing] = np.nan
+    batch = batch_states(model, U, Y, episode, step, fill=fill)
+    est = StateEstimator(model, fill=fill)
+    for i in range(N):
+        new_run = i == 0 or episode[i] != episode[i - 1] or step[i] != step[i - 1] + 1
+        if new_run:
+            est.reset()
+        s = est.update(None if new_run else U[i - 1], Y[i])
+        if s is None:
+            assert np.all(np.isnan(batch[i]))
+        else:
+            np.testing.assert_allclose(batch[i], s, atol=1e-10)
+
+
+def test_bad_model_files_name_the_file(tmp_path):
+    path = write_model(tmp_path, "shooter", "ball")
+    data = json.loads(path.read_text())
+    data["state_projection"] = [[1.0, 2.0]]
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(data))
+    with pytest.raises(BadInput, match="bad.json: 'state_projection' has shape"):
+        load_model(bad)
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps({"format": "vslearn.policy/1"}))
+    with pytest.raises(BadInput, match="expected vslearn.cva"):
+        load_model(other)
+    with pytest.raises(BadInput, match="no vslearn.cva/1 model files"):
+        load_models(_empty(tmp_path))
+
+
+def _empty(tmp_path):
+    d = tmp_path / "empty"
+    d.mkdir()
+    return d

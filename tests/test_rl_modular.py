@@ -1,0 +1,126 @@
+"""Modular RL: kernel states, the Mahalanobis split of the composite space, learning only in X_rl."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vslearn.rl.discretise import Discretiser, TargetBins
+from vslearn.rl.modular import (
+    RELEARN,
+    ROLE_MODULES,
+    Kernel,
+    ModularController,
+    Module,
+    choose_kernel,
+)
+from vslearn.rl.qlearning import Schedule
+
+
+def _shooter_controller():
+    shoot, avoid = ROLE_MODULES["shooter"]
+    edges = np.array([[0.0]])  # 1 component, 2 bins: codes 0 (< 0), 1 (>= 0), 2 lost
+    m_shoot = Module(
+        shoot,
+        "shooter",
+        Discretiser([TargetBins("shooter/ball", edges), TargetBins("shooter/goal", edges)]),
+    )
+    m_avoid = Module(avoid, "shooter", Discretiser([TargetBins("shooter/passer", edges)]))
+    return ModularController([m_shoot, m_avoid])
+
+
+def test_classification_on_a_constructed_case():
+    ctl = _shooter_controller()
+    # kernels: shoot around (ball, goal) = (1, 1), avoid around passer = -2, unit covariance
+    ctl.kernels = [
+        Kernel(np.array([1.0, 1.0]), np.eye(2), 1.0, 10),
+        Kernel(np.array([-2.0]), np.eye(1), 1.0, 10),
+    ]
+    ctl.init_composite()
+
+    def state(ball, goal, passer):
+        return {
+            "shooter/ball": None if ball is None else np.array([ball, 0.0]),
+            "shooter/goal": None if goal is None else np.array([goal]),
+            "shooter/passer": None if passer is None else np.array([passer]),
+        }
+
+    assert ctl.classify(state(1.2, 0.9, 5.0)) == 0  # only the shoot module is near: X_shoot
+    assert ctl.classify(state(5.0, 5.0, -2.1)) == 1  # only avoid is near: X_avoid
+    assert ctl.classify(state(1.0, 1.0, -2.0)) == RELEARN  # both near: competition
+    assert ctl.classify(state(1.0, 1.0, None)) == 0  # passer lost: avoid is never near
+    assert ctl.classify(state(4.0, 4.0, -6.0)) == 1  # none near: the relatively closest (4.24 vs 4)
+    assert ctl.classify(state(None, 1.0, None)) == 0  # nothing: the task module
+    # Mahalanobis, not Euclidean: a stretched kernel covers far along its long axis only
+    ctl.kernels[0] = Kernel(np.array([1.0, 1.0]), np.diag([1 / 100.0, 1.0]), 1.0, 10)
+    assert ctl.classify(state(8.0, 1.0, -2.0)) == RELEARN
+    assert ctl.classify(state(1.0, 3.0, -2.0)) == 1
+
+
+def test_kernel_states_are_where_the_action_matters():
+    ctl = _shooter_controller()
+    shoot = ctl.modules[0]
+    # Q spread is large only in state (ball >= 0, goal >= 0) = code 1 * 3 + 1 = 4
+    shoot.q.q[4] = [0, 1, 0, 0, 0, 0, 0]
+    rng = np.random.default_rng(0)
+    ball = rng.normal(0, 1, size=(400, 2))
+    goal = rng.normal(0, 1, size=(400, 1))
+    k = choose_kernel(
+        shoot, {"shooter/ball": ball, "shooter/goal": goal, "shooter/passer": goal}, fraction=0.2
+    )
+    assert np.all(k.mean > 0.3)  # the kernel sits in the positive quadrant
+    assert k.count >= 80
+    np.testing.assert_allclose(k.tau, np.sqrt(-2 * np.log(0.1)), rtol=1e-9)  # chi2(2) 90 %
+
+
+def test_composite_learns_only_in_the_relearning_area():
+    from vslearn.rl.envs import LoggedTransitions
+    from vslearn.rl.learner import Progress, TrainConfig, train_log
+
+    ctl = _shooter_controller()
+    ctl.modules[0].q.q[:] = np.arange(9 * 7).reshape(9, 7) / 100.0
+    ctl.modules[1].q.q[:] = -np.arange(3 * 7).reshape(3, 7) / 100.0
+    ctl.kernels = [
+        Kernel(np.array([1.0, 1.0]), np.eye(2), 1.0, 10),
+        Kernel(np.array([-2.0]), np.eye(1), 1.0, 10),
+    ]
+    rng = np.random.default_rng(3)
+    N = 500
+    states = {
+        "shooter/ball": rng.normal(1, 1.5, (N, 2)),
+        "shooter/goal": rng.normal(1, 1.5, (N, 1)),
+        "shooter/passer": rng.normal(-2, 1.5, (N, 1)),
+    }
+    nxt = {k: np.roll(v, -1, axis=0) for k, v in states.items()}
+    ev = {e: np.zeros(N, dtype=bool) for e in ("pass", "goal", "collision", "timeout", "out")}
+    ev["goal"][::25] = True
+    data = LoggedTransitions(
+        list(states),
+        states,
+        nxt,
+        rng.integers(7, size=N),
+        ev["goal"].astype(float),
+        ev,
+        ev["goal"],
+        ev["goal"],
+        np.ones(N, dtype=bool),
+        np.zeros((N, 2)),
+        {},
+        np.zeros(N, int),
+        np.arange(N),
+    )
+    q_modules = [m.q.q.copy() for m in ctl.modules]
+    config = TrainConfig(role="shooter", env="log", episodes=5, schedule=Schedule())
+    ctl.init_composite()
+    init = ctl.composite.q.copy()
+    prog = Progress(phase_index=2)  # straight to the composite phase
+    train_log(data, ctl, config, prog)
+    area = ctl.classify_batch(states)
+    assert (area == RELEARN).any() and (area != RELEARN).any()
+    idx = [m.index_batch(states) for m in ctl.modules]
+    touched = np.unique(ctl.composite_index(idx)[area == RELEARN])
+    changed = np.flatnonzero(np.any(ctl.composite.q != init, axis=1))
+    assert set(changed) <= set(touched) and len(changed) > 0
+    for m, q0 in zip(ctl.modules, q_modules, strict=True):
+        np.testing.assert_array_equal(m.q.q, q0)  # no more learning in the modules
+    # the composite starts from the sum of the module Qs
+    np.testing.assert_allclose(init[2 * 3 + 1], ctl.modules[0].q.q[2] + ctl.modules[1].q.q[1])

@@ -1,0 +1,165 @@
+"""``vslearn train``: the policy folder, determinism per seed, resume == uninterrupted, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from rl_helpers import chase_factory, write_feature_table, write_role_models
+
+from vslearn.errors import BadInput, VslearnError
+from vslearn.logs.artifacts import load_npz
+from vslearn.rl.policy import load_policy
+from vslearn.stages.train import train
+
+
+@pytest.fixture
+def models(tmp_path):
+    folder = tmp_path / "models"
+    write_role_models(folder, "passer", l=2)
+    write_role_models(folder, "shooter", l=1)
+    return folder
+
+
+def _arrays(folder):
+    return load_npz(folder / "policy.npz")
+
+
+def _same_policy(a, b):
+    qa, qb = _arrays(a), _arrays(b)
+    assert sorted(qa) == sorted(qb)
+    for k in qa:
+        np.testing.assert_array_equal(qa[k], qb[k], err_msg=k)
+
+
+def test_cli_log_env_writes_the_policy_folder(cli, tmp_path, models):
+    data = write_feature_table(tmp_path / "f.parquet", "shooter")
+    out = tmp_path / "pol"
+    code, stdout, err = cli(
+        "train",
+        "--models",
+        models,
+        "--role",
+        "shooter",
+        "--out",
+        out,
+        "--env",
+        "log",
+        "--data",
+        data,
+        "--episodes",
+        "30",
+        "--json",
+    )
+    assert code == 0, err
+    summary = json.loads(stdout)
+    assert summary["complete"] and summary["episodes"] == {
+        "shoot": 30,
+        "avoid": 30,
+        "composite": 30,
+    }
+    doc = json.loads((out / "policy.json").read_text())
+    assert doc["format"] == "vslearn.policy/1" and doc["role"] == "shooter" and doc["seed"] == 0
+    assert [m["name"] for m in doc["modules"]] == ["shoot", "avoid"]
+    assert {m["key"] for m in doc["models"]} == {"shooter/ball", "shooter/goal", "shooter/passer"}
+    assert doc["discretisation"]["shoot"][0] == {"model": "shooter/ball", "dims": 2, "bins": 4}
+    assert doc["composite"]["n_states"] == 17 * 17 * 17
+    for name in ("curves.parquet", "curves.png", "policy.npz", "models/shooter_ball.json"):
+        assert (out / name).is_file(), name
+    assert not (out / "checkpoint").exists()
+    policy = load_policy(out)
+    q = _arrays(out)["q__shoot"]
+    assert np.abs(q).max() > 0  # learned from the logged goals
+    # act() on features JSON, as the world's behaviours do
+    features = {
+        "ball": {"visible": True, "area": 9.0, "cx": 6.0, "cy": 6.1, "r": 6.2},
+        "goal": {"visible": False},
+        "robot": {"visible": False},
+    }
+    a = policy.act(features)
+    assert 0 <= a < 7 and policy.last_area is not None
+
+
+def test_training_is_deterministic_per_seed(tmp_path, models):
+    kw = dict(episodes=120, env_factory=chase_factory, warmup_episodes=4)
+    train(models, "shooter", tmp_path / "a", seed=3, **kw)
+    train(models, "shooter", tmp_path / "b", seed=3, **kw)
+    train(models, "shooter", tmp_path / "c", seed=4, **kw)
+    _same_policy(tmp_path / "a", tmp_path / "b")
+    qa, qc = _arrays(tmp_path / "a"), _arrays(tmp_path / "c")
+    assert not np.array_equal(qa["q__shoot"], qc["q__shoot"])
+
+
+@pytest.mark.parametrize("role,stop", [("passer", 37), ("shooter", 55), ("shooter", 101)])
+def test_resumed_run_ends_with_the_same_policy(tmp_path, models, role, stop):
+    kw = dict(
+        episodes=150, env_factory=chase_factory, warmup_episodes=4, seed=1, checkpoint_every=10
+    )
+    train(models, role, tmp_path / "full", **kw)
+    part = train(models, role, tmp_path / "cut", stop_after=stop, **kw)
+    assert not part["complete"] and (tmp_path / "cut" / "checkpoint" / "state.json").is_file()
+    assert not (tmp_path / "cut" / "policy.json").exists()
+    done = train(models, role, tmp_path / "cut", resume=True, **kw)
+    assert done["complete"]
+    _same_policy(tmp_path / "full", tmp_path / "cut")
+    full = json.loads((tmp_path / "full" / "policy.json").read_text())["training"]
+    cut = json.loads((tmp_path / "cut" / "policy.json").read_text())["training"]
+    assert full["steps"] == cut["steps"] and full["q_updates"] == cut["q_updates"]
+
+
+def test_resume_refuses_other_settings(tmp_path, models):
+    kw = dict(env_factory=chase_factory, warmup_episodes=3, seed=1, checkpoint_every=5)
+    train(models, "passer", tmp_path / "p", episodes=40, stop_after=12, **kw)
+    with pytest.raises(VslearnError, match="other settings"):
+        train(models, "passer", tmp_path / "p", episodes=50, resume=True, **kw)
+
+
+def test_log_env_resume_and_model_env(tmp_path, models):
+    data = write_feature_table(tmp_path / "f.parquet", "passer", episodes=30)
+    kw = dict(env="log", data=data, episodes=20, checkpoint_every=3)
+    train(models, "passer", tmp_path / "full", **kw)
+    train(models, "passer", tmp_path / "cut", stop_after=7, **kw)
+    train(models, "passer", tmp_path / "cut", resume=True, **kw)
+    _same_policy(tmp_path / "full", tmp_path / "cut")
+    s = train(models, "passer", tmp_path / "dyna", env="model", data=data, episodes=60, seed=2)
+    assert s["complete"] and s["steps"] > 0
+    s2 = train(models, "passer", tmp_path / "dyna2", env="model", data=data, episodes=60, seed=2)
+    _same_policy(tmp_path / "dyna", tmp_path / "dyna2")
+    assert s2["steps"] == s["steps"]
+
+
+def test_bad_input_is_one_line_and_exit_2(cli, tmp_path, models):
+    out = tmp_path / "out"
+    code, _, err = cli("train", "--models", tmp_path / "nope", "--role", "passer", "--out", out)
+    assert code == 2 and "nope: no such folder" in err and len(err.strip().splitlines()) == 1
+    code, _, err = cli("train", "--models", models, "--role", "goalie", "--out", out)
+    assert code == 2 and "passer or shooter" in err
+    code, _, err = cli(
+        "train", "--models", models, "--role", "passer", "--out", out, "--env", "log"
+    )
+    assert code == 2 and "needs --data" in err
+    bad = tmp_path / "bad.parquet"
+    bad.write_bytes(b"not parquet")
+    code, _, err = cli(
+        "train", "--models", models, "--role", "passer", "--out", out, "--env", "log", "--data", bad
+    )
+    assert code == 2 and "bad.parquet" in err
+    only_ball = tmp_path / "only_ball"
+    only_ball.mkdir()
+    (only_ball / "passer_ball.json").write_text((models / "passer_ball.json").read_text())
+    code, _, err = cli("train", "--models", only_ball, "--role", "passer", "--out", out)
+    assert code == 2 and "no model for passer/shooter" in err
+    assert not out.exists()
+    with pytest.raises(BadInput, match="expected passer"):
+        data = write_feature_table(tmp_path / "s.parquet", "shooter")
+        train(models, "shooter", tmp_path / "sp", env="log", data=data, episodes=2)
+        train(
+            models,
+            "shooter",
+            tmp_path / "x",
+            passer=tmp_path / "sp",
+            env="log",
+            data=data,
+            episodes=2,
+        )

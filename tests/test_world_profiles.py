@@ -1,0 +1,90 @@
+"""World profiles: shipped sim/real, user TOML overrides, unknown keys rejected."""
+
+import pytest
+
+from vslearn.cli import run
+from vslearn.errors import BadInput, VslearnError
+from vslearn.world import list_profiles, load_profile
+from vslearn.world.profiles import WorldProfile, profile_from_dict
+
+
+def test_shipped_profiles_and_the_reality_gap():
+    names = {p["name"] for p in list_profiles()}
+    assert {"sim", "real"} <= names
+    sim, real = load_profile("sim"), load_profile("real")
+    assert real.ball.mass > sim.ball.mass and real.ball.rolling_friction > sim.ball.rolling_friction
+    assert real.robots["shooter"].motor_lag > 0 and real.robots["passer"].motor_gain < 1
+    assert (
+        real.cameras["passer"].tilt_deg
+        != real.cameras["shooter"].tilt_deg
+        != sim.cameras["shooter"].tilt_deg
+    )
+    assert real.noise.pixel_sigma > 0 and real.noise.drop_prob > 0 and sim.noise.pixel_sigma == 0
+
+
+def test_sim_toml_matches_the_dataclass_defaults():
+    sim = load_profile("sim")
+    default = WorldProfile()
+    assert (sim.field, sim.ball, sim.robots, sim.cameras, sim.noise, sim.episode) == (
+        default.field,
+        default.ball,
+        default.robots,
+        default.cameras,
+        default.noise,
+        default.episode,
+    )
+
+
+def test_profile_round_trips_through_a_dict():
+    real = load_profile("real")
+    assert profile_from_dict(real.to_dict()) == real
+
+
+def test_user_profile_overrides_its_base(tmp_path):
+    path = tmp_path / "mine.toml"
+    path.write_text('base = "real"\n[ball]\nmass = 0.3\n[camera.shooter]\ntilt_deg = 30.0\n')
+    p = load_profile(path)
+    assert p.name == "mine" and p.ball.mass == 0.3
+    assert p.cameras["shooter"].tilt_deg == 30.0 and p.cameras["passer"].tilt_deg == 26.0
+    assert p.noise.pixel_sigma == load_profile("real").noise.pixel_sigma
+
+
+@pytest.mark.parametrize(
+    "text, problem",
+    [
+        ("[ball]\nmas = 0.3\n", "unknown key 'ball.mas'"),
+        ("[bal]\nmass = 0.3\n", "unknown key 'bal'"),
+        ("[ball]\nmass = 'heavy'\n", "must be a number"),
+        ("[ball]\nmass = -1.0\n", "must be > 0"),
+        ("[noise]\ndrop_prob = 1.5\n", "drop_prob"),
+        ("[camera.goalie]\ntilt_deg = 3.0\n", "unknown key 'camera.goalie'"),
+        ("[ball\n", "not valid TOML"),
+    ],
+)
+def test_bad_profiles_are_rejected_with_file_and_key(tmp_path, text, problem):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    with pytest.raises(BadInput) as err:
+        load_profile(path)
+    assert str(path) in str(err.value) and problem in str(err.value)
+
+
+def test_unknown_world_name():
+    with pytest.raises(VslearnError):
+        load_profile("moon")
+
+
+def test_cli_rejects_a_bad_world_with_exit_2_and_writes_nothing(tmp_path, capsys):
+    path = tmp_path / "bad.toml"
+    path.write_text("[field]\nlenght = 5.0\n")
+    out = tmp_path / "logs"
+    assert run(["collect", "--out", str(out), "--episodes", "1", "--world", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "lenght" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
+
+
+def test_cli_lists_the_worlds(capsys):
+    assert run(["collect", "--list-worlds", "--json"]) == 0
+    out = capsys.readouterr().out
+    assert '"sim"' in out and '"real"' in out

@@ -1,0 +1,95 @@
+"""``vslearn train --models DIR --role passer|shooter --out DIR``"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from vslearn.cli.app import JsonOpt, SeedOpt, app, emit_json
+
+
+@app.command()
+def train(
+    models: Path = typer.Option(..., "--models", help="model folder written by identify"),
+    role: str = typer.Option(..., "--role", help="passer or shooter"),
+    out: Path = typer.Option(..., "--out", help="policy folder to write"),
+    env: str = typer.Option(
+        "sim",
+        "--env",
+        help="sim (pymunk world), log (replay --data), model (Dyna rollouts of the models)",
+    ),
+    data: Path = typer.Option(
+        None, "--data", help="feature-table Parquet (for --env log and model)"
+    ),
+    episodes: int = typer.Option(
+        None,
+        "--episodes",
+        help="episodes over all phases (--env log: sweeps per phase); default: a few minutes",
+    ),
+    passer: Path = typer.Option(
+        None, "--passer", help="the fixed passer policy folder (when training the shooter)"
+    ),
+    seed: int = SeedOpt,
+    resume: bool = typer.Option(False, "--resume", help="continue from the checkpoint in --out"),
+    checkpoint_every: int = typer.Option(
+        None,
+        "--checkpoint-every",
+        help="episodes between checkpoints (default: a tenth of the run)",
+    ),
+    dims: int = typer.Option(2, "--dims", help="CVA state components used per target"),
+    bins: str = typer.Option(
+        "4",
+        "--bins",
+        help="bins per state component, or a comma list per component (placed at data quantiles)",
+    ),
+    world: str = typer.Option(
+        "sim", "--world", help="world profile for --env sim: sim, real or FILE.toml"
+    ),
+    exploration: str = typer.Option(
+        "epsilon-greedy",
+        "--exploration",
+        help="epsilon-greedy (decaying) or semi-uniform (fixed --epsilon)",
+    ),
+    epsilon: float = typer.Option(
+        0.3,
+        "--epsilon",
+        help="initial (epsilon-greedy) or fixed (semi-uniform) exploration probability",
+    ),
+    gamma: float = typer.Option(0.95, "--gamma", help="discount factor"),
+    json_out: bool = JsonOpt,
+) -> None:
+    """Learn a robot's behaviour by modular Q-learning on the states of its CVA models."""
+    from vslearn.rl.qlearning import Schedule
+    from vslearn.stages.train import train as run_train
+
+    schedule = Schedule(gamma=gamma, exploration=exploration, epsilon0=epsilon)
+    summary = run_train(
+        models,
+        role,
+        out,
+        env=env,
+        data=data,
+        episodes=episodes,
+        passer=passer,
+        seed=seed,
+        resume=resume,
+        checkpoint_every=checkpoint_every,
+        dims=dims,
+        bins=bins,
+        world=world,
+        schedule=schedule,
+    )
+    if json_out:
+        emit_json(summary)
+        return
+    typer.echo(f"policy: {summary['policy']}")
+    typer.echo(
+        f"role: {summary['role']}  env: {summary['env']}  steps: {summary['steps']}  "
+        f"Q updates: {summary['q_updates']}  wall time: {summary['wall_time_s']:.1f} s"
+    )
+    for name, p in summary["phases"].items():
+        typer.echo(
+            f"  {name:<10} episodes {p['episodes']:>6}  final success {p['final_success_rate']:.2f}  "
+            f"final return {p['final_mean_return']:.3f}"
+        )

@@ -1,0 +1,1 @@
+"""Reinforcement learning on CVA states: estimation, bins, Q-learning, modules, envs, policies."""

@@ -1,0 +1,152 @@
+"""Discrete states for tabular Q: per-dimension bins over the first CVA state components.
+
+A module reads a few targets (e.g. the shooter's ``ball`` and ``goal`` models). Of each target's
+state vector s(t) it uses the first ``dims`` components (CVA orders them by canonical
+correlation with the future, so the first ones are the most predictive), cuts each into
+``bins`` intervals and combines them mixed-radix into one code per target, plus one extra
+code for "target lost". The module's state index is the mixed-radix combination of its
+targets' codes, so a module with targets of b**d + 1 codes each has prod(b**d + 1) states.
+
+Edges come from data quantiles by default (every bin holds about the same share of the
+visited states, so no bin is wasted on rare extremes); ``method="uniform"`` spaces them evenly
+between the 1st and 99th percentiles.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vslearn.errors import VslearnError
+
+METHODS = ("quantile", "uniform")
+
+
+@dataclass
+class TargetBins:
+    """Bins of one target's state: ``edges[d]`` are the inner edges of component d, padded
+    with +inf when components have different numbers of bins."""
+
+    key: str
+    edges: np.ndarray  # (dims, max bins - 1)
+
+    @property
+    def dims(self) -> int:
+        return int(self.edges.shape[0])
+
+    @property
+    def bins_per_dim(self) -> list[int]:
+        return [int(np.isfinite(e).sum()) + 1 for e in self.edges]
+
+    @property
+    def bins(self) -> int | list[int]:
+        b = self.bins_per_dim
+        return b[0] if len(set(b)) == 1 else b
+
+    @property
+    def codes(self) -> int:
+        return int(np.prod(self.bins_per_dim)) + 1  # the last code is "lost"
+
+    @property
+    def lost_code(self) -> int:
+        return self.codes - 1
+
+    def code(self, states: np.ndarray) -> np.ndarray:
+        """(N, n) states (NaN rows = lost) -> (N,) codes."""
+        states = np.atleast_2d(np.asarray(states, dtype=np.float64))
+        if states.shape[1] < self.dims:
+            raise VslearnError(
+                f"{self.key}: state has {states.shape[1]} components, the bins need {self.dims}"
+            )
+        x = states[:, : self.dims]
+        lost = ~np.all(np.isfinite(x), axis=1)
+        code = np.zeros(len(x), dtype=np.int64)
+        for d, b in enumerate(self.bins_per_dim):
+            idx = np.searchsorted(self.edges[d], np.where(lost, 0.0, x[:, d]), side="right")
+            code = code * b + np.minimum(idx, b - 1)
+        code[lost] = self.lost_code
+        return code
+
+
+def bins_list(bins, dims: int) -> list[int]:
+    """``bins`` as one count per component: an int for all, or a list (the last one repeats)."""
+    b = [int(bins)] if np.isscalar(bins) else [int(v) for v in bins]
+    if not b or min(b) < 1:
+        raise VslearnError(f"bins must be >= 1, got {bins}")
+    return (b + [b[-1]] * dims)[:dims]
+
+
+def fit_edges(samples: np.ndarray, dims: int, bins, method: str = "quantile") -> np.ndarray:
+    """Inner edges (dims, max bins - 1) of the first ``dims`` components from finite rows.
+
+    ``bins`` is a count for every component or a list of counts (the last one repeats).
+    """
+    if method not in METHODS:
+        raise VslearnError(f"unknown binning method {method!r} (use {', '.join(METHODS)})")
+    if dims < 0:
+        raise VslearnError(f"dims must be >= 0, got {dims}")
+    per_dim = bins_list(bins, dims)
+    width = max(per_dim, default=1) - 1
+    samples = np.atleast_2d(np.asarray(samples, dtype=np.float64))
+    x = samples[:, :dims]
+    x = x[np.all(np.isfinite(x), axis=1)]
+    if dims and len(x) < max(per_dim):
+        raise VslearnError(f"only {len(x)} visible samples to place {max(per_dim)} bins")
+    edges = np.full((dims, width), np.inf)
+    for d, b in enumerate(per_dim):
+        if b < 2:
+            continue
+        if method == "quantile":
+            edges[d, : b - 1] = np.quantile(x[:, d], np.linspace(0.0, 1.0, b + 1)[1:-1])
+        else:
+            lo, hi = np.percentile(x[:, d], [1, 99])
+            edges[d, : b - 1] = np.linspace(lo, hi, b + 1)[1:-1]
+    return edges
+
+
+@dataclass
+class Discretiser:
+    """The state index of one module from the states of its targets."""
+
+    targets: list[TargetBins]
+
+    @property
+    def keys(self) -> list[str]:
+        return [t.key for t in self.targets]
+
+    @property
+    def n_states(self) -> int:
+        return int(np.prod([t.codes for t in self.targets])) if self.targets else 1
+
+    def index(self, states: dict[str, np.ndarray]) -> np.ndarray:
+        """Batch: dict key -> (N, n) states (NaN rows lost) -> (N,) state indices."""
+        out = None
+        for t in self.targets:
+            code = t.code(states[t.key])
+            out = code if out is None else out * t.codes + code
+        return out if out is not None else np.zeros(1, dtype=np.int64)
+
+    def index_one(self, states: dict[str, np.ndarray | None]) -> int:
+        """One step: dict key -> state vector or None (lost) -> state index."""
+        index = 0
+        for t in self.targets:
+            s = states.get(t.key)
+            code = t.lost_code if s is None else int(t.code(np.asarray(s)[None, :])[0])
+            index = index * t.codes + code
+        return index
+
+    def to_json(self) -> list[dict]:
+        return [{"model": t.key, "dims": t.dims, "bins": t.bins} for t in self.targets]
+
+
+def fit_discretiser(
+    samples: dict[str, np.ndarray], keys: list[str], dims: int, bins, method: str = "quantile"
+) -> Discretiser:
+    """Bins for ``keys`` from sample states (dict key -> (N, n), NaN rows ignored)."""
+    targets = []
+    for key in keys:
+        x = np.atleast_2d(samples[key])
+        d = min(dims, x.shape[1])
+        targets.append(TargetBins(key, fit_edges(x, d, bins, method)))
+    return Discretiser(targets)

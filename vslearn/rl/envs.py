@@ -1,0 +1,302 @@
+"""The three environments the one learner runs on.
+
+- ``sim``: the pymunk world. Every step: the camera features of the learner, its model
+  outputs, the state estimators (features -> models -> states). The other robot stands still
+  or plays a fixed policy (``--passer DIR``).
+- ``log``: logged transitions from a feature-table Parquet (rows of the learner's observer),
+  states computed for every row at once; learning is replay sweeps of eq. (7).
+- ``model``: Dyna-style rollouts of the identified models from logged start states:
+  mu(t+1) = A mu(t) + B u~(t) and y^(t+1) = C mu(t+1) (scaled) predict the next features, which
+  go through the same estimators. A target whose predicted features leave the range seen in
+  the data is lost for the rest of the rollout (the model has nothing to bring it back).
+  Rewards and episode ends are predicted by tables learned from the logged transitions: for
+  the discrete state of all the learner's targets and the action, the frequency of each event
+  (pass, goal, collision) and of an episode end; a rollout step draws its events and its end
+  from these frequencies (unseen pairs: no event, no end), and rollouts are cut (truncated,
+  not terminal) after ``horizon`` steps.
+
+Row convention of logged data: the ``reward``, ``event`` and ``done`` of row t are the outcome
+of the action u(t) of that row; the next state is the row t+1 of the same episode.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vslearn.actions import ACTIONS, action_command, action_index
+from vslearn.errors import BadInput, VslearnError
+from vslearn.logs.tables import other_role, table_to_numpy
+from vslearn.rl.discretise import Discretiser
+from vslearn.rl.estimator import CvaModel, StateEstimator, batch_states, observation_outputs
+
+EVENTS = ("pass", "goal", "collision", "timeout", "out")
+ENVS = ("sim", "log", "model")
+
+
+def parse_events(text) -> list[str]:
+    """An ``event`` cell ("", "goal", "pass,collision", ...) -> list of event names."""
+    if text is None:
+        return []
+    if isinstance(text, list | tuple):
+        return [str(e) for e in text]
+    return [e for e in re.split(r"[,;| ]+", str(text)) if e]
+
+
+@dataclass
+class StepResult:
+    states: dict[str, np.ndarray | None]
+    reward: float  # the learner's own reward from the environment
+    events: list[str]
+    done: bool
+    truncated: bool  # the episode was cut (timeout), the last state is not terminal
+
+
+class SimEnv:
+    """The pymunk world seen through the learner's camera and models."""
+
+    kind = "sim"
+
+    def __init__(
+        self,
+        role: str,
+        models: dict[str, CvaModel],
+        world: str = "sim",
+        partner=None,
+        partner_scenarios: tuple[str, ...] = ("pass_shoot",),
+    ):
+        from vslearn.world import SoccerWorld, load_profile
+
+        self.role = role
+        self.other = other_role(role)
+        self.world = SoccerWorld(load_profile(world), seed=0, images=False)
+        self.models = {k: m for k, m in models.items() if m.observer == role}
+        self.estimators = {k: StateEstimator(m) for k, m in self.models.items()}
+        self.partner = partner  # a Policy (or anything with reset()/act(obs)); None: stands still
+        self.partner_scenarios = partner_scenarios  # where the partner plays; elsewhere it stands
+        self._active = None
+        self._obs = None
+
+    def _states(self, observation, u_prev) -> dict[str, np.ndarray | None]:
+        return {
+            k: est.update(u_prev, observation_outputs(est.model, observation))
+            for k, est in self.estimators.items()
+        }
+
+    def reset(self, scenario: str, seed: int) -> dict[str, np.ndarray | None]:
+        self._obs = self.world.reset(scenario=scenario, seed=int(seed))
+        for est in self.estimators.values():
+            est.reset()
+        self._active = self.partner if scenario in self.partner_scenarios else None
+        if self._active is not None:
+            self._active.reset()
+        return self._states(self._obs[self.role], None)
+
+    def step(self, action: int) -> StepResult:
+        other = self._active.act(self._obs[self.other]) if self._active is not None else 0
+        step = self.world.step({self.role: int(action), self.other: int(other)})
+        self._obs = step.observations
+        states = self._states(self._obs[self.role], action_command(action))
+        events = list(step.events)
+        return StepResult(
+            states,
+            float(step.rewards[self.role]),
+            events,
+            bool(step.done),
+            bool(step.done and "timeout" in events),
+        )
+
+
+@dataclass
+class LoggedTransitions:
+    """The learner's rows of a feature table with their states, actions and outcomes."""
+
+    keys: list[str]
+    states: dict[str, np.ndarray]  # key -> (N, n) s(t), NaN rows lost
+    next_states: dict[str, np.ndarray]  # key -> (N, n) s(t+1) (NaN where there is none)
+    actions: np.ndarray  # (N,)
+    rewards: np.ndarray  # (N,) the logged reward of the observer
+    events: dict[str, np.ndarray]  # event -> (N,) bool
+    done: np.ndarray
+    terminal: np.ndarray  # done and not a timeout
+    usable: np.ndarray  # a terminal row, or one with a contiguous next row
+    U: np.ndarray
+    Y: dict[str, np.ndarray]
+    episode: np.ndarray
+    step: np.ndarray
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return len(self.actions)
+
+    def event_list(self, i: int) -> list[str]:
+        return [e for e, v in self.events.items() if v[i]]
+
+
+def logged_transitions(path, role: str, models: dict[str, CvaModel]) -> LoggedTransitions:
+    """Read a feature table and build the learner's transitions (rows of ``observer == role``)."""
+    import pyarrow.compute as pc
+
+    from vslearn.logs.tables import read_feature_table
+
+    table = read_feature_table(path)
+    table = table.filter(pc.equal(table.column("observer"), role))
+    if table.num_rows < 2:
+        raise BadInput(path, f"fewer than 2 rows with observer == {role!r}")
+    logs = table.column("log").to_pylist()
+    _, log_id = np.unique(np.asarray(logs, dtype=object).astype(str), return_inverse=True)
+    ep = table.column("episode").to_numpy().astype(np.int64)
+    st = table.column("step").to_numpy().astype(np.int64)
+    order = np.lexsort((st, ep, log_id))
+    table = table.take(order)
+    episode = (log_id[order].astype(np.int64) << 32) + ep[order]
+    step = st[order]
+    mine = {k: m for k, m in models.items() if m.observer == role}
+    for k, m in mine.items():
+        missing = [c for c in m.inputs + m.outputs if c not in table.column_names]
+        if missing:
+            raise BadInput(path, f"model {k} needs column(s) {', '.join(missing)}")
+    first = next(iter(mine.values()))
+    U = table_to_numpy(table, first.inputs)
+    actions = np.array([action_index(int(v), int(p)) for v, p in U[:, :2]], dtype=np.int64)
+    U = ACTIONS[actions].astype(np.float64)
+    Y = {k: table_to_numpy(table, m.outputs) for k, m in mine.items()}
+    states = {k: batch_states(m, U, Y[k], episode, step) for k, m in mine.items()}
+    N = table.num_rows
+    has_next = np.zeros(N, dtype=bool)
+    has_next[:-1] = (episode[1:] == episode[:-1]) & (step[1:] == step[:-1] + 1)
+    nxt = np.minimum(np.arange(N) + 1, N - 1)
+    next_states = {}
+    for k, s in states.items():
+        n2 = s[nxt].copy()
+        n2[~has_next] = np.nan
+        next_states[k] = n2
+    event_cells = table.column("event").to_pylist()
+    parsed = [set(parse_events(c)) for c in event_cells]
+    events = {e: np.array([e in p for p in parsed], dtype=bool) for e in EVENTS}
+    done = table.column("done").to_numpy(zero_copy_only=False).astype(bool)
+    rewards = np.nan_to_num(
+        table.column("reward").to_numpy(zero_copy_only=False).astype(np.float64)
+    )
+    terminal = done & ~events["timeout"]
+    usable = terminal | (has_next & ~done)
+    return LoggedTransitions(
+        list(mine),
+        states,
+        next_states,
+        actions,
+        rewards,
+        events,
+        done,
+        terminal,
+        usable,
+        U,
+        Y,
+        episode,
+        step,
+        {"has_next": has_next},
+    )
+
+
+class ModelEnv:
+    """Dyna-style rollouts: identified models predict the next features (module docstring)."""
+
+    kind = "model"
+
+    def __init__(
+        self,
+        role: str,
+        models: dict[str, CvaModel],
+        data: LoggedTransitions,
+        disc: Discretiser,
+        horizon: int = 40,
+    ):
+        self.role = role
+        self.models = {k: m for k, m in models.items() if m.observer == role}
+        self.data = data
+        self.disc = disc
+        self.horizon = int(horizon)
+        if self.horizon < 1:
+            raise VslearnError("the model horizon must be >= 1")
+        self.estimators = {k: StateEstimator(m) for k, m in self.models.items()}
+        lmax = max(m.l for m in self.models.values())
+        self._lmax = lmax
+        # start rows: lmax-1 contiguous rows of history inside the episode
+        rows = np.arange(data.n)
+        back = np.maximum(rows - (lmax - 1), 0)
+        self.starts = rows[
+            (rows - (lmax - 1) >= 0)
+            & (data.episode[back] == data.episode)
+            & (data.step[back] == data.step - (lmax - 1))
+        ]
+        if len(self.starts) == 0:
+            raise VslearnError("no logged row has enough history to start a model rollout")
+        self.ranges = {}
+        for k, y in data.Y.items():
+            ok = np.all(np.isfinite(y), axis=1)
+            self.ranges[k] = (np.min(y[ok], axis=0), np.max(y[ok], axis=0)) if ok.any() else None
+        s_idx = disc.index(data.states)
+        n_a = len(ACTIONS)
+        flat = s_idx * n_a + data.actions
+        size = disc.n_states * n_a
+        counts = np.bincount(flat, minlength=size).astype(np.float64)
+        safe = np.maximum(counts, 1.0)
+        self.p_event = {
+            e: np.bincount(flat, weights=data.events[e].astype(np.float64), minlength=size) / safe
+            for e in ("pass", "goal", "collision")
+        }
+        self.p_end = (
+            np.bincount(flat, weights=data.terminal.astype(np.float64), minlength=size) / safe
+        )
+        reward_of = {"pass": 1.0, "goal": 1.0, "collision": -0.3}
+        self._own = {"passer": ("pass", "collision"), "shooter": ("goal", "collision")}[role]
+        self._reward_of = reward_of
+        self._rng = np.random.default_rng(0)
+        self._t = 0
+        self._states: dict = {}
+
+    def reset(self, scenario: str, seed: int) -> dict[str, np.ndarray | None]:
+        self._rng = np.random.default_rng(int(seed))
+        row = int(self.starts[self._rng.integers(len(self.starts))])
+        for k, est in self.estimators.items():
+            est.reset()
+            for r in range(row - self._lmax + 1, row + 1):
+                u_prev = self.data.U[r - 1] if r > row - self._lmax + 1 else None
+                est.update(u_prev, self.data.Y[k][r])
+        self._t = 0
+        self._states = {k: est.state() for k, est in self.estimators.items()}
+        return dict(self._states)
+
+    def _predict(self, key: str, u) -> np.ndarray | None:
+        est = self.estimators[key]
+        s = est.state()
+        if s is None:
+            return None
+        m = est.model
+        u_s = est.scale_input(u)
+        mu_next = s + m.state_projection[:, : m.m] @ u_s  # add u~(t)'s own term: mu(t+1)
+        y = m.output_mean + m.output_scale * (m.C @ mu_next)
+        lo_hi = self.ranges[key]
+        if lo_hi is None or np.any(y < lo_hi[0]) or np.any(y > lo_hi[1]):
+            return None
+        return y
+
+    def step(self, action: int) -> StepResult:
+        s_idx = self.disc.index_one(self._states)
+        flat = s_idx * len(ACTIONS) + int(action)
+        events = [
+            e for e in ("pass", "goal", "collision") if self._rng.random() < self.p_event[e][flat]
+        ]
+        end = bool(self._rng.random() < self.p_end[flat])
+        u = ACTIONS[int(action)].astype(np.float64)
+        predicted = {k: self._predict(k, u) for k in self.estimators}
+        for k, est in self.estimators.items():
+            est.update(u, predicted[k])
+        self._states = {k: est.state() for k, est in self.estimators.items()}
+        self._t += 1
+        truncated = not end and self._t >= self.horizon
+        reward = sum(self._reward_of[e] for e in events if e in self._own)
+        return StepResult(dict(self._states), float(reward), events, end or truncated, truncated)

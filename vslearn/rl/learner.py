@@ -1,0 +1,386 @@
+"""The one learner: the paper's schedule of modular Q-learning over any environment.
+
+Phases, in order: every module alone in its own scenario with its own reward, then (for a
+robot with several modules) the composite phase in the full play, learning only in the
+re-learning area. Online environments (``sim``, ``model``) run episodes; ``log`` runs replay
+sweeps over the logged transitions. Every episode (or sweep) draws its random numbers from
+its own generator seeded by (seed, phase, episode), so a run resumed from a checkpoint
+continues exactly as an uninterrupted one.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass, field, fields
+
+import numpy as np
+
+from vslearn.errors import VslearnError
+from vslearn.rl.modular import COMPOSITE_SCENARIO, RELEARN, ModularController, choose_kernel
+from vslearn.rl.qlearning import Schedule, batch_update, td_targets
+
+#: share of the episode budget per phase.
+PHASE_SHARE = {
+    "passer": (("pass", 1.0),),
+    "shooter": (("shoot", 0.4), ("avoid", 0.2), ("composite", 0.4)),
+}
+MAX_EPISODE_STEPS = 10_000
+
+
+@dataclass
+class TrainConfig:
+    """Everything that decides a training run (stored in policy.json and checked on resume)."""
+
+    role: str
+    env: str = "sim"
+    episodes: int = 1000  # online: episodes over all phases; log: replay sweeps per phase
+    seed: int = 0
+    dims: int = 2
+    bins: int | list[int] = 4  # per component: one count, or a list (the last repeats)
+    bin_method: str = "quantile"
+    warmup_episodes: int = 20  # random-action episodes per scenario to place the bins (sim)
+    kernel_fraction: float = 0.2
+    kernel_coverage: float = 0.9
+    horizon: int = 40  # model env rollout length
+    world: str = "sim"
+    schedule: Schedule = field(default_factory=Schedule)
+
+    def phases(self) -> list[tuple[str, int]]:
+        if self.role not in PHASE_SHARE:
+            raise VslearnError(f"role must be passer or shooter, got {self.role!r}")
+        if self.env == "log":
+            return [(name, self.episodes) for name, _ in PHASE_SHARE[self.role]]
+        shares = PHASE_SHARE[self.role]
+        counts = [max(1, int(round(self.episodes * s))) for _, s in shares]
+        counts[-1] = max(1, self.episodes - sum(counts[:-1]))
+        return [(name, c) for (name, _), c in zip(shares, counts, strict=True)]
+
+    def to_json(self) -> dict:
+        data = asdict(self)
+        data["schedule"] = self.schedule.to_json()
+        return data
+
+    @classmethod
+    def from_json(cls, data: dict) -> TrainConfig:
+        names = {f.name for f in fields(cls)}
+        kw = {k: v for k, v in data.items() if k in names and k != "schedule"}
+        return cls(schedule=Schedule.from_json(data.get("schedule", {})), **kw)
+
+
+@dataclass
+class Progress:
+    """Where a run is: phase, episode within it, counters and curve rows so far."""
+
+    phase_index: int = 0
+    episode_index: int = 0
+    steps: int = 0
+    updates: int = 0
+    wall_time_s: float = 0.0
+    rows: list[dict] = field(default_factory=list)
+
+
+def episode_rng(seed: int, phase_index: int, episode: int) -> np.random.Generator:
+    return np.random.default_rng(
+        np.random.SeedSequence([int(seed), int(phase_index), int(episode)])
+    )
+
+
+def _phase_scenario(controller: ModularController, name: str) -> str:
+    if name == "composite":
+        return COMPOSITE_SCENARIO
+    return next(m.spec.scenario for m in controller.modules if m.spec.name == name)
+
+
+def build_kernels(
+    controller: ModularController, samples: dict[str, dict[str, np.ndarray]], config: TrainConfig
+) -> None:
+    """Kernel states of every module from the states sampled in its scenario, then Q_rl."""
+    controller.kernels = [
+        choose_kernel(m, samples[m.spec.scenario], config.kernel_fraction, config.kernel_coverage)
+        for m in controller.modules
+    ]
+    controller.init_composite()
+
+
+def run_episode(
+    env,
+    controller: ModularController,
+    phase: str,
+    config: TrainConfig,
+    rng: np.random.Generator,
+    epsilon: float,
+) -> dict:
+    """One episode of eq. (7) updates on held actions (plus a backward replay); its curve row.
+
+    A decision picks an action (epsilon-greedy) and holds it until the discrete state (in the
+    composite phase: the composite state or its area) changes, the episode ends, or
+    ``hold_max`` steps; the held span is one SMDP transition.
+    """
+    sched = config.schedule
+    gamma = sched.gamma
+    hold_max = max(1, int(sched.hold_max))
+    composite = phase == "composite"
+    module = None if composite else next(m for m in controller.modules if m.spec.name == phase)
+    scenario = _phase_scenario(controller, phase)
+    states = env.reset(scenario, int(rng.integers(2**31 - 1)))
+    trajectory = []
+    ret, steps, relearn, updates = 0.0, 0, 0, 0
+    seen: set[str] = set()
+    if composite:
+        idx = controller.module_indices(states)
+        area = controller.classify(states)
+        key = (area, int(controller.composite_index(idx)))
+    else:
+        key = module.index(states)
+    done = False
+    while not done and steps < MAX_EPISODE_STEPS:
+        if composite:
+            c = key[1]
+            if area == RELEARN:
+                a = controller.composite.act(c, rng, epsilon)
+            else:
+                a = controller.modules[area].q.greedy(idx[area], rng)
+        else:
+            s = key
+            a = module.q.act(s, rng, epsilon)
+        g, disc, k = 0.0, 1.0, 0
+        while True:
+            res = env.step(a)
+            seen.update(res.events)
+            r = res.reward if composite else module.spec.reward(res.events)
+            g += disc * r
+            disc *= gamma
+            ret += r
+            k += 1
+            steps += 1
+            if composite:
+                idx2 = controller.module_indices(res.states)
+                area2 = controller.classify(res.states)
+                key2 = (area2, int(controller.composite_index(idx2)))
+            else:
+                key2 = module.index(res.states)
+            if res.done or key2 != key or k >= hold_max or steps >= MAX_EPISODE_STEPS:
+                break
+        done = res.done
+        terminal = res.done and not res.truncated
+        if composite:
+            if area == RELEARN:
+                relearn += k
+                target = g + (0.0 if terminal else disc * controller.value(area2, idx2))
+                controller.composite.update(c, a, target, sched)
+                trajectory.append((c, a, g, disc, area2, idx2, terminal))
+                updates += 1
+            idx, area = idx2, area2
+        else:
+            target = g + (0.0 if terminal else disc * float(module.q.value(key2)))
+            module.q.update(s, a, target, sched)
+            trajectory.append((s, a, g, disc, key2, terminal))
+            updates += 1
+        key = key2
+    if sched.replay_backward:
+        lam = float(sched.lam)
+        ret_next = None  # the lambda-return from the next decision (None after the last one)
+        for item in reversed(trajectory):
+            if composite:
+                c, a, g, disc, area2, idx2, terminal = item
+                boot = 0.0 if terminal else controller.value(area2, idx2)
+            else:
+                s, a, g, disc, s2, terminal = item
+                boot = 0.0 if terminal else float(module.q.value(s2))
+            if ret_next is not None:
+                boot = (1.0 - lam) * boot + lam * ret_next
+            target = g + disc * boot
+            (controller.composite if composite else module.q).update(
+                c if composite else s, a, target, sched
+            )
+            ret_next = target
+            updates += 1
+    if composite:
+        success = ("goal" if controller.modules[0].spec.success == "goal" else "pass") in seen
+    else:
+        success = module.spec.succeeded(seen)
+    return {
+        "phase": phase,
+        "return": ret,
+        "success": bool(success),
+        "steps": steps,
+        "epsilon": epsilon,
+        "relearn_fraction": relearn / max(steps, 1),
+        "updates": updates,
+    }
+
+
+def train_online(
+    env,
+    controller: ModularController,
+    samples,
+    config: TrainConfig,
+    progress: Progress,
+    checkpoint=None,
+    every: int = 0,
+    advance=lambda n=1: None,
+    stop_after: int | None = None,
+) -> Progress:
+    """Run (or continue) the schedule on an online env; ``checkpoint(progress)`` every N episodes.
+
+    ``stop_after`` ends the run after that many episodes of this call (to test resuming).
+    """
+    done_here = 0
+    phases = config.phases()
+    for pi, (phase, n_ep) in enumerate(phases):
+        if pi < progress.phase_index:
+            continue
+        if phase == "composite" and controller.composite is None:
+            build_kernels(controller, samples, config)
+        start = progress.episode_index if pi == progress.phase_index else 0
+        for e in range(start, n_ep):
+            t0 = time.perf_counter()
+            rng = episode_rng(config.seed, pi, e)
+            row = run_episode(
+                env, controller, phase, config, rng, config.schedule.epsilon(e / max(n_ep - 1, 1))
+            )
+            row["phase_episode"] = e
+            row["episode"] = sum(c for _, c in phases[:pi]) + e
+            progress.rows.append(row)
+            progress.steps += row["steps"]
+            progress.updates += row["updates"]
+            progress.phase_index, progress.episode_index = pi, e + 1
+            progress.wall_time_s += time.perf_counter() - t0
+            advance(1)
+            done_here += 1
+            if checkpoint is not None and every and (row["episode"] + 1) % every == 0:
+                checkpoint(progress)
+            if stop_after is not None and done_here >= stop_after:
+                return progress
+        progress.phase_index, progress.episode_index = pi + 1, 0
+    return progress
+
+
+def held_segments(
+    key: np.ndarray, actions: np.ndarray, has_next: np.ndarray, done: np.ndarray, hold_max: int
+):
+    """Group logged rows into held-action transitions (the SMDP steps of the online learner).
+
+    A segment continues while the next row is the next step of the episode, the action is the
+    same and the discrete state (``key``) has not changed, for at most ``hold_max`` rows.
+    Returns (segment id per row, position in the segment, first row, last row per segment).
+    """
+    N = len(key)
+    cont = np.zeros(N, dtype=bool)
+    cont[:-1] = has_next[:-1] & ~done[:-1] & (actions[1:] == actions[:-1]) & (key[1:] == key[:-1])
+    start = np.ones(N, dtype=bool)
+    start[1:] = ~cont[:-1]
+    run = np.cumsum(start) - 1
+    run_first = np.flatnonzero(start)
+    pos = np.arange(N) - run_first[run]
+    seg_start = (pos % max(1, int(hold_max))) == 0
+    seg = np.cumsum(seg_start) - 1
+    first = np.flatnonzero(seg_start)
+    last = np.r_[first[1:] - 1, N - 1]
+    return seg, pos % max(1, int(hold_max)), first, last
+
+
+def _segment_batch(key, S, S2_rows, data, rewards, select, sched):
+    """Held-action transitions from logged rows: (S, A, G, discount, last rows) for ``select``."""
+    has_next = data.extra.get("has_next", data.usable & ~data.terminal)
+    seg, pos, first, last = held_segments(key, data.actions, has_next, data.done, sched.hold_max)
+    g = np.bincount(seg, weights=rewards * sched.gamma**pos, minlength=len(first))
+    length = last - first + 1
+    keep = data.usable[last] & select[first]
+    return (
+        S[first][keep],
+        data.actions[first][keep],
+        g[keep],
+        (sched.gamma**length)[keep],
+        last[keep],
+    )
+
+
+def train_log(
+    data,
+    controller: ModularController,
+    config: TrainConfig,
+    progress: Progress,
+    checkpoint=None,
+    every: int = 0,
+    advance=lambda n=1: None,
+    stop_after: int | None = None,
+) -> Progress:
+    """Offline Q-learning: replay sweeps of eq. (7) over the logged (held-action) transitions."""
+    sched = config.schedule
+    phases = config.phases()
+    done_here = 0
+    samples = {m.spec.scenario: data.states for m in controller.modules}
+    n_use = max(int(data.usable.sum()), 1)
+    for pi, (phase, n_sweeps) in enumerate(phases):
+        if pi < progress.phase_index:
+            continue
+        if phase == "composite":
+            if controller.composite is None:
+                build_kernels(controller, samples, config)
+            area = controller.classify_batch(data.states)
+            area2 = controller.classify_batch(data.next_states)
+            idx = [m.index_batch(data.states) for m in controller.modules]
+            idx2 = [m.index_batch(data.next_states) for m in controller.modules]
+            comp = np.asarray(controller.composite_index(idx))
+            key = comp * (len(controller.modules) + 1) + (area + 1)
+            S, A, G, D, last = _segment_batch(
+                key, comp, None, data, data.rewards, area == RELEARN, sched
+            )
+            T = data.terminal[last]
+            a2 = area2[last]
+            S2c = np.asarray(controller.composite_index(idx2))[last]
+            S2m = [i2[last] for i2 in idx2]
+        else:
+            module = next(m for m in controller.modules if m.spec.name == phase)
+            rewards = np.zeros(data.n)
+            for e, v in module.spec.rewards:
+                if e in data.events:
+                    rewards += v * data.events[e].astype(np.float64)
+            S_all = module.index_batch(data.states)
+            S2_all = module.index_batch(data.next_states)
+            S, A, G, D, last = _segment_batch(
+                S_all, S_all, None, data, rewards, np.ones(data.n, dtype=bool), sched
+            )
+            S2 = S2_all[last]
+            T = data.terminal[last]
+        start = progress.episode_index if pi == progress.phase_index else 0
+        for k in range(start, n_sweeps):
+            t0 = time.perf_counter()
+            if phase == "composite":
+                v2 = controller.composite.value(S2c) if len(S2c) else np.zeros(0)
+                for i, m in enumerate(controller.modules):
+                    v2 = np.where(a2 == i, m.q.value(S2m[i]), v2)
+                table = controller.composite
+            else:
+                v2 = module.q.value(S2)
+                table = module.q
+            before = table.q.copy() if (k + 1) == n_sweeps or k % 10 == 0 else None
+            n_upd = batch_update(table, S, A, td_targets(G, v2, T, D), sched)
+            dq = float(np.abs(table.q - before).max()) if before is not None else float("nan")
+            progress.rows.append(
+                {
+                    "phase": phase,
+                    "phase_episode": k,
+                    "episode": sum(c for _, c in phases[:pi]) + k,
+                    "return": float(G.sum()),
+                    "success": False,
+                    "steps": int(len(S)),
+                    "epsilon": 0.0,
+                    "relearn_fraction": float(len(S) / n_use) if phase == "composite" else 0.0,
+                    "updates": n_upd,
+                    "max_dq": dq,
+                }
+            )
+            progress.updates += n_upd
+            progress.steps += n_upd
+            progress.phase_index, progress.episode_index = pi, k + 1
+            progress.wall_time_s += time.perf_counter() - t0
+            advance(1)
+            done_here += 1
+            if checkpoint is not None and every and (progress.rows[-1]["episode"] + 1) % every == 0:
+                checkpoint(progress)
+            if stop_after is not None and done_here >= stop_after:
+                return progress
+        progress.phase_index, progress.episode_index = pi + 1, 0
+    return progress

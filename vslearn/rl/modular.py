@@ -1,0 +1,264 @@
+"""Modular reinforcement learning (the paper's section 5.2).
+
+Each robot has one module per sub-task, each with its own state (a few CVA states) and reward:
+
+- passer: ``pass`` on (ball, shooter): +1 when the ball reaches the shooter, -0.3 on collision;
+- shooter: ``shoot`` on (ball, goal): +1 on a goal; ``avoid`` on (passer): -0.3 on collision.
+
+Each module is first learned alone (its own Q table). The composite state x (all modules'
+states together) is then split into *no-more-learning* areas X_i, where module i's behaviour
+applies as it is, and the *re-learning* area X_rl, where modules compete:
+
+- **Kernel states** of module i are the states where its choice of action matters most: of the
+  states sampled in its learning scenario, those whose spread of Q over actions,
+  max_u Q_i - min_u Q_i, is in the top ``kernel_fraction`` (20 %). Their mean m_i and
+  covariance S_i define the Mahalanobis distance d_i(x) = sqrt((x_i - m_i)' S_i^-1 (x_i - m_i))
+  on module i's continuous state x_i (the components that are binned); a lost target gives
+  d_i = inf.
+- Module i is *near* when d_i <= tau_i, with tau_i^2 the chi-square ``coverage`` (90 %) quantile
+  for dim(x_i) degrees of freedom (most kernel states of a Gaussian cloud fall inside).
+- x is in X_rl when two or more modules are near (their behaviours compete), in X_i when only
+  module i is near, and otherwise in X_j of the module j with the smallest d_j / tau_j.
+
+In X_i the robot acts greedily with Q_i and nothing is updated. In X_rl it learns a composite
+Q over the product of the module states, initialised to sum_i Q_i (so it starts from the
+modules' joint preference), with the robot's full reward; the value of a next state in X_i
+is max_u Q_i there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from vslearn.errors import VslearnError
+from vslearn.rl.discretise import Discretiser
+from vslearn.rl.qlearning import QTable
+
+RELEARN = -1
+
+
+@dataclass(frozen=True)
+class ModuleSpec:
+    """One sub-task: the targets whose states it reads, its rewards, where it is learned."""
+
+    name: str
+    targets: tuple[str, ...]
+    rewards: tuple[tuple[str, float], ...]  # (event, reward)
+    scenario: str
+    success: str | None  # the event that counts as success (None: success = no penalty event)
+
+    def reward(self, events) -> float:
+        table = dict(self.rewards)
+        return float(sum(table.get(e, 0.0) for e in events))
+
+    def succeeded(self, events_so_far) -> bool:
+        if self.success is not None:
+            return self.success in events_so_far
+        return not any(dict(self.rewards).get(e, 0.0) < 0 for e in events_so_far)
+
+    def to_json(self) -> dict:
+        return {
+            "name": self.name,
+            "targets": list(self.targets),
+            "rewards": dict(self.rewards),
+            "scenario": self.scenario,
+            "success": self.success,
+        }
+
+    @classmethod
+    def from_json(cls, data: dict) -> ModuleSpec:
+        return cls(
+            name=str(data["name"]),
+            targets=tuple(data["targets"]),
+            rewards=tuple((str(k), float(v)) for k, v in data["rewards"].items()),
+            scenario=str(data["scenario"]),
+            success=data.get("success"),
+        )
+
+
+ROLE_MODULES: dict[str, tuple[ModuleSpec, ...]] = {
+    "passer": (
+        ModuleSpec(
+            "pass", ("ball", "shooter"), (("pass", 1.0), ("collision", -0.3)), "pass", "pass"
+        ),
+    ),
+    "shooter": (
+        ModuleSpec("shoot", ("ball", "goal"), (("goal", 1.0),), "shoot", "goal"),
+        ModuleSpec("avoid", ("passer",), (("collision", -0.3),), "pass_shoot", None),
+    ),
+}
+#: the composite (re-learning) phase: full play with the robot's own reward from the world.
+COMPOSITE_SCENARIO = "pass_shoot"
+
+
+class Module:
+    """A sub-task's discretiser and Q table."""
+
+    def __init__(self, spec: ModuleSpec, role: str, disc: Discretiser, q: QTable | None = None):
+        self.spec = spec
+        self.role = role
+        self.disc = disc
+        self.keys = [f"{role}/{t}" for t in spec.targets]
+        if disc.keys != self.keys:
+            raise VslearnError(f"module {spec.name}: bins for {disc.keys}, expected {self.keys}")
+        self.q = q if q is not None else QTable(disc.n_states)
+
+    @property
+    def dims(self) -> list[int]:
+        return [t.dims for t in self.disc.targets]
+
+    def index(self, states: dict) -> int:
+        return self.disc.index_one(states)
+
+    def index_batch(self, states: dict[str, np.ndarray]) -> np.ndarray:
+        return self.disc.index(states)
+
+    def vector(self, states: dict) -> np.ndarray | None:
+        parts = []
+        for key, d in zip(self.keys, self.dims, strict=True):
+            s = states.get(key)
+            if s is None:
+                return None
+            parts.append(np.asarray(s)[:d])
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def vector_batch(self, states: dict[str, np.ndarray]) -> np.ndarray:
+        return np.hstack(
+            [np.atleast_2d(states[k])[:, :d] for k, d in zip(self.keys, self.dims, strict=True)]
+        )
+
+
+@dataclass
+class Kernel:
+    """Mean, inverse covariance and radius of one module's kernel states."""
+
+    mean: np.ndarray
+    icov: np.ndarray
+    tau: float
+    count: int
+
+    def distance_batch(self, X: np.ndarray) -> np.ndarray:
+        X = np.atleast_2d(X)
+        d = X - self.mean
+        d2 = np.einsum("ni,ij,nj->n", d, self.icov, d)
+        out = np.sqrt(np.maximum(d2, 0.0))
+        out[~np.all(np.isfinite(X), axis=1)] = np.inf
+        return out
+
+
+def choose_kernel(
+    module: Module, samples: dict[str, np.ndarray], fraction: float = 0.2, coverage: float = 0.9
+) -> Kernel:
+    """Kernel states: sampled states where the module's Q spread over actions is largest."""
+    from scipy.stats import chi2
+
+    X = module.vector_batch(samples)
+    ok = np.all(np.isfinite(X), axis=1)
+    X = X[ok]
+    dim = X.shape[1]
+    if len(X) < dim + 2:
+        raise VslearnError(
+            f"module {module.spec.name}: only {len(X)} visible samples for its kernel"
+        )
+    idx = module.index_batch(
+        {k: np.atleast_2d(v)[ok] for k, v in samples.items() if k in module.keys}
+    )
+    q = module.q.q[idx]
+    spread = q.max(axis=1) - q.min(axis=1)
+    cut = np.quantile(spread, 1.0 - fraction)
+    kernel = X[spread >= cut] if np.any(spread > 0) else X
+    if len(kernel) < dim + 2:
+        kernel = X[np.argsort(-spread, kind="stable")[: dim + 2]]
+    mean = kernel.mean(axis=0)
+    cov = np.atleast_2d(np.cov(kernel, rowvar=False)) if len(kernel) > 1 else np.eye(dim)
+    # ridge: a thousandth of each component's overall variance, so a flat kernel stays invertible
+    ridge = 1e-3 * np.maximum(np.var(X, axis=0), 1e-12)
+    icov = np.linalg.inv(cov + np.diag(ridge))
+    return Kernel(mean, icov, float(np.sqrt(chi2.ppf(coverage, dim))), int(len(kernel)))
+
+
+class ModularController:
+    """Modules, their kernels and the composite Q of the re-learning area."""
+
+    def __init__(
+        self,
+        modules: list[Module],
+        kernels: list[Kernel] | None = None,
+        composite: QTable | None = None,
+    ):
+        self.modules = modules
+        self.kernels = kernels
+        self.composite = composite
+        self._radix = [m.disc.n_states for m in modules]
+
+    @property
+    def n_composite(self) -> int:
+        return int(np.prod(self._radix))
+
+    @property
+    def modular(self) -> bool:
+        return len(self.modules) > 1
+
+    def init_composite(self) -> None:
+        """Q_rl(x, u) = sum_i Q_i(x_i, u) over the product of the module state spaces."""
+        q = np.zeros((1, self.modules[0].q.q.shape[1]))
+        for m in self.modules:
+            q = (q[:, None, :] + m.q.q[None, :, :]).reshape(-1, q.shape[1])
+        self.composite = QTable(q.shape[0], q.shape[1], q)
+
+    def composite_index(self, module_idx) -> np.ndarray | int:
+        out = 0
+        for r, s in zip(self._radix, module_idx, strict=True):
+            out = out * r + s
+        return out
+
+    def classify_batch(self, states: dict[str, np.ndarray]) -> np.ndarray:
+        """(N,) areas: RELEARN (-1) or the index of the module whose behaviour applies."""
+        N = len(next(iter(states.values())))
+        if not self.modular or self.kernels is None:
+            return np.zeros(N, dtype=np.int64)
+        ratio = np.stack(
+            [
+                k.distance_batch(m.vector_batch(states)) / k.tau
+                for m, k in zip(self.modules, self.kernels, strict=True)
+            ],
+            axis=1,
+        )
+        near = ratio <= 1.0
+        area = np.argmin(ratio, axis=1)  # inf everywhere -> 0, the task module
+        area[near.sum(axis=1) >= 2] = RELEARN
+        return area.astype(np.int64)
+
+    def classify(self, states: dict) -> int:
+        batch = {
+            k: (np.full((1, 1), np.nan) if v is None else np.asarray(v)[None, :])
+            for k, v in states.items()
+        }
+        for m in self.modules:
+            for key, d in zip(m.keys, m.dims, strict=True):
+                if batch[key].shape[1] < d:
+                    batch[key] = np.full((1, d), np.nan)
+        return int(self.classify_batch(batch)[0])
+
+    def module_indices(self, states: dict) -> list[int]:
+        return [m.index(states) for m in self.modules]
+
+    def act(
+        self, states: dict, rng: np.random.Generator | None = None, epsilon: float = 0.0
+    ) -> tuple[int, int, list[int]]:
+        """(action, area, module indices); explores with ``epsilon`` only in the re-learning area."""
+        idx = self.module_indices(states)
+        area = self.classify(states)
+        if area == RELEARN:
+            c = int(self.composite_index(idx))
+            a = self.composite.act(c, rng, epsilon) if rng is not None else self.composite.greedy(c)
+        else:
+            a = self.modules[area].q.greedy(idx[area], rng)
+        return a, area, idx
+
+    def value(self, area: int, idx: list[int]) -> float:
+        if area == RELEARN:
+            return float(self.composite.value(int(self.composite_index(idx))))
+        return float(self.modules[area].q.value(idx[area]))

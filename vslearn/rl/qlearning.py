@@ -1,0 +1,142 @@
+"""Tabular Q-learning, the paper's eq. (7), online and as vectorised replay sweeps.
+
+    Q(x, u) <- (1 - alpha) Q(x, u) + alpha (r + gamma max_u' Q(x', u'))
+
+The learning rate decays per state-action pair with its number of updates,
+alpha = max(alpha_min, alpha0 / (1 + visits / alpha_tau)), so often-seen pairs settle while
+rare ones still learn fast. Exploration is epsilon-greedy with epsilon decaying linearly over a
+phase, or semi-uniform as in the paper's section 6.2 (a random action with a fixed
+probability, 20 % there, the greedy one otherwise).
+
+Actions are held until the discrete state changes (at most ``hold_max`` steps), as in Asada
+et al.'s vision-based RL ("state-action deviation"): at 10 Hz one step rarely leaves a
+coarse bin, so per-step Q values of all actions would be nearly equal. A held action of k
+steps is one transition with the discounted reward sum and discount gamma**k (SMDP form of
+eq. (7)); ``td_targets`` takes a per-transition discount for that.
+
+Eligibility for the sparse rewards of the task (+1 only at the pass or the goal): after each
+episode its transitions are replayed backwards with lambda-returns (Peng's Q(lambda)),
+G_t = r_t + gamma ((1 - lambda) max_u Q(x_t+1, u) + lambda G_t+1), so one success updates the
+whole approach to it, and aliased states (coarse bins of a partially observed world) are
+valued by what actually followed rather than only by a max over their neighbours.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+
+import numpy as np
+
+from vslearn.actions import N_ACTIONS
+from vslearn.errors import VslearnError
+
+EXPLORATION = ("epsilon-greedy", "semi-uniform")
+
+
+@dataclass
+class Schedule:
+    """Learning rate, discount and exploration; stored in policy.json."""
+
+    gamma: float = 0.95
+    alpha0: float = 0.5
+    alpha_min: float = 0.05
+    alpha_tau: float = 20.0
+    exploration: str = "epsilon-greedy"
+    epsilon0: float = 0.3
+    epsilon_min: float = 0.02
+    replay_backward: bool = True  # replay each finished episode backwards (sparse rewards)
+    lam: float = 0.8  # lambda of the backward replay's returns (Peng's Q(lambda)); 0 = eq. (7)
+    hold_max: int = 10  # an action is held until the discrete state changes, at most this long
+
+    def __post_init__(self) -> None:
+        if self.exploration not in EXPLORATION:
+            raise VslearnError(
+                f"unknown exploration {self.exploration!r} (use {', '.join(EXPLORATION)})"
+            )
+        if not 0.0 <= self.gamma < 1.0:
+            raise VslearnError(f"gamma must be in [0, 1), got {self.gamma}")
+        if not 0.0 <= self.lam <= 1.0:
+            raise VslearnError(f"lambda must be in [0, 1], got {self.lam}")
+        if not (0.0 < self.alpha_min <= self.alpha0 <= 1.0):
+            raise VslearnError("need 0 < alpha_min <= alpha0 <= 1")
+
+    def alpha(self, visits: np.ndarray | int) -> np.ndarray | float:
+        return np.maximum(self.alpha_min, self.alpha0 / (1.0 + np.asarray(visits) / self.alpha_tau))
+
+    def epsilon(self, progress: float) -> float:
+        """Exploration probability at ``progress`` in [0, 1] of a learning phase."""
+        if self.exploration == "semi-uniform":
+            return self.epsilon0
+        p = min(max(progress, 0.0), 1.0)
+        return self.epsilon0 + (self.epsilon_min - self.epsilon0) * p
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict) -> Schedule:
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in data.items() if k in names})
+
+
+class QTable:
+    """Q values and update counts of one state space, actions on the last axis."""
+
+    def __init__(self, n_states: int, n_actions: int = N_ACTIONS, q: np.ndarray | None = None):
+        self.q = np.zeros((n_states, n_actions)) if q is None else np.array(q, dtype=np.float64)
+        self.visits = np.zeros(self.q.shape, dtype=np.int64)
+
+    @property
+    def n_states(self) -> int:
+        return self.q.shape[0]
+
+    def value(self, s) -> np.ndarray | float:
+        return self.q[s].max(axis=-1)
+
+    def greedy(self, s: int, rng: np.random.Generator | None = None) -> int:
+        """argmax_u Q(s, u); ties broken at random with ``rng`` (lowest index without)."""
+        row = self.q[s]
+        if rng is None:
+            return int(np.argmax(row))
+        best = np.flatnonzero(row == row.max())
+        return int(best[0] if len(best) == 1 else best[rng.integers(len(best))])
+
+    def act(self, s: int, rng: np.random.Generator, epsilon: float) -> int:
+        if rng.random() < epsilon:
+            return int(rng.integers(self.q.shape[1]))
+        return self.greedy(s, rng)
+
+    def update(self, s: int, a: int, target: float, schedule: Schedule) -> None:
+        """Eq. (7) with target = r + gamma max_u' Q(x', u') computed by the caller."""
+        alpha = float(schedule.alpha(self.visits[s, a]))
+        self.q[s, a] += alpha * (target - self.q[s, a])
+        self.visits[s, a] += 1
+
+
+def td_targets(rewards, next_values, terminal, gamma) -> np.ndarray:
+    """r + gamma max Q(x') (0 after a terminal transition); ``gamma`` may be per transition."""
+    return np.asarray(rewards) + np.asarray(gamma) * np.where(terminal, 0.0, next_values)
+
+
+def batch_update(
+    table: QTable, S: np.ndarray, A: np.ndarray, targets: np.ndarray, schedule: Schedule
+) -> int:
+    """One synchronous replay sweep of eq. (7) over a batch of logged transitions.
+
+    Every transition's target is computed from the same Q (before the sweep); the targets of
+    one (x, u) are averaged, and Q(x, u) moves by alpha(visits) towards that mean. Repeated
+    sweeps are fitted Q iteration on the table: they converge to the optimal Q of the logged
+    (empirical) MDP. Returns the number of transitions used (the Q updates of the sweep).
+    """
+    n_actions = table.q.shape[1]
+    flat = np.asarray(S, dtype=np.int64) * n_actions + np.asarray(A, dtype=np.int64)
+    size = table.q.size
+    counts = np.bincount(flat, minlength=size)
+    sums = np.bincount(flat, weights=targets, minlength=size)
+    hit = counts > 0
+    qf = table.q.reshape(-1)
+    vf = table.visits.reshape(-1)
+    alpha = schedule.alpha(vf[hit])
+    qf[hit] += alpha * (sums[hit] / counts[hit] - qf[hit])
+    vf[hit] += 1
+    return len(flat)

@@ -1,0 +1,290 @@
+"""``vslearn collect``: run episodes in the soccer world and log each one as MCAP.
+
+One file per episode (``episode_00000.mcap`` ...), the topics of DESIGN.md "Log files".
+Each episode is an independent task seeded from ``SeedSequence([seed, episode])``, so the
+result is the same whatever the executor or the number of workers, and a rerun skips
+episodes whose file is already complete (files appear only when complete) and was written
+with the same settings.
+
+Row convention (matches Gymnasium): the messages at step s carry the frame and features
+seen at s, the command chosen from them (applied from s to s+1), the world truth at s, and
+in ``/episode`` the reward and events of the transition that *led to* s, with ``done`` when
+s is the last step. The last step's command is stop (the trial is over).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from vslearn.errors import BadInput, VslearnError
+
+FORMAT = "vslearn.episode/1"
+STEP_NS = 100_000_000  # 10 Hz
+ROLES = ("shooter", "passer")
+SCENARIO_CHOICES = ("pass", "shoot", "pass_shoot")
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    out: str
+    episodes: int = 10
+    world: str = "sim"
+    behaviour: str = "random"
+    passer_behaviour: str | None = None
+    shooter_behaviour: str | None = None
+    scenario: str = "pass_shoot"
+    images: bool = True
+    seed: int = 0
+    steps: int | None = None
+
+    def behaviours(self) -> dict[str, str]:
+        return {
+            "shooter": self.shooter_behaviour or self.behaviour,
+            "passer": self.passer_behaviour or self.behaviour,
+        }
+
+    def fingerprint(self, profile_dict: dict) -> str:
+        """What makes two runs' episodes interchangeable (not the count or the folder)."""
+        key = {
+            "world": profile_dict,
+            "behaviours": self.behaviours(),
+            "scenario": self.scenario,
+            "images": self.images,
+            "seed": self.seed,
+            "steps": self.steps,
+            "format": FORMAT,
+        }
+        return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def episode_path(out: str | Path, index: int) -> Path:
+    return Path(out) / f"episode_{index:05d}.mcap"
+
+
+def _episode_seeds(seed: int, index: int):
+    import numpy as np
+
+    world_ss, shooter_ss, passer_ss = np.random.SeedSequence([seed, index]).spawn(3)
+    return world_ss, {
+        "shooter": np.random.default_rng(shooter_ss),
+        "passer": np.random.default_rng(passer_ss),
+    }
+
+
+def run_episode(task: dict[str, Any]) -> dict[str, Any]:
+    """Run and log one episode (a top-level function: picklable for the executors)."""
+    from vslearn.logs.mcap_writer import McapLogWriter
+    from vslearn.world import SoccerWorld, make_behaviour
+    from vslearn.world.profiles import profile_from_dict
+
+    config = CollectConfig(**task["config"])
+    index = task["index"]
+    path = episode_path(config.out, index)
+    profile = profile_from_dict(task["profile"])
+    world_ss, rngs = _episode_seeds(config.seed, index)
+    world = SoccerWorld(profile, seed=world_ss, images=config.images, max_steps=config.steps)
+    behaviours = {r: make_behaviour(name, r) for r, name in config.behaviours().items()}
+    obs = world.reset(config.scenario)
+    for b in behaviours.values():
+        b.reset()
+    metadata = {
+        "format": FORMAT,
+        "episode": index,
+        "seed": config.seed,
+        "scenario": config.scenario,
+        "profile_name": profile.name,
+        "profile": profile.to_dict(),
+        "dt": world.dt,
+        "image_size": [
+            profile.cameras["shooter"].image_width,
+            profile.cameras["shooter"].image_height,
+        ],
+        "images": config.images,
+        "cameras": world.camera_params(),
+        "behaviours": {r: b.describe() for r, b in behaviours.items()},
+        "max_steps": world.max_steps,
+        "fingerprint": task["fingerprint"],
+    }
+    counts = {
+        "steps": 0,
+        "passes": 0,
+        "goals": 0,
+        "collisions": 0,
+        "outs": 0,
+        "timeouts": 0,
+        "dropped_frames": 0,
+    }
+    event, rewards, done = "", {"shooter": 0.0, "passer": 0.0}, False
+    with McapLogWriter(path, metadata=metadata) as writer:
+        step = 0
+        while True:
+            t_ns = step * STEP_NS
+            actions = {} if done else {r: int(behaviours[r].act(obs[r], rngs[r])) for r in ROLES}
+            for role in ROLES:
+                o = obs[role]
+                counts["dropped_frames"] += int(o.dropped)
+                if config.images:
+                    writer.write_image(
+                        f"/{role}/camera/image", t_ns, o.image, frame_id=f"{role}_camera"
+                    )
+                writer.write_json(f"/{role}/camera/features", t_ns, o.features)
+                v, phi = _command(actions.get(role, 0))
+                writer.write_json(f"/{role}/cmd", t_ns, {"v": v, "phi": phi})
+            writer.write_json("/world/truth", t_ns, world.truth)
+            writer.write_json(
+                "/episode",
+                t_ns,
+                {
+                    "episode": index,
+                    "step": step,
+                    "event": event,
+                    "reward_shooter": rewards["shooter"],
+                    "reward_passer": rewards["passer"],
+                    "done": done,
+                },
+            )
+            if done:
+                break
+            result = world.step(actions)
+            obs, rewards, done = result.observations, result.rewards, result.done
+            event = ",".join(result.events)
+            for name in result.events:
+                key = {
+                    "pass": "passes",
+                    "goal": "goals",
+                    "collision": "collisions",
+                    "out": "outs",
+                    "timeout": "timeouts",
+                }[name]
+                counts[key] += 1
+            step += 1
+        counts["steps"] = step
+        writer.add_metadata(
+            "vslearn_summary", {**counts, "passed": world.passed, "scored": world.scored}
+        )
+    return {
+        "episode": index,
+        "path": str(path),
+        "skipped": False,
+        "bytes": path.stat().st_size,
+        **counts,
+        "passed": world.passed,
+        "scored": world.scored,
+    }
+
+
+def _command(index: int) -> tuple[int, int]:
+    from vslearn.actions import action_command
+
+    return action_command(index)
+
+
+def _existing(path: Path, fingerprint: str) -> dict[str, Any] | None:
+    """The summary of a complete episode file written with the same settings, else None."""
+    if not path.is_file():
+        return None
+    from vslearn.logs.readers import open_log
+
+    try:
+        meta = open_log(path).metadata()
+    except VslearnError:
+        return None  # unreadable: write it again
+    if meta.get("vslearn", {}).get("fingerprint") != fingerprint:
+        raise BadInput(
+            path,
+            "was written with other settings (world, behaviour, scenario, seed, "
+            "images or steps); use another --out folder",
+        )
+    summary = {k: json.loads(v) for k, v in meta.get("vslearn_summary", {}).items()}
+    if "steps" not in summary:
+        return None
+    return {
+        "episode": int(path.stem.split("_")[-1]),
+        "path": str(path),
+        "skipped": True,
+        "bytes": path.stat().st_size,
+        **summary,
+    }
+
+
+def collect(
+    config: CollectConfig,
+    executor: str = "local",
+    scheduler: str | None = None,
+    workers: int | None = None,
+) -> dict[str, Any]:
+    """Run the episodes that are missing in ``config.out`` and return the run summary."""
+    from vslearn.parallel import get_executor
+    from vslearn.world import SCENARIOS, load_profile
+    from vslearn.world.behaviours import BEHAVIOURS
+
+    if config.episodes < 1:
+        raise VslearnError("--episodes must be at least 1")
+    if config.steps is not None and config.steps < 1:
+        raise VslearnError("--steps must be at least 1")
+    if config.scenario not in SCENARIOS:
+        raise VslearnError(
+            f"unknown scenario {config.scenario!r} (choose from {', '.join(SCENARIOS)})"
+        )
+    for role, name in config.behaviours().items():
+        if name not in BEHAVIOURS:
+            raise VslearnError(
+                f"unknown behaviour {name!r} for the {role} (choose from {', '.join(BEHAVIOURS)})"
+            )
+    out = Path(config.out)
+    if out.exists() and not out.is_dir():
+        raise BadInput(out, "exists and is not a folder")
+    profile = load_profile(config.world)
+    fingerprint = config.fingerprint(profile.to_dict() | {"source": ""})
+    results: dict[int, dict] = {}
+    todo = []
+    for index in range(config.episodes):
+        done = _existing(episode_path(out, index), fingerprint)
+        if done is not None:
+            results[index] = done
+        else:
+            todo.append(
+                {
+                    "config": asdict(config),
+                    "index": index,
+                    "fingerprint": fingerprint,
+                    "profile": profile.to_dict(),
+                }
+            )
+    out.mkdir(parents=True, exist_ok=True)
+    if todo:
+        with get_executor(executor, scheduler=scheduler, workers=workers) as ex:
+            for result in ex.map(run_episode, todo, description="collecting episodes"):
+                results[result["episode"]] = result
+    episodes = [results[i] for i in range(config.episodes)]
+    return summarise(episodes, config, profile.name)
+
+
+def summarise(episodes: list[dict], config: CollectConfig, world: str) -> dict[str, Any]:
+    n = len(episodes)
+    passes = sum(bool(e["passed"]) for e in episodes)
+    goals = sum(bool(e["scored"]) for e in episodes)
+    collided = sum(e["collisions"] > 0 for e in episodes)
+    return {
+        "out": str(config.out),
+        "world": world,
+        "scenario": config.scenario,
+        "behaviours": config.behaviours(),
+        "seed": config.seed,
+        "episodes": n,
+        "written": sum(not e["skipped"] for e in episodes),
+        "skipped": sum(bool(e["skipped"]) for e in episodes),
+        "steps": sum(e["steps"] for e in episodes),
+        "passes": passes,
+        "goals": goals,
+        "collisions": sum(e["collisions"] for e in episodes),
+        "pass_rate": passes / n,
+        "goal_rate": goals / n,
+        "collision_rate": collided / n,
+        "dropped_frames": sum(e.get("dropped_frames", 0) for e in episodes),
+        "bytes": sum(e["bytes"] for e in episodes),
+    }

@@ -1,0 +1,445 @@
+"""``vslearn extract``: logs, bags and image folders -> the Parquet feature table (DESIGN.md).
+
+One task per input log, run in parallel by the executor. Each task streams its log once
+(time order), turns every camera frame into one row (the vision, or the logged geometry with
+``source="features"``), joins the latest command and the latest ``/episode`` record at or
+before the frame, and writes its rows in batches to a temporary part file. The parent then
+concatenates the parts in input order into the output with one streaming writer, so memory
+stays bounded by a batch whatever the log sizes, and the output appears only when complete.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import shutil
+import tempfile
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vslearn.errors import BadInput, VslearnError
+from vslearn.logs.readers import IMAGE_FILE_TYPE, IMAGE_FOLDER_TOPIC, find_inputs, open_log
+from vslearn.logs.ros_msgs import IMAGE_TYPES
+from vslearn.logs.tables import (
+    BALL_FEATURES,
+    FEATURE_SCHEMA,
+    GOAL_FEATURES,
+    ROBOT_FEATURES,
+    ROLES,
+    TARGETS,
+)
+
+SOURCES = ("images", "features")
+BATCH_ROWS = 4096
+EPISODE_TOPIC = "/episode"
+FEATURE_SUFFIX = "/camera/features"
+IMAGE_SUFFIX = "/camera/image"
+VECTOR_COLUMNS = BALL_FEATURES + GOAL_FEATURES + ROBOT_FEATURES
+_FEATURE_KEYS = [(c.split("_", 1)[0], c.split("_", 1)[1]) for c in VECTOR_COLUMNS]
+
+
+@dataclass(frozen=True)
+class _Task:
+    """Everything one worker needs (picklable): the log, where its part goes, how to read it."""
+
+    path: str
+    part: str
+    source: str
+    profile: Any  # vslearn.vision.colors.ColorProfile, or None for source="features"
+    camera_topics: dict[str, str] | None
+    batch_rows: int = BATCH_ROWS
+
+
+# --------------------------------------------------------------------------- topics
+def default_observer(topic: str) -> str:
+    """Observer name of a camera topic: the robot role in its path, else the topic itself."""
+    if topic == IMAGE_FOLDER_TOPIC:
+        return "camera"
+    parts = [p for p in topic.split("/") if p]
+    for part in parts:
+        if part in ROLES:
+            return part
+    return "/".join(parts) or "camera"
+
+
+def parse_camera_topics(specs: list[str] | None) -> dict[str, str] | None:
+    """``["TOPIC=OBSERVER", ...]`` -> {topic: observer}; a malformed entry is a usage error."""
+    if not specs:
+        return None
+    mapping: dict[str, str] = {}
+    for spec in specs:
+        topic, sep, observer = spec.rpartition("=")
+        if not sep or not topic.strip() or not observer.strip():
+            raise VslearnError(
+                f"--camera-topic {spec!r}: expected TOPIC=OBSERVER, e.g. /cam/image=shooter"
+            )
+        mapping[topic.strip()] = observer.strip()
+    return mapping
+
+
+def _is_image(msgtype: str) -> bool:
+    return msgtype in IMAGE_TYPES or msgtype == IMAGE_FILE_TYPE
+
+
+def camera_streams(log, source: str, camera_topics: dict[str, str] | None) -> dict[str, str]:
+    """{topic to read: observer} for one log; BadInput when the log has none of them."""
+    topics = {t.name: t for t in log.topics()}
+    names = ", ".join(sorted(topics)) or "none"
+    if source == "images":
+        available = {n for n, t in topics.items() if _is_image(t.msgtype)}
+        what = "camera image topics (sensor_msgs Image/CompressedImage)"
+    else:
+        available = {n for n in topics if n.endswith(FEATURE_SUFFIX)}
+        what = f"camera feature topics (*{FEATURE_SUFFIX})"
+    if camera_topics:
+        chosen: dict[str, str] = {}
+        for topic, observer in camera_topics.items():
+            if source == "features" and topic.endswith(IMAGE_SUFFIX):
+                topic = topic[: -len(IMAGE_SUFFIX)] + FEATURE_SUFFIX
+            if topic in available:
+                chosen[topic] = observer
+        if not chosen:
+            wanted = ", ".join(sorted(camera_topics))
+            raise BadInput(
+                log.path, f"missing topic(s) {wanted} among the {what} (topics: {names})"
+            )
+        return chosen
+    if not available:
+        hint = (
+            "; try --source features"
+            if source == "images" and any(n.endswith(FEATURE_SUFFIX) for n in topics)
+            else ""
+        )
+        raise BadInput(log.path, f"no {what} (topics: {names}){hint}")
+    return {t: default_observer(t) for t in sorted(available)}
+
+
+def _cmd_topics(log, streams: dict[str, str]) -> dict[str, str]:
+    """{cmd topic: observer}: /ROBOT/cmd beside each camera, or /OBSERVER/cmd."""
+    names = {t.name for t in log.topics()}
+    out: dict[str, str] = {}
+    for topic, observer in streams.items():
+        first = [p for p in topic.split("/") if p][:1]
+        for candidate in ([f"/{first[0]}/cmd"] if first else []) + [f"/{observer}/cmd"]:
+            if candidate in names:
+                out[candidate] = observer
+                break
+    return out
+
+
+# --------------------------------------------------------------------------- rows
+class _Rows:
+    """Column buffers of one part file, flushed every ``batch_rows`` rows."""
+
+    def __init__(self, writer, log_name: str, batch_rows: int):
+        self.writer = writer
+        self.log_name = log_name
+        self.batch_rows = batch_rows
+        self.total = 0
+        self._reset()
+
+    def _reset(self) -> None:
+        self.meta: list[tuple] = []
+        self.vectors: list[np.ndarray] = []
+
+    def add(
+        self,
+        episode: int,
+        step: int,
+        t: float,
+        observer: str,
+        u: tuple[int, int],
+        vector: np.ndarray,
+        reward: float,
+        event: str,
+        done: bool,
+    ) -> None:
+        self.meta.append((episode, step, t, observer, u[0], u[1], reward, event, done))
+        self.vectors.append(vector)
+        if len(self.meta) >= self.batch_rows:
+            self.flush()
+
+    def flush(self) -> None:
+        if not self.meta:
+            return
+        import pyarrow as pa
+
+        episode, step, t, observer, u_v, u_phi, reward, event, done = zip(*self.meta, strict=True)
+        vec = np.vstack(self.vectors)
+        n = len(self.meta)
+        cols: dict[str, Any] = {
+            "log": pa.array([self.log_name] * n, pa.string()),
+            "episode": pa.array(np.asarray(episode, np.int64)),
+            "step": pa.array(np.asarray(step, np.int64)),
+            "t": pa.array(np.asarray(t, np.float64)),
+            "observer": pa.array(list(observer), pa.string()),
+            "u_v": pa.array(np.asarray(u_v, np.int8)),
+            "u_phi": pa.array(np.asarray(u_phi, np.int8)),
+        }
+        for j, name in enumerate(VECTOR_COLUMNS):
+            cols[name] = pa.array(vec[:, j])
+        for target, first in (
+            ("ball", 0),
+            ("goal", len(BALL_FEATURES)),
+            ("robot", len(BALL_FEATURES) + len(GOAL_FEATURES)),
+        ):
+            cols[f"{target}_visible"] = pa.array(~np.isnan(vec[:, first]))
+        cols["reward"] = pa.array(np.asarray(reward, np.float64))
+        cols["event"] = pa.array(list(event), pa.string())
+        cols["done"] = pa.array(np.asarray(done, bool))
+        self.writer.write(pa.table([cols[f.name] for f in FEATURE_SCHEMA], schema=FEATURE_SCHEMA))
+        self.total += n
+        self._reset()
+
+
+def features_vector(features: dict) -> np.ndarray:
+    """The JSON form of /ROBOT/camera/features -> the 20 feature columns (NaN when not visible)."""
+    out = np.full(len(VECTOR_COLUMNS), np.nan)
+    for j, (target, key) in enumerate(_FEATURE_KEYS):
+        entry = features.get(target) if isinstance(features, dict) else None
+        if isinstance(entry, dict) and entry.get("visible"):
+            try:
+                out[j] = float(entry.get(key))
+            except (TypeError, ValueError):  # missing or not a number: unknown
+                out[j] = math.nan
+    return out
+
+
+def _command(data: Any, where: str) -> tuple[int, int]:
+    try:
+        v, phi = int(data["v"]), int(data["phi"])
+    except (TypeError, KeyError, ValueError):
+        raise BadInput(
+            where, f"command is not {{'v': -1|0|1, 'phi': -1|0|1}}: {str(data)[:60]}"
+        ) from None
+    return max(-1, min(1, v)), max(-1, min(1, phi))
+
+
+def _iter_frames(task: _Task, log) -> Iterator[tuple[str, int, Any, tuple[int, int], dict | None]]:
+    """Yield (observer, t_ns, frame or features, command, episode record) per frame, joined by time.
+
+    A frame is emitted only once a later message arrives (or the log ends), so a command or
+    episode record stamped with the frame's own time is "at or before" it whatever the order
+    of equal-time messages in the file.
+    """
+    streams = camera_streams(log, task.source, task.camera_topics)
+    cmd_topics = _cmd_topics(log, streams)
+    names = {t.name for t in log.topics()}
+    wanted = set(streams) | set(cmd_topics) | ({EPISODE_TOPIC} & names)
+    commands: dict[str, tuple[int, int]] = {}
+    record: dict | None = None
+    pending: list[tuple[str, int, Any]] = []
+    for msg in log.messages(topics=sorted(wanted)):
+        if pending and msg.t_ns > pending[0][1]:
+            for observer, t_ns, data in pending:
+                yield observer, t_ns, data, commands.get(observer, (0, 0)), record
+            pending = []
+        if msg.topic in streams:
+            pending.append((streams[msg.topic], msg.t_ns, msg.data))
+        elif msg.topic in cmd_topics:
+            commands[cmd_topics[msg.topic]] = _command(msg.data, f"{log.path} {msg.topic}")
+        elif msg.topic == EPISODE_TOPIC and isinstance(msg.data, dict):
+            record = msg.data
+    for observer, t_ns, data in pending:
+        yield observer, t_ns, data, commands.get(observer, (0, 0)), record
+
+
+def _reward(record: dict | None, observer: str) -> float:
+    if record is None:
+        return 0.0
+    value = record.get(f"reward_{observer}", 0.0)
+    try:
+        return float(value) if value is not None else 0.0
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def _episode_fields(record: dict | None, index: int, path: str) -> tuple[int, int, str, bool]:
+    """(episode, step, event, done) of a frame from its /episode record (or its position)."""
+    if record is None:
+        return 0, index, "", False
+    try:
+        return (
+            int(record.get("episode", 0) or 0),
+            int(record.get("step", index)),
+            str(record.get("event", "") or ""),
+            bool(record.get("done", False)),
+        )
+    except (TypeError, ValueError):
+        raise BadInput(path, f"{EPISODE_TOPIC} record is malformed: {str(record)[:80]}") from None
+
+
+def _extract_log(task: _Task) -> dict:
+    """Read one log into its part file; returns the per-log summary."""
+    from vslearn.logs.tables import FeatureTableWriter
+
+    log = open_log(Path(task.path))
+    extractors: dict[str, Any] = {}
+    steps: dict[str, int] = {}
+    frames = 0
+    with FeatureTableWriter(task.part) as writer:
+        rows = _Rows(writer, task.path, task.batch_rows)
+        for observer, t_ns, data, u, record in _iter_frames(task, log):
+            if task.source == "images":
+                fx = extractors.get(observer)
+                if fx is None:
+                    from vslearn.vision.features import FeatureExtractor
+
+                    fx = extractors[observer] = FeatureExtractor(task.profile, observer)
+                vector = fx.vector(data)
+            else:
+                vector = features_vector(data)
+            index = steps.get(observer, 0)
+            steps[observer] = index + 1
+            episode, step, event, done = _episode_fields(record, index, task.path)
+            rows.add(
+                episode,
+                step,
+                t_ns / 1e9,
+                observer,
+                u,
+                vector,
+                _reward(record, observer),
+                event,
+                done,
+            )
+            frames += 1
+        rows.flush()
+    return {"path": task.path, "rows": rows.total, "observers": sorted(steps), "frames": frames}
+
+
+def _run_task(task: _Task) -> dict:
+    """Worker entry point: bad input comes back as a value (BadInput does not pickle well)."""
+    try:
+        return _extract_log(task)
+    except BadInput as exc:
+        with contextlib.suppress(FileNotFoundError):
+            Path(task.part).unlink()
+        return {"path": task.path, "error": str(exc), "bad_path": exc.path, "problem": exc.problem}
+
+
+# --------------------------------------------------------------------------- entry point
+def extract(
+    inputs: list[Path],
+    out: Path,
+    source: str = "images",
+    colors: str | None = None,
+    camera_topics: dict[str, str] | None = None,
+    executor=None,
+    skip_bad: bool = False,
+) -> dict:
+    """Extract the feature table of ``inputs`` (logs, bags, image folders, or folders of them).
+
+    ``source``: "images" (colour segmentation of the frames with the ``colors`` profile, a
+    shipped name or a TOML path; default ``sim``) or "features" (the logged geometry).
+    ``camera_topics``: {topic: observer} for foreign logs. ``executor``: None (local processes),
+    "local", "dask", or an object from :func:`vslearn.parallel.get_executor` (not closed here).
+    ``skip_bad``: bad inputs are skipped and counted instead of stopping the run.
+    Returns a summary dict; raises BadInput/VslearnError (no output written) on bad input.
+    """
+    from vslearn.logs.readers import LOG_SUFFIXES
+    from vslearn.logs.tables import FeatureTableWriter
+    from vslearn.parallel import get_executor
+
+    started = time.perf_counter()
+    if source not in SOURCES:
+        raise VslearnError(f"unknown --source {source!r} (choose from {', '.join(SOURCES)})")
+    out = Path(out)
+    if out.suffix != ".parquet":
+        raise VslearnError(f"--out {out}: expected a .parquet file name")
+    profile = None
+    if source == "images":
+        from vslearn.vision.colors import load_profile
+
+        profile = load_profile(colors)
+    if not inputs:
+        raise VslearnError("no inputs given")
+    paths: list[Path] = []
+    missing: list[dict] = []
+    for raw in inputs:
+        try:
+            paths.extend(find_inputs([Path(raw)], LOG_SUFFIXES))
+        except BadInput as exc:
+            if not skip_bad:
+                raise
+            missing.append(
+                {"path": str(raw), "error": str(exc), "bad_path": exc.path, "problem": exc.problem}
+            )
+    out.parent.mkdir(parents=True, exist_ok=True)
+    partdir = Path(tempfile.mkdtemp(prefix=f".{out.name}.parts-", dir=out.parent))
+    try:
+        tasks = [
+            _Task(
+                str(p),
+                str(partdir / f"{i:06d}.parquet"),
+                source,
+                profile,
+                camera_topics,
+                BATCH_ROWS,
+            )
+            for i, p in enumerate(paths)
+        ]
+        own = executor is None or isinstance(executor, str)
+        ex = get_executor(executor or "local") if own else executor
+        try:
+            results = ex.map(_run_task, tasks, f"extract ({source})")
+        finally:
+            if own:
+                ex.close()
+        bad = missing + [r for r in results if "error" in r]
+        if bad and not skip_bad:
+            more = (
+                f" (and {len(bad) - 1} more bad input(s); --skip-bad processes the rest)"
+                if len(bad) > 1
+                else ""
+            )
+            raise BadInput(bad[0]["bad_path"], bad[0]["problem"] + more)
+        good = [(t, r) for t, r in zip(tasks, results, strict=True) if "error" not in r]
+        if not good:
+            raise VslearnError(f"none of the {len(bad)} input(s) could be read: " + bad[0]["error"])
+        rows, visible = _merge([t.part for t, _ in good], out, FeatureTableWriter)
+    finally:
+        shutil.rmtree(partdir, ignore_errors=True)
+    seconds = time.perf_counter() - started
+    frames = sum(r["frames"] for _, r in good)
+    return {
+        "out": str(out),
+        "source": source,
+        "colors": profile.name if profile is not None else None,
+        "inputs": len(tasks) + len(missing),
+        "logs": len(good),
+        "skipped": len(bad),
+        "skipped_files": [{"path": r["path"], "problem": r["error"]} for r in bad],
+        "rows": rows,
+        "observers": sorted({o for _, r in good for o in r["observers"]}),
+        "visible": {t: (visible[t] / rows if rows else 0.0) for t in TARGETS},
+        "seconds": round(seconds, 3),
+        "frames_per_second": round(frames / seconds, 1) if seconds > 0 else None,
+    }
+
+
+def _merge(parts: list[str], out: Path, writer_cls) -> tuple[int, dict[str, int]]:
+    """Concatenate part files in order into ``out`` (atomic), one row group at a time."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+    import pyarrow.parquet as pq
+
+    visible = dict.fromkeys(TARGETS, 0)
+    with writer_cls(out) as writer:
+        for part in parts:
+            pf = pq.ParquetFile(part)
+            for i in range(pf.num_row_groups):
+                table = pf.read_row_group(i)
+                for t in TARGETS:
+                    visible[t] += int(
+                        pc.sum(table.column(f"{t}_visible").cast(pa.int64())).as_py() or 0
+                    )
+                writer.write(table)
+            pf.close()
+        rows = writer.rows
+    return rows, visible

@@ -1,0 +1,386 @@
+"""``vslearn train``: modular Q-learning on CVA states (the paper's section 5 and schedule).
+
+Models first (``identify``); then the passer learns with the shooter standing still; then,
+with the passer's policy fixed (``--passer DIR``), the shooter learns to shoot the passed ball.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from vslearn.errors import BadInput, VslearnError
+from vslearn.logs.artifacts import load_npz, read_json, save_npz_atomic, write_json_atomic
+from vslearn.progress import log, progress_bar
+from vslearn.rl.discretise import Discretiser, TargetBins, fit_edges
+from vslearn.rl.envs import ENVS
+from vslearn.rl.estimator import load_models
+from vslearn.rl.learner import (
+    Progress,
+    TrainConfig,
+    episode_rng,
+    train_log,
+    train_online,
+)
+from vslearn.rl.modular import COMPOSITE_SCENARIO, ROLE_MODULES, ModularController, Module
+from vslearn.rl.policy import (
+    POLICY_FORMAT,
+    build_controller,
+    controller_arrays,
+    controller_meta,
+    save_policy,
+)
+from vslearn.rl.qlearning import Schedule
+
+#: default budgets: a few minutes on one core with the sim world.
+DEFAULT_EPISODES = {
+    "sim": {"passer": 1500, "shooter": 2000},
+    "model": {"passer": 3000, "shooter": 4000},
+    "log": {"passer": 300, "shooter": 300},
+}
+CHECKPOINT_DIR = "checkpoint"
+
+
+def parse_bins(bins) -> int | list[int]:
+    """4, [3, 5] or "3,5" -> 4 or [3, 5] (bins per state component; the last repeats)."""
+    if isinstance(bins, str):
+        try:
+            bins = [int(b) for b in bins.split(",") if b.strip()]
+        except ValueError:
+            raise VslearnError(
+                f"--bins must be a count or a comma list of counts, got {bins!r}"
+            ) from None
+    values = [int(bins)] if np.isscalar(bins) else [int(b) for b in bins]
+    if not values or min(values) < 1:
+        raise VslearnError(f"--bins must be >= 1, got {bins!r}")
+    return values[0] if len(values) == 1 else values
+
+
+def role_models(models: dict, role: str, source) -> dict:
+    keys = [f"{role}/{t}" for spec in ROLE_MODULES[role] for t in spec.targets]
+    missing = [k for k in keys if k not in models]
+    if missing:
+        raise BadInput(
+            source,
+            f"no model for {', '.join(missing)} (found: {', '.join(sorted(models)) or 'none'})",
+        )
+    return {k: models[k] for k in keys}
+
+
+def scenarios(role: str) -> list[str]:
+    out = [s.scenario for s in ROLE_MODULES[role]]
+    if len(ROLE_MODULES[role]) > 1:
+        out.append(COMPOSITE_SCENARIO)
+    return list(dict.fromkeys(out))
+
+
+def sample_states(
+    env, role: str, models: dict, config: TrainConfig
+) -> dict[str, dict[str, np.ndarray]]:
+    """States seen with random actions in each scenario (bins and kernels are placed on them)."""
+    out = {}
+    for si, scenario in enumerate(scenarios(role)):
+        rows = {k: [] for k in models}
+        for e in range(config.warmup_episodes):
+            rng = episode_rng(config.seed, 1000 + si, e)
+            states = env.reset(scenario, int(rng.integers(2**31 - 1)))
+            for _ in range(10_000):
+                for k in models:
+                    rows[k].append(
+                        states[k] if states[k] is not None else np.full(models[k].n, np.nan)
+                    )
+                res = env.step(int(rng.integers(7)))
+                states = res.states
+                if res.done:
+                    break
+        out[scenario] = {
+            k: np.array(v, dtype=np.float64).reshape(-1, models[k].n) for k, v in rows.items()
+        }
+    return out
+
+
+def build_modules(role: str, samples: dict, config: TrainConfig) -> ModularController:
+    pooled = {}
+    for key in {k for per in samples.values() for k in per}:
+        pooled[key] = np.vstack([per[key] for per in samples.values() if key in per])
+    edges = {}
+    for key, x in pooled.items():
+        d = min(config.dims, x.shape[1])
+        try:
+            edges[key] = fit_edges(x, d, config.bins, config.bin_method)
+        except VslearnError as exc:
+            raise VslearnError(f"cannot place the bins of {key}: {exc}") from None
+    modules = []
+    for spec in ROLE_MODULES[role]:
+        disc = Discretiser([TargetBins(f"{role}/{t}", edges[f"{role}/{t}"]) for t in spec.targets])
+        modules.append(Module(spec, role, disc))
+    return ModularController(modules)
+
+
+def _samples_arrays(samples) -> dict[str, np.ndarray]:
+    return {
+        f"samples__{sc}__{k.replace('/', '.')}": v
+        for sc, per in samples.items()
+        for k, v in per.items()
+    }
+
+
+def _samples_from(arrays) -> dict:
+    out: dict = {}
+    for name, v in arrays.items():
+        if name.startswith("samples__"):
+            _, sc, key = name.split("__")
+            out.setdefault(sc, {})[key.replace(".", "/")] = v
+    return out
+
+
+def _save_checkpoint(
+    folder: Path, config: TrainConfig, controller, samples, progress: Progress
+) -> None:
+    token = f"{progress.phase_index}.{progress.episode_index}.{len(progress.rows)}"
+    arrays = {
+        **controller_arrays(controller),
+        **_samples_arrays(samples),
+        "token": np.array([token]),
+    }
+    save_npz_atomic(folder / "state.npz", **arrays)
+    write_json_atomic(
+        folder / "state.json",
+        {
+            "format": "vslearn.checkpoint/1",
+            "token": token,
+            "config": config.to_json(),
+            **controller_meta(controller),
+            "progress": {
+                "phase_index": progress.phase_index,
+                "episode_index": progress.episode_index,
+                "steps": progress.steps,
+                "updates": progress.updates,
+                "wall_time_s": progress.wall_time_s,
+            },
+            "rows": progress.rows,
+        },
+    )
+
+
+def _load_checkpoint(folder: Path, config: TrainConfig, role: str):
+    meta = read_json(folder / "state.json")
+    arrays = load_npz(folder / "state.npz")
+    if str(arrays.get("token", np.array([""]))[0]) != meta.get("token"):
+        raise BadInput(
+            folder, "checkpoint files do not belong together (interrupted while saving?)"
+        )
+    saved = TrainConfig.from_json(meta["config"])
+    if json.dumps(saved.to_json(), sort_keys=True) != json.dumps(config.to_json(), sort_keys=True):
+        raise VslearnError(
+            f"{folder}: the checkpoint was made with other settings ({saved.to_json()}); "
+            "rerun without --resume to start over"
+        )
+    controller = build_controller(role, meta, arrays, folder / "state.json")
+    p = meta["progress"]
+    progress = Progress(
+        int(p["phase_index"]),
+        int(p["episode_index"]),
+        int(p["steps"]),
+        int(p["updates"]),
+        float(p["wall_time_s"]),
+        list(meta["rows"]),
+    )
+    return controller, _samples_from(arrays), progress
+
+
+def make_env(
+    kind: str, role: str, models: dict, config: TrainConfig, data_path=None, partner=None, data=None
+):
+    from vslearn.rl.envs import ModelEnv, SimEnv
+
+    if kind == "sim":
+        return SimEnv(role, models, world=config.world, partner=partner)
+    if kind == "model":
+        from vslearn.rl.discretise import fit_discretiser
+
+        disc = fit_discretiser(
+            data.states, list(models), config.dims, config.bins, config.bin_method
+        )
+        return ModelEnv(role, models, data, disc, horizon=config.horizon)
+    raise VslearnError(f"unknown env {kind!r}")
+
+
+def train(
+    models_dir: str | Path,
+    role: str,
+    out: str | Path,
+    env: str = "sim",
+    data: str | Path | None = None,
+    episodes: int | None = None,
+    passer: str | Path | None = None,
+    seed: int = 0,
+    resume: bool = False,
+    checkpoint_every: int | None = None,
+    dims: int = 2,
+    bins: int | list[int] | str = 4,
+    world: str = "sim",
+    schedule: Schedule | None = None,
+    warmup_episodes: int = 20,
+    stop_after: int | None = None,
+    env_factory=None,
+) -> dict:
+    """Train one robot and write its policy folder; returns a summary dict.
+
+    ``stop_after`` stops after that many episodes as if interrupted (the checkpoint is kept);
+    ``env_factory(role, models, config)`` replaces the sim world (tests, other simulators).
+    """
+    if role not in ROLE_MODULES:
+        raise VslearnError(f"--role must be passer or shooter, got {role!r}")
+    if env not in ENVS:
+        raise VslearnError(f"--env must be one of {', '.join(ENVS)}, got {env!r}")
+    if env in ("log", "model") and data is None:
+        raise VslearnError(f"--env {env} needs --data FILE.parquet (logged transitions)")
+    if episodes is not None and episodes < 1:
+        raise VslearnError("--episodes must be >= 1")
+    out = Path(out)
+    models = role_models(load_models(models_dir), role, models_dir)
+    config = TrainConfig(
+        role=role,
+        env=env,
+        episodes=int(episodes or DEFAULT_EPISODES[env][role]),
+        seed=int(seed),
+        dims=int(dims),
+        bins=parse_bins(bins),
+        world=str(world),
+        warmup_episodes=int(warmup_episodes),
+        schedule=schedule or Schedule(),
+    )
+    if checkpoint_every is None:
+        checkpoint_every = max(1, config.episodes // 10)
+    partner = None
+    if passer is not None:
+        if role != "shooter":
+            raise VslearnError(
+                "--passer is for training the shooter (the passer learns with the shooter standing)"
+            )
+        from vslearn.rl.policy import load_policy
+
+        partner = load_policy(passer)
+        if partner.role != "passer":
+            raise BadInput(passer, f"policy role is {partner.role!r}, expected passer")
+    elif role == "shooter" and env == "sim":
+        log("train: no --passer given: the passer stands still in the full play")
+
+    ckpt = out / CHECKPOINT_DIR
+    loaded = None
+    if resume and (ckpt / "state.json").is_file():
+        loaded = _load_checkpoint(ckpt, config, role)
+        log(f"train: resuming from {ckpt} at episode {len(loaded[2].rows)}")
+    elif resume:
+        log(f"train: nothing to resume in {ckpt}; starting")
+
+    dataset = None
+    if env in ("log", "model"):
+        from vslearn.rl.envs import logged_transitions
+
+        dataset = logged_transitions(data, role, models)
+    if env == "sim" or env == "model":
+        envobj = (
+            env_factory(role, models, config)
+            if env_factory is not None and env == "sim"
+            else make_env(env, role, models, config, partner=partner, data=dataset)
+        )
+    else:
+        envobj = None
+
+    if loaded is not None:
+        controller, samples, progress = loaded
+    else:
+        if env == "log" or env == "model":
+            samples = {sc: dataset.states for sc in scenarios(role)}
+        else:
+            log(
+                f"train: sampling states with random actions ({config.warmup_episodes} episodes per scenario)"
+            )
+            samples = sample_states(envobj, role, models, config)
+        controller = build_modules(role, samples, config)
+        progress = Progress()
+        if ckpt.exists():
+            shutil.rmtree(ckpt)
+
+    total = sum(n for _, n in config.phases())
+    checkpoint = lambda p: _save_checkpoint(ckpt, config, controller, samples, p)  # noqa: E731
+    with progress_bar(f"train {role} ({env})", total) as advance:
+        advance(len(progress.rows))
+        if env == "log":
+            train_log(
+                dataset,
+                controller,
+                config,
+                progress,
+                checkpoint,
+                checkpoint_every,
+                advance,
+                stop_after,
+            )
+        else:
+            train_online(
+                envobj,
+                controller,
+                samples,
+                config,
+                progress,
+                checkpoint,
+                checkpoint_every,
+                advance,
+                stop_after,
+            )
+    if len(progress.rows) < total:
+        _save_checkpoint(ckpt, config, controller, samples, progress)
+        return {
+            "role": role,
+            "env": env,
+            "complete": False,
+            "episodes_done": len(progress.rows),
+            "checkpoint": str(ckpt),
+        }
+
+    from vslearn.rl.curves import write_curves
+
+    phases = config.phases()
+    per_phase = {}
+    for name, _ in phases:
+        rows = [r for r in progress.rows if r["phase"] == name]
+        tail = rows[-max(1, len(rows) // 10) :]
+        per_phase[name] = {
+            "episodes": len(rows),
+            "final_success_rate": float(np.mean([r["success"] for r in tail])),
+            "final_mean_return": float(np.mean([r["return"] for r in tail])),
+        }
+    training = {
+        "episodes": {name: n for name, n in phases},
+        "steps": progress.steps,
+        "q_updates": progress.updates,
+        "wall_time_s": round(progress.wall_time_s, 3),
+        "phases": per_phase,
+        "partner": None if partner is None else str(passer),
+        "data": None if data is None else str(data),
+    }
+    extra = {
+        "schedule": config.schedule.to_json(),
+        "seed": config.seed,
+        "env": env,
+        "config": config.to_json(),
+        "training": training,
+    }
+    write_curves(progress.rows, out, title=f"{role}: {env}, seed {seed}")
+    save_policy(out, role, models, controller, extra)
+    if ckpt.exists():
+        shutil.rmtree(ckpt)
+    return {
+        "role": role,
+        "env": env,
+        "complete": True,
+        "policy": str(out),
+        "format": POLICY_FORMAT,
+        **training,
+    }

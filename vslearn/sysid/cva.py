@@ -1,0 +1,487 @@
+"""Canonical Variate Analysis (the paper's eq. (1)-(5)) as a scikit-learn style estimator.
+
+For a past horizon l and a future horizon k:
+
+1. p(t) = [u(t-1); ...; u(t-l); y(t-1); ...; y(t-l)], f(t) = [y(t); ...; y(t+k-1)], over
+   every window that lies inside one run of valid samples of one episode;
+2. the covariances Sigma_pp, Sigma_pf, Sigma_ff from one Gram matrix of the stacked
+   windows (optionally conditioned on the future inputs u(t..t+k-1), Larimore's CVA);
+3. the SVD of Sigma_pp^-1/2 Sigma_pf Sigma_ff^-1/2 = U_aux S V^T (rank-revealing
+   inverse square roots), J = U_aux^T Sigma_pp^-1/2;
+4. mu(t) = J[:n] (p(t) - past_mean);
+5. least squares for Theta = [[A, B], [C, D]] in [mu(t+1); y(t)] = Theta [mu(t); u(t)].
+
+All the second moments that step 5 needs (of mu(t), mu(t+1), u(t), y(t)) are linear
+images of the same Gram matrix, so one SVD per l gives the models of every order n
+(:class:`OrderPath`) at the cost of a few small matrix products each.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from vslearn.errors import VslearnError
+from vslearn.sysid import linalg, windows
+from vslearn.sysid.channels import DegenerateChannelError, mean_scale, screen
+
+CRITERIA = ("aic", "bic")
+FUTURE_INPUTS = ("remove", "ignore")
+
+
+class InsufficientData(VslearnError):
+    """Too few windows for the (l, k) asked."""
+
+
+def n_parameters(n: int, m: int, q: int) -> int:
+    """lambda(n): free parameters of Theta = [[A, B], [C, D]] and of the symmetric R."""
+    return (n + q) * (n + m) + q * (q + 1) // 2
+
+
+def min_windows(l: int, k: int, m: int, q: int) -> int:  # noqa: E741
+    """Fewest windows for a usable fit: twice the dimension of a stacked window."""
+    d = (l + k) * (m + q)
+    return max(2 * d, d + 20)
+
+
+def criterion_value(
+    log_det_r: float, n_windows: int, n: int, m: int, q: int, criterion: str
+) -> float:
+    lam = n_parameters(n, m, q)
+    if criterion == "aic":
+        return n_windows * log_det_r + 2.0 * lam
+    return n_windows * log_det_r + lam * np.log(max(n_windows, 2))
+
+
+def past_index(l: int, m: int, q: int, lead: int) -> np.ndarray:  # noqa: E741
+    """Positions of p(t) = [u(t-1..t-l); y(t-1..t-l)] in a flattened window starting at t-lead."""
+    w = m + q
+    u_part = [(lead - j) * w + c for j in range(1, l + 1) for c in range(m)]
+    y_part = [(lead - j) * w + m + c for j in range(1, l + 1) for c in range(q)]
+    return np.array(u_part + y_part, dtype=np.int64)
+
+
+def _block(start: int, rows: int, w: int, first: int, count: int) -> np.ndarray:
+    """Positions of channels first..first+count-1 of window rows start..start+rows-1."""
+    return np.array(
+        [(start + i) * w + first + c for i in range(rows) for c in range(count)], dtype=np.int64
+    )
+
+
+@dataclass
+class Prepared:
+    """Scaled data and run labels, computed once and shared by every l of a search."""
+
+    x: np.ndarray  # (N, m+q) scaled [u, y]; invalid rows zeroed (never read by a window)
+    ids: np.ndarray  # run id per row, -1 when invalid
+    breaks: np.ndarray  # True where a row starts a new episode
+    m: int
+    q: int
+    input_mean: np.ndarray
+    input_scale: np.ndarray
+    output_mean: np.ndarray
+    output_scale: np.ndarray
+    input_names: list[str]
+    output_names: list[str]
+    n_samples: int  # valid rows
+    n_rows: int
+
+
+def as_2d(a, n_rows: int | None, what: str) -> np.ndarray:
+    if a is None:
+        if n_rows is None:
+            raise ValueError(f"{what} is required")
+        return np.zeros((n_rows, 0))
+    arr = np.asarray(a, dtype=np.float64)
+    if arr.ndim == 1:
+        arr = arr[:, None]
+    if arr.ndim != 2:
+        raise ValueError(f"{what} must be a 1-D or 2-D array, got shape {arr.shape}")
+    if n_rows is not None and arr.shape[0] != n_rows:
+        raise ValueError(f"{what} has {arr.shape[0]} rows, expected {n_rows}")
+    return arr
+
+
+def prepare(u, y, episodes=None, input_names=None, output_names=None) -> Prepared:
+    """Validate, screen (constant/duplicated channels raise) and scale the data."""
+    y = as_2d(y, None, "y")
+    n_rows = y.shape[0]
+    u = as_2d(u, n_rows, "u")
+    m, q = u.shape[1], y.shape[1]
+    if q == 0:
+        raise ValueError("y must have at least one output channel")
+    input_names = list(input_names) if input_names is not None else [f"u{j + 1}" for j in range(m)]
+    output_names = (
+        list(output_names) if output_names is not None else [f"y{j + 1}" for j in range(q)]
+    )
+    if len(input_names) != m or len(output_names) != q:
+        raise ValueError("input_names/output_names do not match the number of columns")
+    valid = np.isfinite(u).all(axis=1) & np.isfinite(y).all(axis=1)
+    problems = screen(u[valid], input_names, "input") + screen(y[valid], output_names, "output")
+    if problems:
+        raise DegenerateChannelError(problems)
+    imean, iscale = mean_scale(u[valid])
+    omean, oscale = mean_scale(y[valid])
+    x = np.empty((n_rows, m + q))
+    x[:, :m] = (u - imean) / iscale
+    x[:, m:] = (y - omean) / oscale
+    x[~valid] = 0.0
+    breaks = windows.episode_breaks(n_rows, episodes)
+    return Prepared(
+        x=x,
+        ids=windows.run_ids(valid, breaks),
+        breaks=breaks,
+        m=m,
+        q=q,
+        input_mean=imean,
+        input_scale=iscale,
+        output_mean=omean,
+        output_scale=oscale,
+        input_names=input_names,
+        output_names=output_names,
+        n_samples=int(valid.sum()),
+        n_rows=n_rows,
+    )
+
+
+@dataclass
+class OrderFit:
+    """One (l, n) model in scaled units."""
+
+    n: int
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    R: np.ndarray  # one-step output prediction error covariance (scaled units)
+    log_det_R: float  # log|R| in the outputs' own units
+    aic: float
+    bic: float
+
+
+@dataclass
+class OrderPath:
+    """The CVA of one (l, k): one Gram matrix, one SVD, models of every order on demand."""
+
+    l: int  # noqa: E741
+    k: int
+    m: int
+    q: int
+    future_inputs: str
+    n_windows: int
+    n_windows_dropped: int
+    past_mean: np.ndarray
+    projection: np.ndarray  # J: (rank, l(m+q)), rows = canonical directions, best first
+    canonical_correlations: np.ndarray
+    log_scale: float  # 2 * sum(log(output_scale)): log|R| raw = log|R| scaled + log_scale
+    _moments: np.ndarray = field(repr=False)  # second moments of [mu; mu+; u; y], full rank
+    _fits: dict[int, OrderFit] = field(default_factory=dict, repr=False)
+
+    @property
+    def rank(self) -> int:
+        return self.projection.shape[0]
+
+    @classmethod
+    def compute(cls, data: Prepared, l: int, k: int, future_inputs: str = "remove") -> OrderPath:  # noqa: E741
+        if l < 1 or k < 1:
+            raise ValueError("l and k must be >= 1")
+        if future_inputs not in FUTURE_INPUTS:
+            raise ValueError(f"future_inputs must be one of {FUTURE_INPUTS}")
+        m, q = data.m, data.q
+        w = m + q
+        starts = windows.window_starts(data.ids, l, k)
+        count = windows.count_windows(data.ids, data.breaks, l, k, used=starts.size)
+        need = min_windows(l, k, m, q)
+        if starts.size < need:
+            raise InsufficientData(
+                f"only {starts.size} complete windows of {l} past + {k} future samples "
+                f"({count.dropped} dropped for missing values); l={l} needs at least {need}"
+            )
+        total, gram = windows.window_moments(data.x, starts, l, k)
+        nw = starts.size
+        mean = total / nw
+        second = gram / nw
+
+        P = past_index(l, m, q, lead=l)
+        Pn = past_index(l, m, q, lead=l + 1)
+        Uf = _block(l, k, w, 0, m)
+        F = _block(l, k, w, m, q)
+
+        def cov(a, b):
+            return second[np.ix_(a, b)] - np.outer(mean[a], mean[b])
+
+        spp, spf, sff = cov(P, P), cov(P, F), cov(F, F)
+        if future_inputs == "remove" and m > 0:
+            kuu = linalg.pinv_psd(cov(Uf, Uf))
+            sup, suf = cov(Uf, P), cov(Uf, F)
+            spp = spp - sup.T @ kuu @ sup
+            spf = spf - sup.T @ kuu @ suf
+            sff = sff - suf.T @ kuu @ suf
+        wp, rank_p = linalg.inv_sqrt_psd(spp)
+        wf, rank_f = linalg.inv_sqrt_psd(sff)
+        u_aux, s_aux, _ = np.linalg.svd(wp @ spf @ wf)
+        rank = min(rank_p, rank_f, s_aux.size)
+        J = u_aux[:, :rank].T @ wp
+        past_mean = mean[P]
+
+        # second moments of v = [p - pm; p+ - pm; u(t); y(t)], then of [mu; mu+; u; y]
+        U0 = _block(l, 1, w, 0, m)
+        Y0 = _block(l, 1, w, m, q)
+        V = np.concatenate([P, Pn, U0, Y0])
+        offset = np.concatenate([past_mean, past_mean, np.zeros(m + q)])
+        mv = mean[V]
+        ev = (
+            second[np.ix_(V, V)]
+            - np.outer(mv, offset)
+            - np.outer(offset, mv)
+            + np.outer(offset, offset)
+        )
+        dp = P.size
+        T = np.zeros((2 * rank + m + q, 2 * dp + m + q))
+        T[:rank, :dp] = J
+        T[rank : 2 * rank, dp : 2 * dp] = J
+        T[2 * rank :, 2 * dp :] = np.eye(m + q)
+        return cls(
+            l=l,
+            k=k,
+            m=m,
+            q=q,
+            future_inputs=future_inputs,
+            n_windows=nw,
+            n_windows_dropped=count.dropped,
+            past_mean=past_mean,
+            projection=J,
+            canonical_correlations=np.clip(s_aux[:rank], 0.0, 1.0),
+            log_scale=float(2.0 * np.sum(np.log(data.output_scale))),
+            _moments=linalg.sym(T @ ev @ T.T),
+        )
+
+    def orders(self, nmax: int | None = None) -> range:
+        top = self.rank if nmax is None else min(nmax, self.rank)
+        return range(1, top + 1)
+
+    def fit(self, n: int) -> OrderFit:
+        """Least squares for Theta at order n (cached)."""
+        if not 1 <= n <= self.rank:
+            raise VslearnError(f"order n={n} is not available at l={self.l} (1..{self.rank})")
+        if n in self._fits:
+            return self._fits[n]
+        r, m, q = self.rank, self.m, self.q
+        ix_x = np.r_[0:n, 2 * r : 2 * r + m]
+        ix_t = np.r_[r : r + n, 2 * r + m : 2 * r + m + q]
+        E = self._moments
+        phi = E[np.ix_(ix_x, ix_x)]
+        cxt = E[np.ix_(ix_t, ix_x)]
+        ett = E[np.ix_(ix_t, ix_t)]
+        theta = cxt @ linalg.pinv_psd(phi)
+        res = ett - theta @ cxt.T - cxt @ theta.T + theta @ phi @ theta.T
+        R = linalg.sym(res[n:, n:])
+        log_det = linalg.logdet_psd(R) + self.log_scale
+        fit = OrderFit(
+            n=n,
+            A=theta[:n, :n],
+            B=theta[:n, n:],
+            C=theta[n:, :n],
+            D=theta[n:, n:],
+            R=R,
+            log_det_R=log_det,
+            aic=criterion_value(log_det, self.n_windows, n, m, q, "aic"),
+            bic=criterion_value(log_det, self.n_windows, n, m, q, "bic"),
+        )
+        self._fits[n] = fit
+        return fit
+
+    def best(self, criterion: str = "aic", nmax: int | None = None, orders=None) -> OrderFit:
+        fits = [self.fit(n) for n in (orders or self.orders(nmax))]
+        return min(fits, key=lambda f: getattr(f, criterion))
+
+
+class CVA:
+    """CVA local predictive model for a fixed past horizon l.
+
+    Parameters: ``l`` past horizon; ``k`` future horizon (default l); ``n`` state order
+    (default: chosen by ``criterion`` among 1..``nmax``); ``future_inputs`` "remove"
+    (condition on u(t..t+k-1), Larimore's CVA, default) or "ignore" (eq. (4) literally).
+
+    Learned attributes end in ``_``: ``A_, B_, C_, D_`` (scaled units), ``R_``,
+    ``state_projection_``, ``past_mean_``, ``input_mean_``, ``input_scale_``,
+    ``output_mean_``, ``output_scale_``, ``log_det_R_``, ``aic_``, ``bic_``, ``n_``, ``k_``,
+    ``n_windows_``, ``n_windows_dropped_``, ``n_samples_``, ``canonical_correlations_``.
+    """
+
+    def __init__(
+        self,
+        l: int = 1,  # noqa: E741
+        k: int | None = None,
+        n: int | None = None,
+        *,
+        nmax: int = 10,  # noqa: E741
+        criterion: str = "aic",
+        future_inputs: str = "remove",
+    ):
+        self.l = l
+        self.k = k
+        self.n = n
+        self.nmax = nmax
+        self.criterion = criterion
+        self.future_inputs = future_inputs
+
+    # ---------------------------------------------------------------- fitting
+    def fit(self, u, y, episodes=None, *, input_names=None, output_names=None) -> CVA:
+        """Fit on inputs u (N, m) and outputs y (N, q); rows with NaN/inf are gaps."""
+        if self.criterion not in CRITERIA:
+            raise ValueError(f"criterion must be one of {CRITERIA}")
+        data = prepare(u, y, episodes, input_names, output_names)
+        path = OrderPath.compute(data, self.l, self.k or self.l, self.future_inputs)
+        fit = path.fit(self.n) if self.n is not None else path.best(self.criterion, self.nmax)
+        return self._set(data, path, fit)
+
+    def _set(
+        self, data: Prepared, path: OrderPath, fit: OrderFit, search: list[dict] | None = None
+    ) -> CVA:
+        self.k_ = path.k
+        self.n_ = fit.n
+        self.inputs_ = data.input_names
+        self.outputs_ = data.output_names
+        self.input_mean_, self.input_scale_ = data.input_mean, data.input_scale
+        self.output_mean_, self.output_scale_ = data.output_mean, data.output_scale
+        self.past_mean_ = path.past_mean
+        self.state_projection_ = path.projection[: fit.n].copy()
+        self.A_, self.B_, self.C_, self.D_, self.R_ = fit.A, fit.B, fit.C, fit.D, fit.R
+        self.log_det_R_, self.aic_, self.bic_ = fit.log_det_R, fit.aic, fit.bic
+        self.n_windows_, self.n_windows_dropped_ = path.n_windows, path.n_windows_dropped
+        self.n_samples_ = data.n_samples
+        self.canonical_correlations_ = path.canonical_correlations
+        self.future_inputs_ = path.future_inputs
+        self.search_ = (
+            search
+            if search is not None
+            else [
+                {
+                    "l": path.l,
+                    "n": f.n,
+                    "log_det_R": f.log_det_R,
+                    "aic": f.aic,
+                    "bic": f.bic,
+                    "n_windows": path.n_windows,
+                }
+                for f in (path.fit(n) for n in path.orders(max(self.nmax, fit.n)))
+            ]
+        )
+        self.info_ = {}
+        return self
+
+    def _check(self) -> None:
+        if not hasattr(self, "A_"):
+            raise VslearnError("this CVA model is not fitted yet: call fit() or load_model()")
+
+    @property
+    def m_(self) -> int:
+        return self.B_.shape[1]
+
+    @property
+    def q_(self) -> int:
+        return self.C_.shape[0]
+
+    # ---------------------------------------------------------------- using the model
+    def _scaled(self, u, y, n_rows=None):
+        y = as_2d(y, n_rows, "y") if y is not None else None
+        n_rows = y.shape[0] if y is not None else n_rows
+        u = as_2d(u, n_rows, "u")
+        if u.shape[1] != self.m_ or (y is not None and y.shape[1] != self.q_):
+            raise ValueError(f"model has {self.m_} inputs and {self.q_} outputs")
+        us = (u - self.input_mean_) / self.input_scale_
+        ys = (y - self.output_mean_) / self.output_scale_ if y is not None else None
+        return us, ys
+
+    def transform(self, u, y, episodes=None) -> np.ndarray:
+        """States mu(t) (N, n) from the l samples before t; NaN where that past is incomplete."""
+        self._check()
+        us, ys = self._scaled(u, y)
+        n_rows = ys.shape[0]
+        x = np.concatenate([us, ys], axis=1)
+        valid = np.isfinite(x).all(axis=1)
+        breaks = windows.episode_breaks(n_rows, episodes)
+        x[~valid] = 0.0
+        ids = windows.run_ids(valid, breaks)
+        l = self.state_projection_.shape[1] // (self.m_ + self.q_)  # noqa: E741
+        t = windows.window_starts(ids, l, 0)
+        t = t[(t < n_rows)]
+        t = t[~breaks[t]]  # the past must belong to the same episode as t
+        mu = np.full((n_rows, self.n_), np.nan)
+        if t.size:
+            h = windows.window_matrix(x, t, l, 0)
+            p = h[:, past_index(l, self.m_, self.q_, lead=l)]
+            mu[t] = (p - self.past_mean_) @ self.state_projection_.T
+        return mu
+
+    def predict(self, u, y, episodes=None) -> np.ndarray:
+        """One-step-ahead predictions y_hat(t) from the past l samples and u(t) (NaN where unknown)."""
+        mu = self.transform(u, y, episodes)
+        us, _ = self._scaled(u, None, mu.shape[0])
+        ys = mu @ self.C_.T + us @ self.D_.T
+        return self.output_mean_ + self.output_scale_ * ys
+
+    def simulate(self, u, y0=None, episodes=None) -> np.ndarray:
+        """Free-run outputs: mu(t+1) = A mu + B u, y = C mu + D u, never fed measured outputs.
+
+        With ``y0`` (same length as u) the state of each episode starts from its first l
+        samples (outputs before that are NaN); without it, each episode starts at mu = 0
+        (the past at its mean). A non-finite input ends that episode's run.
+        """
+        self._check()
+        us, _ = self._scaled(u, None, np.asarray(u).shape[0] if u is not None else None)
+        n_rows = us.shape[0]
+        breaks = windows.episode_breaks(n_rows, episodes)
+        starts = np.flatnonzero(breaks)
+        ends = np.append(starts[1:], n_rows)
+        out = np.full((n_rows, self.q_), np.nan)
+        mu0 = np.zeros((starts.size, self.n_))
+        first = starts.copy()
+        if y0 is not None:
+            states = self.transform(u, y0, episodes)
+            l = self.state_projection_.shape[1] // (self.m_ + self.q_)  # noqa: E741
+            first = starts + l
+            ok = first < ends
+            idx = np.minimum(first, n_rows - 1)
+            mu0 = np.where(ok[:, None], states[idx], np.nan)
+        length = int(np.max(ends - first, initial=0))
+        mu = mu0.copy()
+        live = np.isfinite(mu).all(axis=1)
+        for s in range(length):
+            t = first + s
+            live &= t < ends
+            if not live.any():
+                break
+            rows = t[live]
+            uu = us[rows]
+            live_rows = np.isfinite(uu).all(axis=1)
+            sel = np.flatnonzero(live)
+            if not live_rows.all():
+                live[sel[~live_rows]] = False
+                sel, rows, uu = sel[live_rows], rows[live_rows], uu[live_rows]
+            m_now = mu[sel]
+            out[rows] = m_now @ self.C_.T + uu @ self.D_.T
+            mu[sel] = m_now @ self.A_.T + uu @ self.B_.T
+        return self.output_mean_ + self.output_scale_ * out
+
+    def eigenvalues(self) -> np.ndarray:
+        """Eigenvalues of A (invariant to the state basis: compare with the true system's)."""
+        self._check()
+        return np.linalg.eigvals(self.A_)
+
+    # ---------------------------------------------------------------- files
+    def to_dict(self, observer: str | None = None, target: str | None = None) -> dict:
+        from vslearn.sysid.model_file import model_to_dict
+
+        return model_to_dict(self, observer=observer, target=target)
+
+    def save(self, path, observer: str | None = None, target: str | None = None):
+        from vslearn.sysid.model_file import save_model
+
+        return save_model(self, path, observer=observer, target=target)
+
+    def __repr__(self) -> str:
+        fitted = f", n_={self.n_}" if hasattr(self, "n_") else ""
+        return f"CVA(l={self.l}, k={self.k}, n={self.n}{fitted})"

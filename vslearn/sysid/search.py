@@ -1,0 +1,144 @@
+"""The paper's l/AIC search (section 4.3) over past horizons l and state orders n.
+
+For l = 1, 2, ...: one CVA (one Gram matrix, one SVD) gives every order n; n*(l) minimises
+AIC(n) = N_w log|R| + 2 lambda(n) (or BIC: lambda(n) log N_w). Then
+
+(a) if log|R(l, n*)| < ``logdet_stop`` (0 in the paper), stop and keep (l, n*);
+(b) else go on to l+1, unless the criterion at n* did not decrease from l-1 to l, in which
+    case keep l-1.
+
+Reaching ``lmax`` keeps the l with the lowest criterion. ``early_stop=False`` tries every
+l and keeps the overall minimum. log|R| is in the outputs' own units (as in the paper's
+Table 1), so the threshold of rule (a) depends on those units: it is a parameter.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from vslearn.errors import VslearnError
+from vslearn.sysid.cva import CRITERIA, CVA, InsufficientData, OrderPath, prepare
+
+
+class CVASearch:
+    """Search l = 1..lmax and n = 1..nmax; the chosen model is ``best_`` (a fitted CVA).
+
+    ``table_`` lists every (l, n) tried with log|R|, AIC, BIC and the windows used;
+    ``path_`` the chosen n per l; ``stop_reason_`` why the search stopped.
+    """
+
+    def __init__(
+        self,
+        lmax: int = 10,
+        nmax: int = 10,
+        criterion: str = "aic",
+        *,
+        k: int | None = None,
+        logdet_stop: float = 0.0,
+        early_stop: bool = True,
+        future_inputs: str = "remove",
+        ls: list[int] | None = None,
+        orders: list[int] | None = None,
+    ):
+        self.lmax = lmax
+        self.nmax = nmax
+        self.criterion = criterion
+        self.k = k
+        self.logdet_stop = logdet_stop
+        self.early_stop = early_stop
+        self.future_inputs = future_inputs
+        self.ls = ls
+        self.orders = orders
+
+    def fit(self, u, y, episodes=None, *, input_names=None, output_names=None) -> CVASearch:
+        if self.criterion not in CRITERIA:
+            raise ValueError(f"criterion must be one of {CRITERIA}")
+        data = prepare(u, y, episodes, input_names, output_names)
+        ls = list(self.ls) if self.ls is not None else list(range(1, self.lmax + 1))
+        crit = self.criterion
+        table: list[dict] = []
+        tried: list[tuple[OrderPath, object]] = []
+        chosen = None
+        reason = f"reached l={ls[-1]}" if ls else "no l to try"
+        for l in ls:  # noqa: E741
+            try:
+                path = OrderPath.compute(data, l, self.k or l, self.future_inputs)
+            except InsufficientData:
+                if not tried:
+                    raise
+                reason = f"too few windows for l={l}"
+                break
+            orders = [n for n in (self.orders or path.orders(self.nmax)) if n <= path.rank]
+            if not orders:
+                continue
+            fits = [path.fit(n) for n in orders]
+            for f in fits:
+                table.append(
+                    {
+                        "l": l,
+                        "n": f.n,
+                        "log_det_R": f.log_det_R,
+                        "aic": f.aic,
+                        "bic": f.bic,
+                        "n_windows": path.n_windows,
+                        "n_windows_dropped": path.n_windows_dropped,
+                    }
+                )
+            best = min(fits, key=lambda f: getattr(f, crit))
+            tried.append((path, best))
+            if not self.early_stop:
+                continue
+            if best.log_det_R < self.logdet_stop:
+                chosen, reason = tried[-1], f"log|R| < {self.logdet_stop:g} at l={l}"
+                break
+            if len(tried) > 1 and getattr(best, crit) >= getattr(tried[-2][1], crit):
+                chosen, reason = tried[-2], f"{crit.upper()} stopped decreasing at l={l}"
+                break
+        if not tried:
+            raise VslearnError(
+                f"no (l, n) could be fitted (orders {self.orders} exceed every rank)"
+            )
+        if chosen is None:
+            chosen = min(tried, key=lambda pf: getattr(pf[1], crit))
+        path, fit = chosen
+        model = CVA(
+            l=path.l,
+            k=self.k,
+            n=fit.n,
+            nmax=self.nmax,
+            criterion=crit,
+            future_inputs=self.future_inputs,
+        )
+        self.best_ = model._set(data, path, fit, search=table)
+        self.best_.info_["criterion"] = crit
+        self.table_ = table
+        self.path_ = [
+            {
+                "l": p.l,
+                "n": f.n,
+                "log_det_R": f.log_det_R,
+                "aic": f.aic,
+                "bic": f.bic,
+                "n_windows": p.n_windows,
+            }
+            for p, f in tried
+        ]
+        self.stop_reason_ = reason
+        return self
+
+    @property
+    def best_l_(self) -> int:
+        return self.best_.state_projection_.shape[1] // (self.best_.m_ + self.best_.q_)
+
+    @property
+    def best_n_(self) -> int:
+        return self.best_.n_
+
+    def predict(self, u, y, episodes=None) -> np.ndarray:
+        return self.best_.predict(u, y, episodes)
+
+    def transform(self, u, y, episodes=None) -> np.ndarray:
+        return self.best_.transform(u, y, episodes)
+
+    def simulate(self, u, y0=None, episodes=None) -> np.ndarray:
+        return self.best_.simulate(u, y0, episodes)

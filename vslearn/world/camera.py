@@ -1,0 +1,232 @@
+"""The robot camera: a tilted pinhole, and the Fig. 6 features computed from the geometry.
+
+Camera frame (OpenCV): x right, y down, z forward. Pixel centres sit at integer
+coordinates, so the image spans [-0.5, W-0.5] x [-0.5, H-0.5]; that is also the convention
+of OpenCV drawing and of pixel moments, which keeps the analytic features and the rendered
+images within a fraction of a pixel of each other.
+
+What the features are (and what ``vslearn extract`` recovers from the pixels):
+
+- ball: the projected sphere is a circle of apparent radius r = f * R / sqrt(d^2 - R^2)
+  about the projected centre (a 32-gon). ``area`` and ``cx, cy`` are the area and
+  centroid of the *visible* part (clipped by the image border, minus the part hidden by
+  the other robot when it is nearer); ``r`` is the apparent radius of the whole ball.
+- goal: the goal mouth (post to post, ground to crossbar) is a blue rectangle in the goal
+  line's vertical plane; it is clipped by the near plane, projected, clipped by the image.
+  ``area``/``cx, cy`` of that polygon; corners = its extreme points: top-left min(x+y),
+  top-right max(x-y), bottom-right max(x+y), bottom-left min(x-y) (clockwise from top-left).
+- robot: the other robot's box silhouette (convex hull of its projected corners, after the
+  near plane), clipped by the image: ``area``, centroid ``cx, cy``, bounding-box ``h``, ``w``.
+
+Occlusion: the goal is behind everything; of the ball and the robot the nearer hides the
+farther. Hidden parts are subtracted from areas and centroids (by their moments); a target
+left with less than ``MIN_AREA`` px^2 is not visible.
+
+Anything behind the camera (beyond the near plane) or outside the image is not visible:
+its entry is ``{"visible": false}``, never zeros.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from vslearn.world.profiles import CameraParams
+
+NEAR = 0.02  # m: the near plane
+MIN_AREA = 1.0  # px^2: smaller visible parts count as not visible
+DRAW_SHRINK = 0.375 * 4 / math.pi  # the renderer's edge inset averaged over edge directions
+N_CIRCLE = 32
+_UNIT_CIRCLE = np.stack(
+    [
+        np.cos(np.arange(N_CIRCLE) * 2 * np.pi / N_CIRCLE),
+        np.sin(np.arange(N_CIRCLE) * 2 * np.pi / N_CIRCLE),
+    ],
+    axis=1,
+)
+# the 12 edges of a box whose 8 corners are indexed by bits (x, y, z)
+_BOX_EDGES = np.array([(i, i | (1 << b)) for i in range(8) for b in range(3) if not i & (1 << b)])
+
+
+class Camera:
+    """Intrinsics and mounting of one robot's camera; projects camera-frame points to pixels."""
+
+    def __init__(self, params: CameraParams):
+        self.params = params
+        self.width, self.height = params.image_width, params.image_height
+        hidden = params.hidden_params()
+        self.fx, self.fy, self.cx, self.cy = hidden["fx"], hidden["fy"], hidden["cx"], hidden["cy"]
+        self.focal = np.array([self.fx, self.fy])
+        self.centre = np.array([self.cx, self.cy])
+        tilt = math.radians(params.tilt_deg)
+        self._ct, self._st = math.cos(tilt), math.sin(tilt)
+        self.rect = np.array(
+            [
+                [-0.5, -0.5],
+                [self.width - 0.5, -0.5],
+                [self.width - 0.5, self.height - 0.5],
+                [-0.5, self.height - 0.5],
+            ],
+            dtype=np.float32,
+        )
+
+    def pose(self, x: float, y: float, theta: float) -> tuple[np.ndarray, np.ndarray]:
+        """Camera origin (3,) and rotation (3, 3) (rows: camera x, y, z axes in the world)."""
+        c, s = math.cos(theta), math.sin(theta)
+        ct, st = self._ct, self._st
+        mx = self.params.mount_x
+        origin = np.array([x + c * mx, y + s * mx, self.params.mount_height])
+        rot = np.array([[s, -c, 0.0], [-c * st, -s * st, -ct], [c * ct, s * ct, -st]])
+        return origin, rot
+
+    def project(self, pc: np.ndarray) -> np.ndarray:
+        """(n, 3) camera-frame points with z > 0 -> (n, 2) float pixel coordinates."""
+        return pc[:, :2] / pc[:, 2:3] * self.focal + self.centre
+
+    # -- the three targets (pc: camera-frame points, uv: their projections, maybe invalid) --
+    def ball(
+        self, pc: np.ndarray, uv: np.ndarray, radius: float
+    ) -> tuple[np.ndarray, float, float] | None:
+        """The ball's image circle as a polygon (float32), its apparent radius and distance."""
+        if pc[2] < NEAR + radius:
+            return None
+        d2 = float(pc @ pc)
+        r = self.fx * radius / math.sqrt(max(d2 - radius * radius, 1e-12))
+        poly = (_UNIT_CIRCLE * r + uv).astype(np.float32)
+        # what is drawn: the circle shrunk by the renderer's mean inset (see render.INSET)
+        drawn = _UNIT_CIRCLE * max(r - DRAW_SHRINK, 0.05) + uv
+        return poly, r, math.sqrt(d2), drawn
+
+    def polygon(self, pc: np.ndarray, uv: np.ndarray) -> np.ndarray | None:
+        """A planar convex polygon (n, 3), near-clipped and projected -> (k, 2) float32."""
+        z = pc[:, 2]
+        if z.min() >= NEAR:
+            return uv.astype(np.float32)
+        if z.max() < NEAR:
+            return None
+        pc = _clip_near(pc)
+        return None if pc is None else self.project(pc).astype(np.float32)
+
+    def box(self, pc: np.ndarray, uv: np.ndarray) -> np.ndarray | None:
+        """The silhouette (convex hull) of a box given by its 8 corners -> (k, 1, 2) float32."""
+        z = pc[:, 2]
+        if z.min() >= NEAR:
+            return cv2.convexHull(uv.astype(np.float32))
+        if z.max() < NEAR:
+            return None
+        a, b = pc[_BOX_EDGES[:, 0]], pc[_BOX_EDGES[:, 1]]
+        za, zb = a[:, 2] - NEAR, b[:, 2] - NEAR
+        cross = za * zb < 0
+        t = (za[cross] / (za[cross] - zb[cross]))[:, None]
+        pc = np.concatenate([pc[z >= NEAR], a[cross] + t * (b[cross] - a[cross])])
+        return cv2.convexHull(self.project(pc).astype(np.float32))
+
+    def clip(self, poly: np.ndarray) -> tuple[float, np.ndarray | None]:
+        """Convex polygon ∩ image: (area, polygon or None)."""
+        area, inter = cv2.intersectConvexConvex(poly, self.rect)
+        if inter is None or area < MIN_AREA:
+            return 0.0, None
+        return float(area), inter
+
+
+def _clip_near(pc: np.ndarray) -> np.ndarray | None:
+    """Sutherland-Hodgman clip of a convex polygon (n, 3) to z >= NEAR."""
+    out = []
+    n = len(pc)
+    for i in range(n):
+        a, b = pc[i], pc[(i + 1) % n]
+        ina, inb = a[2] >= NEAR, b[2] >= NEAR
+        if ina:
+            out.append(a)
+        if ina != inb:
+            t = (NEAR - a[2]) / (b[2] - a[2])
+            out.append(a + t * (b - a))
+    return np.array(out) if len(out) >= 3 else None
+
+
+def _moments(poly: np.ndarray) -> tuple[float, float, float]:
+    m = cv2.moments(poly)
+    return abs(m["m00"]), m["m10"], m["m01"]
+
+
+def _overlap(p: np.ndarray | None, q: np.ndarray | None) -> np.ndarray | None:
+    if p is None or q is None:
+        return None
+    area, inter = cv2.intersectConvexConvex(p, q)
+    return inter if inter is not None and area > 0 else None
+
+
+def _minus(
+    m: tuple[float, float, float], poly: np.ndarray | None, sign: float = -1.0
+) -> tuple[float, float, float]:
+    if poly is None:
+        return m
+    a, m10, m01 = _moments(poly)
+    return m[0] + sign * a, m[1] + sign * m10, m[2] + sign * m01
+
+
+def view_features(cam: Camera, ball, goal_poly, hull, robot_in_front: bool) -> dict[str, dict]:
+    """The three targets' features from their image polygons, with border clipping and
+    occlusion: the ball and the robot hide the goal behind them, and whichever of the two
+    is nearer hides the other (moments of the hidden parts are subtracted)."""
+    ball_vis = cam.clip(ball[0])[1] if ball is not None else None
+    goal_vis = cam.clip(goal_poly)[1] if goal_poly is not None else None
+    robot_vis = cam.clip(hull)[1] if hull is not None else None
+    ball_robot = _overlap(ball_vis, robot_vis)
+    out: dict[str, dict] = {}
+    if ball_vis is not None:
+        m = _moments(ball_vis)
+        if robot_in_front:
+            m = _minus(m, ball_robot)
+        out["ball"] = _entry(m, {"r": ball[1]})
+    else:
+        out["ball"] = {"visible": False}
+    if goal_vis is not None:
+        m = _moments(goal_vis)
+        goal_ball = _overlap(goal_vis, ball_vis)
+        goal_robot = _overlap(goal_vis, robot_vis)
+        m = _minus(_minus(m, goal_ball), goal_robot)
+        if goal_ball is not None and goal_robot is not None:
+            m = _minus(m, _overlap(goal_ball, robot_vis), +1.0)
+        pts = goal_vis.reshape(-1, 2).astype(np.float64)
+        s, d = pts[:, 0] + pts[:, 1], pts[:, 0] - pts[:, 1]
+        tl, tr, br, bl = (
+            pts[s.argmin()].tolist(),
+            pts[d.argmax()].tolist(),
+            pts[s.argmax()].tolist(),
+            pts[d.argmin()].tolist(),
+        )
+        out["goal"] = _entry(
+            m,
+            {
+                "x1": tl[0],
+                "y1": tl[1],
+                "x2": tr[0],
+                "y2": tr[1],
+                "x3": br[0],
+                "y3": br[1],
+                "x4": bl[0],
+                "y4": bl[1],
+            },
+        )
+    else:
+        out["goal"] = {"visible": False}
+    if robot_vis is not None:
+        m = _moments(robot_vis)
+        if not robot_in_front:
+            m = _minus(m, ball_robot)
+        pts = robot_vis.reshape(-1, 2)
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        out["robot"] = _entry(m, {"h": float(hi[1] - lo[1]), "w": float(hi[0] - lo[0])})
+    else:
+        out["robot"] = {"visible": False}
+    return out
+
+
+def _entry(m: tuple[float, float, float], extra: dict) -> dict:
+    a, m10, m01 = m
+    if a < MIN_AREA:
+        return {"visible": False}
+    return {"visible": True, "area": a, "cx": m10 / a, "cy": m01 / a, **extra}
