@@ -132,3 +132,13 @@ def test_features_json_row_round_trip(features):
 def test_features_missing_targets_are_invisible(features):
     row = features_to_row(features)
     assert not any(row[f"{t}_visible"] for t in TARGET_KEYS)
+
+
+def test_atomic_outputs_get_umask_permissions(tmp_path):
+    import os
+    import stat
+
+    mask = os.umask(0)
+    os.umask(mask)
+    path = write_json_atomic(tmp_path / "p.json", {"format": "vslearn.cva/1"})
+    assert stat.S_IMODE(path.stat().st_mode) == 0o666 & ~mask
