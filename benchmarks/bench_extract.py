@@ -101,9 +101,14 @@ def bench_end_to_end(episodes: int) -> None:
                 s = extract([logs], Path(tmp) / f"{source}.parquet", source=source, executor=ex)
                 dt = time.perf_counter() - start
             raw = s["rows"] * 160 * 120 * 3 / 1e6  # the rgb8 frames the file holds, decoded
+            frames = (
+                f"  {raw:6.1f} MB of rgb8 frames ({raw / dt:6.1f} MB/s)"
+                if source == "images"
+                else ""
+            )
             print(
-                f"source {source:<8} {s['rows']:>6} rows  {size:6.1f} MB file ({size / dt:6.1f} MB/s)  "
-                f"{raw:6.1f} MB of frames ({raw / dt:6.1f} MB/s)  {s['rows'] / dt:7.0f} frames/s"
+                f"source {source:<8} {s['rows']:>6} rows  {size:6.1f} MB file ({size / dt:6.1f} MB/s)"
+                f"{frames}  {s['rows'] / dt:7.0f} frames/s"
             )
 
 

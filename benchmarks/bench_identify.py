@@ -8,7 +8,8 @@ Data: a random stable system of order 6 with m = 2 ternary inputs (like the robo
 and q outputs, state and output noise; a held-out record from the same system. Timed, whole
 process from the arrays to a model: ours with the paper's search (rule (a) off, so l goes on
 while AIC decreases, l <= 10, n <= 10), ours exhaustive (all 10 x 10 (l, n)), SIPPY's
-``system_identification(y, u, 'CVA', IC='AIC', SS_orders=[1, 10], SS_f=f)`` with f = 10.
+``system_identification(y, u, 'CVA', IC='AIC', SS_orders=[1, 10], SS_f=f)`` with f = 10,
+both with single-threaded BLAS (threadpoolctl).
 Validation: free-run NRMSE (mean over outputs) on the held-out record, and for ours the
 one-step NRMSE. SIPPY (PyPI sippy-unipi) is a benchmark-only dependency.
 """
@@ -56,12 +57,20 @@ def run_ours(u, y, uv, yv, exhaustive: bool, repeat: int = 1):
     }
 
 
+def _single_thread():
+    from vslearn.sysid.linalg import single_threaded_blas
+
+    return single_threaded_blas()
+
+
 def run_sippy(u, y, uv, yv, f: int = 10):
     from sippy_unipi import system_identification
     from sippy_unipi.functionsetSIM import SS_lsim_predictor_form, SS_lsim_process_form
 
     t0 = time.perf_counter()
-    with contextlib.redirect_stdout(io.StringIO()):  # SIPPY prints instead of returning
+    # SIPPY prints instead of returning; BLAS single-threaded as for vslearn's fits (both run
+    # several times faster so on this shared 2-core machine: 5.1 s -> 0.8 s at N = 10k)
+    with contextlib.redirect_stdout(io.StringIO()), _single_thread():
         sys_id = system_identification(
             y.T.copy(), u.T.copy(), "CVA", IC="AIC", SS_orders=[1, 10], SS_f=f
         )

@@ -12,7 +12,7 @@ from vslearn.rl.envs import StepResult
 
 
 def write_model(
-    folder: Path, observer: str, target: str, l: int = 1, n: int = 2, seed: int = 0
+    folder: Path, observer: str, target: str, l: int = 1, n: int = 2, seed: int = 0  # noqa: E741
 ) -> Path:
     """A "vslearn.cva/1" file whose states are linear in the target's features (contract form)."""
     rng = np.random.default_rng(seed)
@@ -58,7 +58,7 @@ def write_model(
     return path
 
 
-def write_role_models(folder: Path, role: str, l: int = 1) -> Path:
+def write_role_models(folder: Path, role: str, l: int = 1) -> Path:  # noqa: E741
     targets = {"passer": ["ball", "shooter"], "shooter": ["ball", "goal", "passer"]}[role]
     for i, t in enumerate(targets):
         write_model(folder, role, t, l=l, seed=i)

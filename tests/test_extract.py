@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vslearn.errors import BadInput, VslearnError
@@ -186,7 +186,7 @@ def test_images_and_features_agree(tmp_path):
 
 def test_foreign_topic_mapping_and_multiple_logs_in_input_order(tmp_path, cli):
     for name, shift in (("b_first.mcap", 0), ("a_second.mcap", 30)):
-        with McapLogWriter(tmp_path / name) as w:
+        with McapLogWriter(tmp_path / name, metadata={"episode": 4}) as w:
             for k in range(3):
                 img, _ = scene(k + shift, "shooter")
                 w.write_image("/front_cam/image_raw", 1_700_000_000_000_000_000 + k * STEP_NS, img)
@@ -207,6 +207,7 @@ def test_foreign_topic_mapping_and_multiple_logs_in_input_order(tmp_path, cli):
     _, c = _rows(out)
     assert c["log"] == [str(tmp_path / "b_first.mcap")] * 3 + [str(tmp_path / "a_second.mcap")] * 3
     assert set(c["observer"]) == {"shooter"} and c["step"] == [0, 1, 2] * 2
+    assert set(c["episode"]) == {4}  # no /episode records: the vslearn metadata record
     assert c["ball_cx"][3] - c["ball_cx"][0] == pytest.approx(30, abs=0.3)
     assert set(c["u_v"]) == {0} and set(c["reward"]) == {
         0.0
@@ -431,3 +432,59 @@ def test_ros2_bag_raw_bgr8_and_compressed_png_topics(tmp_path, cli):
     for k in range(3):
         for observer in ("shooter", "passer"):  # the same pixels through both encodings
             assert abs(c["ball_cx"][by[observer, k]] - (20.3 + 5 * k)) < 0.3
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    frames=st.lists(st.integers(0, 50), min_size=1, max_size=12),
+    cmds=st.lists(st.tuples(st.integers(0, 50), st.sampled_from([-1, 0, 1])), max_size=12),
+)
+def test_command_is_the_latest_at_or_before_each_frame(tmp_path_factory, frames, cmds):
+    """The join by time against a brute-force reference, equal timestamps included."""
+    path = tmp_path_factory.mktemp("join") / "j.mcap"
+    frames = sorted(frames)
+    with McapLogWriter(path) as w:
+        for t in frames:
+            w.write_json("/shooter/camera/features", t, {"ball": {"visible": False}})
+        for t, v in cmds:
+            w.write_json("/shooter/cmd", t, {"v": v, "phi": 0})
+    out = path.with_suffix(".parquet")
+    extract([path], out, source="features", executor="local")
+    got = read_feature_table(out).column("u_v").to_pylist()
+    expected = []
+    for t in frames:
+        earlier = [(tc, i, v) for i, (tc, v) in enumerate(cmds) if tc <= t]
+        # among equal times the file order (write order) decides: the last written wins
+        expected.append(max(earlier)[2] if earlier else 0)
+    assert got == expected
+
+
+_num = st.floats(-1e4, 1e4, allow_nan=False)
+
+
+@given(
+    ball=st.one_of(
+        st.just({"visible": False}),
+        st.fixed_dictionaries(
+            {"visible": st.just(True), "area": _num, "cx": _num, "cy": _num, "r": _num}
+        ),
+    ),
+    robot=st.one_of(
+        st.just({"visible": False}),
+        st.fixed_dictionaries(
+            {"visible": st.just(True), "area": _num, "cx": _num, "cy": _num, "h": _num, "w": _num}
+        ),
+    ),
+    goal_visible=st.booleans(),
+    corners=st.lists(_num, min_size=11, max_size=11),
+)
+def test_logged_features_become_the_same_columns_as_the_foundation_converter(
+    ball, robot, goal_visible, corners
+):
+    from vslearn.features import TARGET_KEYS, features_to_row
+
+    goal = dict(zip(TARGET_KEYS["goal"], corners, strict=True)) if goal_visible else {}
+    feats = {"ball": ball, "goal": {"visible": goal_visible, **goal}, "robot": robot}
+    vec = extract_mod.features_vector(feats)
+    row = features_to_row(feats)
+    np.testing.assert_array_equal(vec, [row[c] for c in extract_mod.VECTOR_COLUMNS])

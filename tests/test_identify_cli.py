@@ -269,3 +269,58 @@ def test_logs_without_features_are_bad_input(cli, tmp_path):
     code, _, stderr = cli("identify", tmp_path / "logs", "--out", tmp_path / "m")
     assert code == 2 and stderr.strip()
     assert not (tmp_path / "m").exists() or not any((tmp_path / "m").iterdir())
+
+
+def test_features_mode_drops_constant_columns_with_a_warning(tables, tmp_path):
+    import pyarrow as pa
+
+    from vslearn.logs.tables import read_feature_table
+    from vslearn.stages.identify import SearchOptions, identify
+
+    train, _ = tables
+    table = read_feature_table(train)
+    vis = table.column("goal_visible").to_numpy(zero_copy_only=False)
+    pinned = np.where(vis, 0.0, np.nan)  # a goal corner clipped at the image border
+    table = table.set_column(table.column_names.index("goal_x1"), "goal_x1", pa.array(pinned))
+    path = tmp_path / "pinned.parquet"
+    write_table_atomic(table, path)
+    identify(
+        [path],
+        tmp_path / "m",
+        options=SearchOptions(l=2, n=2),
+        workers=1,
+        targets={"shooter": ["goal"]},
+    )
+    raw = json.loads((tmp_path / "m" / "shooter_goal.json").read_text())
+    assert "goal_x1" not in raw["outputs"] and raw["dropped_columns"] == ["goal_x1"]
+    assert len(raw["outputs"]) == 10 and sorted(p.name for p in (tmp_path / "m").iterdir()) == [
+        "shooter_goal.json"
+    ]
+
+
+def test_targets_option_parses_and_rejects_garbage(cli, tables, tmp_path):
+    train, _ = tables
+    code, stdout, _ = cli(
+        "identify",
+        train,
+        "--out",
+        tmp_path / "a",
+        "--l",
+        "1",
+        "--json",
+        "--targets",
+        "passer:goal,ball",
+        "--workers",
+        "1",
+    )
+    assert code == 0
+    assert [(r["observer"], r["target"]) for r in json.loads(stdout)["models"]] == [
+        ("passer", "goal"),
+        ("passer", "ball"),
+    ]
+    code, _, stderr = cli("identify", train, "--out", tmp_path / "b", "--targets", "passer")
+    assert code == 2 and "--targets" in stderr
+    code, _, stderr = cli(
+        "identify", train, "--out", tmp_path / "c", "--targets", "shooter:shooter"
+    )
+    assert code == 2 and "unknown target" in stderr

@@ -161,3 +161,37 @@ def test_real_profile_images_are_noisy_and_frames_drop():
         if step.done:
             w.reset("pass")
     assert dropped > 0
+
+
+def test_images_do_not_change_the_episode():
+    """Rendering has its own random stream: the same seed gives the same features with or
+    without images (so --no-images logs match the features of image logs)."""
+    runs = []
+    for images in (False, True):
+        w = SoccerWorld("real", seed=11, images=images)
+        rng = np.random.default_rng(1)
+        obs = w.reset("pass_shoot")
+        trace = [obs["shooter"].features]
+        for _ in range(20):
+            step = w.step({"shooter": int(rng.integers(7)), "passer": int(rng.integers(7))})
+            trace.append(step.observations["passer"].features)
+            trace.append(step.truth)
+        runs.append(trace)
+    assert runs[0] == runs[1]
+
+
+@settings(max_examples=80, deadline=None)
+@given(points=st.lists(st.tuples(st.floats(0, 60), st.floats(0, 60)), min_size=3, max_size=12))
+def test_inset_polygon_lies_inside_and_is_smaller(points):
+    import cv2
+
+    from vslearn.world.render import inset
+
+    hull = cv2.convexHull(np.array(points, dtype=np.float32))
+    area = cv2.contourArea(hull)
+    shrunk = inset(hull)
+    if shrunk is None:
+        return
+    assert cv2.contourArea(shrunk.astype(np.float32)) <= area + 1e-3
+    for x, y in shrunk:
+        assert cv2.pointPolygonTest(hull, (float(x), float(y)), True) >= -1e-3

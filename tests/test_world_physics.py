@@ -59,6 +59,10 @@ def test_robot_collision_fires_its_event_and_penalty(world):
     assert world.collisions >= 1
     assert rewards["shooter"] == pytest.approx(-0.3 * world.collisions)
     assert rewards["passer"] == pytest.approx(-0.3 * world.collisions)
+    # pushing on against each other is one lasting contact: no new events
+    events, rewards = _run(world, {"shooter": 1, "passer": 1}, 10)
+    assert "collision" not in events and rewards["shooter"] == 0.0
+    assert world.truth["shooter"]["x"] - world.truth["passer"]["x"] < 0.4  # touching
 
 
 def test_pass_reward_when_the_ball_reaches_the_shooter(world):

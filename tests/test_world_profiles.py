@@ -1,6 +1,8 @@
 """World profiles: shipped sim/real, user TOML overrides, unknown keys rejected."""
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from vslearn.cli import run
 from vslearn.errors import BadInput, VslearnError
@@ -88,3 +90,59 @@ def test_cli_lists_the_worlds(capsys):
     assert run(["collect", "--list-worlds", "--json"]) == 0
     out = capsys.readouterr().out
     assert '"sim"' in out and '"real"' in out
+
+
+_KEYS = [
+    ("ball", "mass"),
+    ("ball", "rolling_friction"),
+    ("robot", "max_speed"),
+    ("camera", "tilt_deg"),
+    ("noise", "pixel_sigma"),
+    ("field", "goal_width"),
+]
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    picks=st.lists(
+        st.tuples(st.sampled_from(_KEYS), st.floats(0.01, 2.0)),
+        min_size=1,
+        max_size=4,
+        unique_by=lambda p: p[0],
+    ),
+    base=st.sampled_from(["sim", "real"]),
+)
+def test_overrides_land_where_written_and_nowhere_else(tmp_path_factory, picks, base):
+    path = tmp_path_factory.mktemp("p") / "p.toml"
+    tables: dict[str, list[str]] = {}
+    for (table, key), value in picks:
+        tables.setdefault(table, []).append(f"{key} = {value!r}")
+    path.write_text(
+        f'base = "{base}"\n' + "".join(f"[{t}]\n" + "\n".join(v) + "\n" for t, v in tables.items())
+    )
+    p, ref = load_profile(path), load_profile(base).to_dict()
+    got = p.to_dict()
+    for (table, key), value in picks:
+        if table in ("robot", "camera"):
+            for role in ("shooter", "passer"):
+                assert got[table + "s"][role][key] == value
+                ref[table + "s"][role][key] = value
+        else:
+            assert got[table][key] == value
+            ref[table][key] = value
+    for k in ("name", "description", "source"):
+        got.pop(k), ref.pop(k)
+    assert got == ref
+
+
+@settings(max_examples=30, deadline=None)
+@given(key=st.text(alphabet="abcdefghijklmnopqrstuvwxyz_", min_size=1, max_size=12))
+def test_any_unknown_key_is_rejected(tmp_path_factory, key):
+    from vslearn.world.profiles import BallParams
+
+    if key in BallParams.__dataclass_fields__:
+        return
+    path = tmp_path_factory.mktemp("p") / "p.toml"
+    path.write_text(f"[ball]\n{key} = 1.0\n")
+    with pytest.raises(BadInput, match=f"ball.{key}"):
+        load_profile(path)

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import importlib
 import os
 import sys
+
+import typer
 
 from vslearn.cli.app import app
 from vslearn.errors import VslearnError
@@ -12,14 +15,12 @@ try:  # typer >= 0.20 vendors click
     from typer._click import exceptions as _click_exc
 except ImportError:  # pragma: no cover - older typer on real click
     from click import exceptions as _click_exc
-import typer
 
-# Each module adds its commands to `app`; a command is listed here only once it works.
-from vslearn.cli import info  # noqa: E402,F401
-from vslearn.cli import extract  # noqa: E402,F401
-from vslearn.cli import collect  # noqa: E402,F401
-from vslearn.cli import identify  # noqa: E402,F401
-from vslearn.cli import train  # noqa: E402,F401
+#: The subcommand modules, in the order of the chain (and of `vslearn --help`). Each module
+#: adds its commands to `app` when imported; a command is listed here only once it works.
+COMMANDS = ("info", "collect", "extract", "identify", "train")
+for _name in COMMANDS:
+    importlib.import_module(f"vslearn.cli.{_name}")
 
 
 def run(argv: list[str] | None = None) -> int:

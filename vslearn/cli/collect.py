@@ -40,6 +40,16 @@ def collect(
     steps: int = typer.Option(
         None, "--steps", help="maximum steps per episode (default: the scenario's)"
     ),
+    policy: list[Path] = typer.Option(
+        None,
+        "--policy",
+        help="a policy folder (vslearn train): its robot plays it; repeat for both",
+    ),
+    epsilon: float = typer.Option(
+        0.0,
+        "--epsilon",
+        help="with --policy: a random action with this probability (the paper: 0.2)",
+    ),
     list_worlds: bool = typer.Option(
         False, "--list-worlds", help="list the shipped world profiles and exit"
     ),
@@ -62,7 +72,7 @@ def collect(
         from vslearn.errors import VslearnError
 
         raise VslearnError("--out DIR is required")
-    from vslearn.stages.collect import CollectConfig
+    from vslearn.stages.collect import CollectConfig, resolve_policies
     from vslearn.stages.collect import collect as run_collect
 
     config = CollectConfig(
@@ -76,6 +86,8 @@ def collect(
         images=images,
         seed=seed,
         steps=steps,
+        policies=resolve_policies(policy or []),
+        epsilon=epsilon,
     )
     summary = run_collect(config, executor=executor, scheduler=scheduler, workers=workers)
     if json_out:

@@ -141,6 +141,8 @@ class Kernel:
 
     def distance_batch(self, X: np.ndarray) -> np.ndarray:
         X = np.atleast_2d(X)
+        if self.count == 0:
+            return np.full(len(X), np.inf)
         d = X - self.mean
         d2 = np.einsum("ni,ij,nj->n", d, self.icov, d)
         out = np.sqrt(np.maximum(d2, 0.0))
@@ -158,10 +160,8 @@ def choose_kernel(
     ok = np.all(np.isfinite(X), axis=1)
     X = X[ok]
     dim = X.shape[1]
-    if len(X) < dim + 2:
-        raise VslearnError(
-            f"module {module.spec.name}: only {len(X)} visible samples for its kernel"
-        )
+    if len(X) < dim + 2:  # too few states to place a kernel: the module is never "near"
+        return Kernel(np.zeros(dim), np.eye(dim), 0.0, 0)
     idx = module.index_batch(
         {k: np.atleast_2d(v)[ok] for k, v in samples.items() if k in module.keys}
     )
@@ -221,7 +221,7 @@ class ModularController:
             return np.zeros(N, dtype=np.int64)
         ratio = np.stack(
             [
-                k.distance_batch(m.vector_batch(states)) / k.tau
+                k.distance_batch(m.vector_batch(states)) / max(k.tau, 1e-12)
                 for m, k in zip(self.modules, self.kernels, strict=True)
             ],
             axis=1,

@@ -166,7 +166,8 @@ class Policy:
 
     ``act(observation)`` takes the robot's Observation (or its features JSON dict), updates the
     state estimators with the previous action and returns an action index (0..6). Call
-    ``reset()`` at the start of every episode. Greedy by default; ``epsilon`` > 0 with an
+    ``reset()`` at the start of every episode. Greedy by default (exact ties broken with
+    ``rng``, or the policy's own generator seeded at every reset); ``epsilon`` > 0 with an
     ``rng`` gives semi-uniform exploration (the paper's 80 % learned / 20 % random).
     """
 
@@ -196,6 +197,7 @@ class Policy:
             est.reset()
         self._u_prev = None
         self.last_area = None
+        self._ties = np.random.default_rng(int(self.meta.get("seed", 0) or 0))
 
     def states(self, observation) -> dict[str, np.ndarray | None]:
         return {
@@ -205,7 +207,9 @@ class Policy:
 
     def act(self, observation, rng: np.random.Generator | None = None, epsilon: float = 0.0) -> int:
         states = self.states(observation)
-        a, area, _ = self.controller.act(states)
+        # greedy; exact ties (states never rewarded) broken at random, as in training, so a
+        # robot never freezes on "stop" just because it is action 0
+        a, area, _ = self.controller.act(states, rng if rng is not None else self._ties, 0.0)
         if rng is not None and epsilon > 0 and rng.random() < epsilon:
             a = int(rng.integers(self.controller.modules[0].q.q.shape[1]))
         self.last_area = area

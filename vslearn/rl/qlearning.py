@@ -45,7 +45,7 @@ class Schedule:
     epsilon0: float = 0.3
     epsilon_min: float = 0.02
     replay_backward: bool = True  # replay each finished episode backwards (sparse rewards)
-    lam: float = 0.8  # lambda of the backward replay's returns (Peng's Q(lambda)); 0 = eq. (7)
+    lam: float = 0.95  # lambda of the backward replay's returns (Peng's Q(lambda)); 0 = eq. (7)
     hold_max: int = 10  # an action is held until the discrete state changes, at most this long
 
     def __post_init__(self) -> None:

@@ -40,12 +40,23 @@ class CollectConfig:
     images: bool = True
     seed: int = 0
     steps: int | None = None
+    policies: tuple[tuple[str, str], ...] = ()  # (role, policy folder): that robot plays it
+    epsilon: float = 0.0
 
     def behaviours(self) -> dict[str, str]:
-        return {
+        chosen = {
             "shooter": self.shooter_behaviour or self.behaviour,
             "passer": self.passer_behaviour or self.behaviour,
         }
+        for role, _ in self.policies:
+            chosen[role] = "policy"
+        return chosen
+
+    def behaviour_options(self, role: str) -> dict[str, Any]:
+        for r, path in self.policies:
+            if r == role:
+                return {"path": path, "epsilon": self.epsilon}
+        return {}
 
     def fingerprint(self, profile_dict: dict) -> str:
         """What makes two runs' episodes interchangeable (not the count or the folder)."""
@@ -57,8 +68,38 @@ class CollectConfig:
             "seed": self.seed,
             "steps": self.steps,
             "format": FORMAT,
+            "policies": [(r, _folder_digest(p)) for r, p in self.policies],
+            "epsilon": self.epsilon,
         }
         return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def _folder_digest(folder: str) -> str:
+    """A policy is identified by its content (policy.json and arrays), not by its path."""
+    digest = hashlib.sha256()
+    for path in sorted(Path(folder).glob("policy.*")):
+        digest.update(path.name.encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def resolve_policies(folders: list[str | Path]) -> tuple[tuple[str, str], ...]:
+    """Policy folders -> ((role, folder), ...), one per role, checked before any episode runs."""
+    from vslearn.logs.artifacts import read_json
+
+    out: dict[str, str] = {}
+    for folder in folders:
+        folder = Path(folder)
+        doc = folder / "policy.json"
+        if not doc.is_file():
+            raise BadInput(folder, "not a policy folder (no policy.json)")
+        role = read_json(doc).get("role") if isinstance(read_json(doc), dict) else None
+        if role not in ROLES:
+            raise BadInput(doc, f"role must be shooter or passer, not {role!r}")
+        if role in out:
+            raise VslearnError(f"two policies for the {role}: {out[role]} and {folder}")
+        out[role] = str(folder)
+    return tuple(sorted(out.items()))
 
 
 def episode_path(out: str | Path, index: int) -> Path:
@@ -87,7 +128,10 @@ def run_episode(task: dict[str, Any]) -> dict[str, Any]:
     profile = profile_from_dict(task["profile"])
     world_ss, rngs = _episode_seeds(config.seed, index)
     world = SoccerWorld(profile, seed=world_ss, images=config.images, max_steps=config.steps)
-    behaviours = {r: make_behaviour(name, r) for r, name in config.behaviours().items()}
+    behaviours = {
+        r: make_behaviour(name, r, **config.behaviour_options(r))
+        for r, name in config.behaviours().items()
+    }
     obs = world.reset(config.scenario)
     for b in behaviours.values():
         b.reset()
@@ -219,18 +263,24 @@ def collect(
 ) -> dict[str, Any]:
     """Run the episodes that are missing in ``config.out`` and return the run summary."""
     from vslearn.parallel import get_executor
-    from vslearn.world import SCENARIOS, load_profile
+    from vslearn.world import SCENARIOS, load_profile, make_behaviour
     from vslearn.world.behaviours import BEHAVIOURS
 
     if config.episodes < 1:
         raise VslearnError("--episodes must be at least 1")
     if config.steps is not None and config.steps < 1:
         raise VslearnError("--steps must be at least 1")
+    if not 0.0 <= config.epsilon <= 1.0:
+        raise VslearnError("--epsilon must be in [0, 1]")
+    if config.epsilon > 0 and not config.policies:
+        raise VslearnError("--epsilon goes with --policy")
     if config.scenario not in SCENARIOS:
         raise VslearnError(
             f"unknown scenario {config.scenario!r} (choose from {', '.join(SCENARIOS)})"
         )
     for role, name in config.behaviours().items():
+        if name == "policy" and not config.behaviour_options(role):
+            raise VslearnError(f"the {role}'s policy behaviour needs --policy DIR")
         if name not in BEHAVIOURS:
             raise VslearnError(
                 f"unknown behaviour {name!r} for the {role} (choose from {', '.join(BEHAVIOURS)})"
@@ -239,6 +289,8 @@ def collect(
     if out.exists() and not out.is_dir():
         raise BadInput(out, "exists and is not a folder")
     profile = load_profile(config.world)
+    for role, folder in config.policies:  # load once here: a bad policy fails before any episode
+        make_behaviour("policy", role, path=folder, epsilon=config.epsilon)
     fingerprint = config.fingerprint(profile.to_dict() | {"source": ""})
     results: dict[int, dict] = {}
     todo = []

@@ -259,10 +259,12 @@ def _reward(record: dict | None, observer: str) -> float:
         return math.nan
 
 
-def _episode_fields(record: dict | None, index: int, path: str) -> tuple[int, int, str, bool]:
+def _episode_fields(
+    record: dict | None, index: int, path: str, default_episode: int = 0
+) -> tuple[int, int, str, bool]:
     """(episode, step, event, done) of a frame from its /episode record (or its position)."""
     if record is None:
-        return 0, index, "", False
+        return default_episode, index, "", False
     try:
         return (
             int(record.get("episode", 0) or 0),
@@ -274,11 +276,22 @@ def _episode_fields(record: dict | None, index: int, path: str) -> tuple[int, in
         raise BadInput(path, f"{EPISODE_TOPIC} record is malformed: {str(record)[:80]}") from None
 
 
+def _metadata_episode(log) -> int:
+    """The episode number of the ``vslearn`` metadata record (0 if absent): used for frames
+    that come before any /episode record."""
+    value = log.metadata().get("vslearn", {}).get("episode", "0")
+    try:
+        return int(value)
+    except (TypeError, ValueError):
+        return 0
+
+
 def _extract_log(task: _Task) -> dict:
     """Read one log into its part file; returns the per-log summary."""
     from vslearn.logs.tables import FeatureTableWriter
 
     log = open_log(Path(task.path))
+    default_episode = _metadata_episode(log)
     extractors: dict[str, Any] = {}
     steps: dict[str, int] = {}
     frames = 0
@@ -296,7 +309,7 @@ def _extract_log(task: _Task) -> dict:
                 vector = features_vector(data)
             index = steps.get(observer, 0)
             steps[observer] = index + 1
-            episode, step, event, done = _episode_fields(record, index, task.path)
+            episode, step, event, done = _episode_fields(record, index, task.path, default_episode)
             rows.add(
                 episode,
                 step,

@@ -332,10 +332,11 @@ class CVA:
         """Fit on inputs u (N, m) and outputs y (N, q); rows with NaN/inf are gaps."""
         if self.criterion not in CRITERIA:
             raise ValueError(f"criterion must be one of {CRITERIA}")
-        data = prepare(u, y, episodes, input_names, output_names)
-        path = OrderPath.compute(data, self.l, self.k or self.l, self.future_inputs)
-        fit = path.fit(self.n) if self.n is not None else path.best(self.criterion, self.nmax)
-        return self._set(data, path, fit)
+        with linalg.single_threaded_blas():
+            data = prepare(u, y, episodes, input_names, output_names)
+            path = OrderPath.compute(data, self.l, self.k or self.l, self.future_inputs)
+            fit = path.fit(self.n) if self.n is not None else path.best(self.criterion, self.nmax)
+            return self._set(data, path, fit)
 
     def _set(
         self, data: Prepared, path: OrderPath, fit: OrderFit, search: list[dict] | None = None

@@ -8,6 +8,8 @@ they return a pseudo-inverse instead of raising LinAlgError.
 
 from __future__ import annotations
 
+import contextlib
+
 import numpy as np
 
 #: eigenvalues below RTOL * largest are treated as zero (the data are scaled to unit variance).
@@ -50,3 +52,18 @@ def logdet_psd(r: np.ndarray, floor: float = LOGDET_FLOOR) -> float:
         return 0.0
     w = np.linalg.eigvalsh(sym(r))
     return float(np.sum(np.log(np.maximum(w, floor))))
+
+
+def single_threaded_blas():
+    """Limit BLAS to one thread while fitting (a context manager).
+
+    CVA's matrices are small (covariances of a few hundred rows) or thin (w x N lagged
+    products), where OpenBLAS threads only add synchronisation: on a loaded 2-core machine
+    a 100k-sample search ran 2-9x faster single-threaded. Uses threadpoolctl when
+    installed, else does nothing.
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:  # pragma: no cover - optional
+        return contextlib.nullcontext()
+    return threadpool_limits(limits=1, user_api="blas")

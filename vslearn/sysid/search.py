@@ -18,6 +18,7 @@ import numpy as np
 
 from vslearn.errors import VslearnError
 from vslearn.sysid.cva import CRITERIA, CVA, InsufficientData, OrderPath, prepare
+from vslearn.sysid.linalg import single_threaded_blas
 
 
 class CVASearch:
@@ -51,6 +52,10 @@ class CVASearch:
         self.orders = orders
 
     def fit(self, u, y, episodes=None, *, input_names=None, output_names=None) -> CVASearch:
+        with single_threaded_blas():
+            return self._fit(u, y, episodes, input_names, output_names)
+
+    def _fit(self, u, y, episodes, input_names, output_names) -> CVASearch:
         if self.criterion not in CRITERIA:
             raise ValueError(f"criterion must be one of {CRITERIA}")
         data = prepare(u, y, episodes, input_names, output_names)

@@ -34,7 +34,7 @@ _SLICES = {
     "robot": slice(len(BALL_FEATURES) + len(GOAL_FEATURES), len(VECTOR_COLUMNS)),
 }
 #: Boundary pixel centres lie this far inside a circle's outline (measured on rendered balls
-#: of radius 3..20 px: 0.30..0.48; see docs/extract.md).
+#: of radius 3..20 px: 0.32..0.48; see docs/extract.md).
 BOUNDARY_OFFSET = 0.45
 MERGE_FRACTION = 0.1  # goal/robot parts >= 10% of the main part belong to it (occlusion splits)
 

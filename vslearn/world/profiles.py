@@ -4,8 +4,9 @@ The shipped profiles live in ``vslearn/data/worlds/*.toml`` (``sim``, ``real``).
 profile is any TOML file with the same tables; ``base = "sim"`` (the default) or
 ``base = "real"`` names the profile it overrides, so a user file lists only differences.
 ``[robot.passer]`` / ``[camera.shooter]`` sub-tables override keys for one robot: two
-physical robots are never identical (the paper's model-swap experiment). Unknown keys and
-wrong types are rejected with the file and key named.
+physical robots are never identical (the paper's model-swap experiment); a common key a
+file sets also replaces its base's per-robot value of it. Unknown keys and wrong types are
+rejected with the file and key named.
 """
 
 from __future__ import annotations
@@ -245,6 +246,18 @@ def _merged(path: Path, seen: tuple[Path, ...]) -> dict[str, Any]:
     merged = _merged(base_path, seen + (path.resolve(),))
     merged.pop("name", None)  # a profile's name and description are its own
     merged.pop("description", None)
+    # what a file writes wins: a common [robot]/[camera] key it sets replaces the base's
+    # per-robot value of that key too (unless the file sets a per-robot value itself)
+    for table in ("robot", "camera"):
+        top, below = data.get(table), merged.get(table)
+        if not isinstance(top, dict) or not isinstance(below, dict):
+            continue
+        for role in ROLES:
+            sub = below.get(role)
+            if isinstance(sub, dict):
+                below[role] = {
+                    k: v for k, v in sub.items() if k not in top or k in (top.get(role) or {})
+                }
     return _deep_update(merged, data)
 
 

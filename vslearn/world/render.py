@@ -164,10 +164,14 @@ def inset(poly: np.ndarray, amount: float = INSET) -> np.ndarray | None:
     out = np.stack(
         [(c0 * n[:, 1] - c * n0[:, 1]) / det, (n0[:, 0] * c - n[:, 0] * c0) / det], axis=1
     )[ok]
-    if len(out) < 3:
-        return None
-    new2 = float(np.sum(out[:, 0] * _nxt(out[:, 1]) - _nxt(out[:, 0]) * out[:, 1]))
-    return out if new2 * area2 > 0 else None
+    # an edge shorter than the inset vanishes: keep the vertices inside every moved edge
+    inside = (out @ n.T - c <= 1e-6).all(axis=1)  # n points outward
+    if not inside.all():
+        out = out[inside]
+        if len(out) < 3:
+            return None
+        out = cv2.convexHull(out.astype(np.float32)).reshape(-1, 2).astype(np.float64)
+    return out if len(out) >= 3 else None
 
 
 def _clip_quads(pc: np.ndarray, camera: Camera) -> list[np.ndarray | None]:

@@ -1,0 +1,55 @@
+"""The learner in the pymunk world: features -> models -> states every step; evaluation helper."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from rl_helpers import write_role_models
+
+from vslearn.rl.evaluation import run_trials
+from vslearn.rl.policy import load_policy
+from vslearn.stages.train import train
+
+
+class Forward:
+    calls = 0
+
+    def reset(self):
+        pass
+
+    def act(self, observation, rng):
+        self.calls += 1
+        return 1
+
+
+def test_sim_training_and_trials(tmp_path):
+    models = write_role_models(tmp_path / "models", "passer", l=2)
+    write_role_models(models, "shooter", l=1)
+    s = train(models, "passer", tmp_path / "passer", episodes=6, warmup_episodes=2, seed=5)
+    assert s["complete"] and s["steps"] > 0
+    policy = load_policy(tmp_path / "passer")
+    r1 = run_trials("pass", 4, seed=9, passer=policy)
+    r2 = run_trials("pass", 4, seed=9, passer=tmp_path / "passer")
+    assert r1["rows"] == r2["rows"]  # deterministic, folder or object alike
+    assert r1["trials"] == 4 and r1["pass_success"] == sum(r["passed"] for r in r1["rows"])
+    assert 0.0 <= r1["pass_rate"] <= 1.0
+    # the shooter learns with the passer's policy fixed in the full play
+    s = train(models, "shooter", tmp_path / "shooter", episodes=6, warmup_episodes=3, seed=5,
+              passer=tmp_path / "passer")
+    doc = json.loads((tmp_path / "shooter" / "policy.json").read_text())
+    assert doc["training"]["partner"] == str(tmp_path / "passer")
+    assert doc["modules"][0]["kernel"]["count"] > 0 and doc["composite"] is not None
+    both = run_trials("pass_shoot", 2, seed=1, passer=policy, shooter=tmp_path / "shooter")
+    assert both["trials"] == 2
+
+
+def test_trial_accounting_with_a_known_behaviour():
+    fwd = Forward()
+    r = run_trials("pass", 3, seed=2, passer=fwd, shooter="stationary")
+    assert fwd.calls == sum(row["steps"] for row in r["rows"])
+    assert r["pass_success"] == sum(row["passed"] for row in r["rows"])
+    assert r["collisions"] == sum(row["collisions"] for row in r["rows"])
+    rates = run_trials("pass", 3, seed=2, passer=Forward())
+    assert rates["rows"] == r["rows"]
+    assert np.isclose(r["pass_rate"], r["pass_success"] / 3)
