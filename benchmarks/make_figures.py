@@ -14,6 +14,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from vslearn.report.figures import camera_strip as strip
+
 
 def find_episode(profile: str, seed: int, tries: int = 200):
     from vslearn.world import SoccerWorld, make_behaviour
@@ -39,21 +41,6 @@ def find_episode(profile: str, seed: int, tries: int = 200):
         if world.passed and world.scored:
             return s, world, frames, {k: np.array(v) for k, v in trails.items()}, events
     raise SystemExit("no episode with a pass and a goal found")
-
-
-def strip(
-    frames: list[np.ndarray], picks: list[int], scale: int = 2, labels: list[str] | None = None
-) -> np.ndarray:
-    tiles = []
-    for j, i in enumerate(picks):
-        img = cv2.resize(frames[i], None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
-        label = labels[j] if labels else f"t={i / 10:.1f}s"
-        cv2.putText(
-            img, label, (4, 14), cv2.FONT_HERSHEY_SIMPLEX, 0.45, (255, 255, 255), 1, cv2.LINE_AA
-        )
-        tiles.append(img)
-        tiles.append(np.full((img.shape[0], 4, 3), 255, np.uint8))
-    return np.hstack(tiles[:-1])
 
 
 def main() -> None:
