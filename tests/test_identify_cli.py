@@ -324,3 +324,25 @@ def test_targets_option_parses_and_rejects_garbage(cli, tables, tmp_path):
         "identify", train, "--out", tmp_path / "c", "--targets", "shooter:shooter"
     )
     assert code == 2 and "unknown target" in stderr
+
+
+def test_a_folder_of_logs_is_extracted_then_identified(cli, tmp_path):
+    """The whole chain collect -> (extract) -> identify, through the contract invocations."""
+    code, _, stderr = cli(
+        "collect", "--out", tmp_path / "logs", "--episodes", "4", "--no-images", "--seed", "3"
+    )
+    assert code == 0, stderr
+    out = tmp_path / "models"
+    code, stdout, stderr = cli(
+        "identify", tmp_path / "logs", "--out", out, "--l", "1", "--workers", "1", "--json"
+    )
+    assert code == 0, stderr
+    rows = json.loads(stdout)["models"]
+    assert len(rows) == 5 and all(r["windows"] > 0 for r in rows)
+    assert sorted(p.name for p in out.iterdir()) == [
+        "passer_ball.json",
+        "passer_shooter.json",
+        "shooter_ball.json",
+        "shooter_goal.json",
+        "shooter_passer.json",
+    ]

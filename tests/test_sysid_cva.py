@@ -244,3 +244,24 @@ def test_fit_is_reproducible():
     from vslearn.logs.artifacts import to_json_text
 
     assert to_json_text(a.to_dict()) == to_json_text(b.to_dict())
+
+
+@settings(max_examples=15, deadline=None)
+@given(
+    gain=st.floats(1e-3, 1e4),
+    offset=st.floats(-1e4, 1e4),
+    ugain=st.floats(1e-2, 1e2),
+)
+def test_predictions_are_invariant_to_the_units_of_the_channels(gain, offset, ugain):
+    _, u, y = data(15, n_samples=600)
+    base = CVA(l=2, n=2).fit(u, y)
+    scaled = CVA(l=2, n=2).fit(ugain * u - 3.0, gain * y + offset)
+    pred = scaled.predict(ugain * u - 3.0, gain * y + offset)
+    np.testing.assert_allclose(
+        pred[2:],
+        gain * base.predict(u, y)[2:] + offset,
+        rtol=1e-6,
+        atol=1e-6 * (gain + abs(offset)),
+    )
+    # log|R| is in the outputs' own units: it moves by q log(gain^2)
+    assert scaled.log_det_R_ == pytest.approx(base.log_det_R_ + 2 * 2 * np.log(gain), abs=1e-6)
