@@ -1,0 +1,59 @@
+"""Warm start of the new Q from the simulation Q: the state map is a sign-aware bijection."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from vslearn.rl.discretise import Discretiser, TargetBins
+from vslearn.rl.warm_start import state_map
+
+
+def _disc(bins_per_target: list[list[int]]) -> Discretiser:
+    targets = []
+    for i, bins in enumerate(bins_per_target):
+        width = max(bins) - 1
+        edges = np.full((len(bins), width), np.inf)
+        for d, b in enumerate(bins):
+            edges[d, : b - 1] = np.arange(1, b)
+        targets.append(TargetBins(f"shooter/t{i}", edges))
+    return Discretiser(targets)
+
+
+layouts = st.lists(st.lists(st.integers(1, 4), min_size=1, max_size=3), min_size=1, max_size=2)
+
+
+@given(layouts, st.data())
+@settings(max_examples=60, deadline=None)
+def test_state_map_is_a_bijection_and_flips_are_involutions(layout, data):
+    disc = _disc(layout)
+    signs = {
+        t.key: np.array(
+            data.draw(st.lists(st.sampled_from([-1.0, 1.0]), min_size=t.dims, max_size=t.dims))
+        )
+        for t in disc.targets
+    }
+    mapping = state_map(disc, disc, signs)
+    assert mapping is not None and len(mapping) == disc.n_states
+    assert sorted(mapping.tolist()) == list(range(disc.n_states))
+    np.testing.assert_array_equal(mapping[mapping], np.arange(disc.n_states))
+    identity = state_map(disc, disc, {k: np.ones_like(v) for k, v in signs.items()})
+    np.testing.assert_array_equal(identity, np.arange(disc.n_states))
+
+
+def test_flipped_component_maps_states_to_mirrored_bins_and_lost_to_lost():
+    disc = _disc([[3]])
+    mapping = state_map(disc, disc, {"shooter/t0": np.array([-1.0])})
+    # codes: bins 0, 1, 2, then "lost" = 3
+    assert mapping.tolist() == [2, 1, 0, 3]
+    states = np.array([[0.5], [1.5], [2.5], [np.nan]])
+    mirrored = np.array([[2.5], [1.5], [0.5], [np.nan]])
+    np.testing.assert_array_equal(
+        mapping[disc.index({"shooter/t0": states})], disc.index({"shooter/t0": mirrored})
+    )
+
+
+def test_other_layout_is_not_mapped():
+    assert state_map(_disc([[3, 3]]), _disc([[3, 4]]), {}) is None
+    assert state_map(_disc([[3]]), _disc([[3], [2]]), {}) is None
