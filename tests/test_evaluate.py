@@ -60,15 +60,8 @@ def test_cli_writes_results_summary_and_report(cli, tmp_path):
     assert code == 0, err
     summary = json.loads(stdout)
     assert summary == json.loads((out / "summary.json").read_text())
-    for key in (
-        "trials",
-        "world",
-        "pass_success",
-        "shoot_success",
-        "collisions",
-        "pass_rate",
-        "shoot_rate",
-    ):
+    contract = "trials world pass_success shoot_success collisions pass_rate shoot_rate".split()
+    for key in contract:
         assert key in summary
     table = pq.read_table(out / "results.parquet")
     assert table.num_rows == 5

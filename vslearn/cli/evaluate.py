@@ -48,6 +48,7 @@ def evaluate(
     json_out: bool = JsonOpt,
 ) -> None:
     """Play trials of the given policies and report success rates (the paper's Table 2)."""
+    from vslearn.stages.evaluate import SUMMARY_KEYS
     from vslearn.stages.evaluate import evaluate as run
 
     summary = run(
@@ -69,19 +70,6 @@ def evaluate(
         emit_json(summary)
         return
     print_table(
-        [
-            {
-                k: summary[k]
-                for k in (
-                    "trials",
-                    "world",
-                    "pass_success",
-                    "shoot_success",
-                    "collisions",
-                    "pass_rate",
-                    "shoot_rate",
-                )
-            }
-        ],
+        [{k: summary[k] for k in SUMMARY_KEYS}],
         title=f"evaluate -> {out}",
     )
