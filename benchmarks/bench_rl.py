@@ -44,6 +44,23 @@ def bench_updates(n: int = 1_000_000, states: int = 4913, sweeps: int = 20) -> f
     return n * sweeps / dt
 
 
+def bench_train_log(models_dir: Path, data: Path, sweeps: int = 200) -> dict:
+    """``vslearn train --env log`` end to end: Q updates per second of the replay sweeps."""
+    import tempfile
+
+    from vslearn.stages.train import train
+
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        s = train(models_dir, "shooter", Path(tmp) / "p", env="log", data=data, episodes=sweeps)
+        total = time.perf_counter() - t0
+    return {
+        "train_log_q_updates": s["q_updates"],
+        "train_log_sweep_updates_per_s": s["q_updates"] / max(s["wall_time_s"], 1e-9),
+        "train_log_total_s": total,
+    }
+
+
 def bench_sim(models_dir: Path | None, steps: int = 3000) -> dict:
     from vslearn.rl.envs import SimEnv
     from vslearn.rl.estimator import load_models
@@ -187,6 +204,9 @@ def main(argv=None) -> int:
     sub = ap.add_subparsers(dest="cmd", required=True)
     sp = sub.add_parser("speed")
     sp.add_argument("--models", type=Path, default=None, help="model folder for the sim-env figure")
+    sp.add_argument(
+        "--data", type=Path, default=None, help="feature table for the --env log figure"
+    )
     st = sub.add_parser("study")
     st.add_argument("--out", type=Path, required=True)
     st.add_argument("--seed", type=int, default=0)
@@ -199,6 +219,8 @@ def main(argv=None) -> int:
         ups = bench_updates()
         print(f"Q updates/s (--env log replay sweep, 1M transitions, 4913x7 table): {ups:,.0f}")
         sim = bench_sim(args.models)
+        if args.models is not None and args.data is not None:
+            sim.update(bench_train_log(args.models, args.data))
         for k, v in sim.items():
             print(f"{k}: {v:,.0f}" if isinstance(v, float) else f"{k}: {v}")
         return 0

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from rl_helpers import write_model
+from test_rl_helpers import write_model
 
 from vslearn.errors import BadInput
 from vslearn.rl.estimator import StateEstimator, batch_states, load_model, load_models

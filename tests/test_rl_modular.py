@@ -15,6 +15,10 @@ from vslearn.rl.modular import (
 )
 from vslearn.rl.qlearning import Schedule
 
+# coverages whose chi-square radius is exactly 1 for 1 and 2 degrees of freedom
+C1 = 0.6826894921370859
+C2 = 1.0 - np.exp(-0.5)
+
 
 def _shooter_controller():
     shoot, avoid = ROLE_MODULES["shooter"]
@@ -32,8 +36,8 @@ def test_classification_on_a_constructed_case():
     ctl = _shooter_controller()
     # kernels: shoot around (ball, goal) = (1, 1), avoid around passer = -2, unit covariance
     ctl.kernels = [
-        Kernel(np.array([1.0, 1.0]), np.eye(2), 1.0, 10),
-        Kernel(np.array([-2.0]), np.eye(1), 1.0, 10),
+        Kernel(np.array([1.0, 1.0]), np.eye(2), C2, 10, (1, 1)),
+        Kernel(np.array([-2.0]), np.eye(1), C1, 10, (1,)),
     ]
     ctl.init_composite()
 
@@ -48,10 +52,13 @@ def test_classification_on_a_constructed_case():
     assert ctl.classify(state(5.0, 5.0, -2.1)) == 1  # only avoid is near: X_avoid
     assert ctl.classify(state(1.0, 1.0, -2.0)) == RELEARN  # both near: competition
     assert ctl.classify(state(1.0, 1.0, None)) == 0  # passer lost: avoid is never near
-    assert ctl.classify(state(4.0, 4.0, -6.0)) == 1  # none near: the relatively closest (4.24 vs 4)
-    assert ctl.classify(state(None, 1.0, None)) == 0  # nothing: the task module
+    assert ctl.classify(state(4.0, 4.0, -6.0)) == 0  # none near (4.24, 4): the task module
+    assert ctl.classify(state(None, None, None)) == 0  # nothing visible: the task module
+    # ball lost: the goal's marginal decides (sub-mean 1, sub-variance 1, radius of 1 dof)
+    assert ctl.classify(state(None, 1.0, -2.0)) == RELEARN
+    assert ctl.classify(state(None, 3.0, -2.0)) == 1
     # Mahalanobis, not Euclidean: a stretched kernel covers far along its long axis only
-    ctl.kernels[0] = Kernel(np.array([1.0, 1.0]), np.diag([1 / 100.0, 1.0]), 1.0, 10)
+    ctl.kernels[0] = Kernel(np.array([1.0, 1.0]), np.diag([100.0, 1.0]), C2, 10, (1, 1))
     assert ctl.classify(state(8.0, 1.0, -2.0)) == RELEARN
     assert ctl.classify(state(1.0, 3.0, -2.0)) == 1
 
@@ -80,8 +87,8 @@ def test_composite_learns_only_in_the_relearning_area():
     ctl.modules[0].q.q[:] = np.arange(9 * 7).reshape(9, 7) / 100.0
     ctl.modules[1].q.q[:] = -np.arange(3 * 7).reshape(3, 7) / 100.0
     ctl.kernels = [
-        Kernel(np.array([1.0, 1.0]), np.eye(2), 1.0, 10),
-        Kernel(np.array([-2.0]), np.eye(1), 1.0, 10),
+        Kernel(np.array([1.0, 1.0]), np.eye(2), C2, 10, (1, 1)),
+        Kernel(np.array([-2.0]), np.eye(1), C1, 10, (1,)),
     ]
     rng = np.random.default_rng(3)
     N = 500

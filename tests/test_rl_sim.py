@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 
 import numpy as np
-from rl_helpers import write_role_models
+from test_rl_helpers import write_role_models
 
 from vslearn.rl.evaluation import run_trials
 from vslearn.rl.policy import load_policy
@@ -26,8 +26,22 @@ class Forward:
 def test_sim_training_and_trials(tmp_path):
     models = write_role_models(tmp_path / "models", "passer", l=2)
     write_role_models(models, "shooter", l=1)
-    s = train(models, "passer", tmp_path / "passer", episodes=6, warmup_episodes=2, seed=5)
+    s = train(
+        models,
+        "passer",
+        tmp_path / "passer",
+        episodes=6,
+        warmup_episodes=2,
+        seed=5,
+        eval_points=2,
+        eval_episodes=3,
+    )
     assert s["complete"] and s["steps"] > 0
+    import pyarrow.parquet as pq
+
+    curves = pq.read_table(tmp_path / "passer" / "curves.parquet").to_pydict()
+    assert curves["kind"].count("greedy") == 2 and "training" in curves["kind"]
+    assert all(0.0 <= v <= 1.0 for v in curves["success_rate"])
     policy = load_policy(tmp_path / "passer")
     r1 = run_trials("pass", 4, seed=9, passer=policy)
     r2 = run_trials("pass", 4, seed=9, passer=tmp_path / "passer")
@@ -35,8 +49,17 @@ def test_sim_training_and_trials(tmp_path):
     assert r1["trials"] == 4 and r1["pass_success"] == sum(r["passed"] for r in r1["rows"])
     assert 0.0 <= r1["pass_rate"] <= 1.0
     # the shooter learns with the passer's policy fixed in the full play
-    s = train(models, "shooter", tmp_path / "shooter", episodes=6, warmup_episodes=3, seed=5,
-              passer=tmp_path / "passer")
+    s = train(
+        models,
+        "shooter",
+        tmp_path / "shooter",
+        episodes=6,
+        warmup_episodes=3,
+        seed=5,
+        eval_points=1,
+        eval_episodes=2,
+        passer=tmp_path / "passer",
+    )
     doc = json.loads((tmp_path / "shooter" / "policy.json").read_text())
     assert doc["training"]["partner"] == str(tmp_path / "passer")
     assert doc["modules"][0]["kernel"]["count"] > 0 and doc["composite"] is not None

@@ -6,7 +6,7 @@ import json
 
 import numpy as np
 import pytest
-from rl_helpers import chase_factory, write_feature_table, write_role_models
+from test_rl_helpers import chase_factory, write_feature_table, write_role_models
 
 from vslearn.errors import BadInput, VslearnError
 from vslearn.logs.artifacts import load_npz
@@ -63,8 +63,8 @@ def test_cli_log_env_writes_the_policy_folder(cli, tmp_path, models):
     assert doc["format"] == "vslearn.policy/1" and doc["role"] == "shooter" and doc["seed"] == 0
     assert [m["name"] for m in doc["modules"]] == ["shoot", "avoid"]
     assert {m["key"] for m in doc["models"]} == {"shooter/ball", "shooter/goal", "shooter/passer"}
-    assert doc["discretisation"]["shoot"][0] == {"model": "shooter/ball", "dims": 2, "bins": 4}
-    assert doc["composite"]["n_states"] == 17 * 17 * 17
+    assert doc["discretisation"]["shoot"][0] == {"model": "shooter/ball", "dims": 2, "bins": 3}
+    assert doc["composite"]["n_states"] == 10 * 10 * 10  # (3 x 3 bins + lost) per target
     for name in ("curves.parquet", "curves.png", "policy.npz", "models/shooter_ball.json"):
         assert (out / name).is_file(), name
     assert not (out / "checkpoint").exists()
@@ -82,7 +82,7 @@ def test_cli_log_env_writes_the_policy_folder(cli, tmp_path, models):
 
 
 def test_training_is_deterministic_per_seed(tmp_path, models):
-    kw = dict(episodes=120, env_factory=chase_factory, warmup_episodes=4)
+    kw = dict(episodes=120, env_factory=chase_factory, warmup_episodes=4, eval_episodes=5)
     train(models, "shooter", tmp_path / "a", seed=3, **kw)
     train(models, "shooter", tmp_path / "b", seed=3, **kw)
     train(models, "shooter", tmp_path / "c", seed=4, **kw)
@@ -94,7 +94,12 @@ def test_training_is_deterministic_per_seed(tmp_path, models):
 @pytest.mark.parametrize("role,stop", [("passer", 37), ("shooter", 55), ("shooter", 101)])
 def test_resumed_run_ends_with_the_same_policy(tmp_path, models, role, stop):
     kw = dict(
-        episodes=150, env_factory=chase_factory, warmup_episodes=4, seed=1, checkpoint_every=10
+        episodes=150,
+        env_factory=chase_factory,
+        warmup_episodes=4,
+        seed=1,
+        checkpoint_every=10,
+        eval_episodes=5,
     )
     train(models, role, tmp_path / "full", **kw)
     part = train(models, role, tmp_path / "cut", stop_after=stop, **kw)
@@ -102,6 +107,8 @@ def test_resumed_run_ends_with_the_same_policy(tmp_path, models, role, stop):
     assert not (tmp_path / "cut" / "policy.json").exists()
     done = train(models, role, tmp_path / "cut", resume=True, **kw)
     assert done["complete"]
+    first = next(iter(done["phases"].values()))
+    assert first["kept_snapshot"] is not None and len(done["greedy_evaluations"]) >= 10
     _same_policy(tmp_path / "full", tmp_path / "cut")
     full = json.loads((tmp_path / "full" / "policy.json").read_text())["training"]
     cut = json.loads((tmp_path / "cut" / "policy.json").read_text())["training"]
@@ -109,7 +116,9 @@ def test_resumed_run_ends_with_the_same_policy(tmp_path, models, role, stop):
 
 
 def test_resume_refuses_other_settings(tmp_path, models):
-    kw = dict(env_factory=chase_factory, warmup_episodes=3, seed=1, checkpoint_every=5)
+    kw = dict(
+        env_factory=chase_factory, warmup_episodes=3, seed=1, checkpoint_every=5, eval_episodes=5
+    )
     train(models, "passer", tmp_path / "p", episodes=40, stop_after=12, **kw)
     with pytest.raises(VslearnError, match="other settings"):
         train(models, "passer", tmp_path / "p", episodes=50, resume=True, **kw)
@@ -122,9 +131,27 @@ def test_log_env_resume_and_model_env(tmp_path, models):
     train(models, "passer", tmp_path / "cut", stop_after=7, **kw)
     train(models, "passer", tmp_path / "cut", resume=True, **kw)
     _same_policy(tmp_path / "full", tmp_path / "cut")
-    s = train(models, "passer", tmp_path / "dyna", env="model", data=data, episodes=60, seed=2)
+    s = train(
+        models,
+        "passer",
+        tmp_path / "dyna",
+        env="model",
+        data=data,
+        episodes=60,
+        seed=2,
+        eval_episodes=5,
+    )
     assert s["complete"] and s["steps"] > 0
-    s2 = train(models, "passer", tmp_path / "dyna2", env="model", data=data, episodes=60, seed=2)
+    s2 = train(
+        models,
+        "passer",
+        tmp_path / "dyna2",
+        env="model",
+        data=data,
+        episodes=60,
+        seed=2,
+        eval_episodes=5,
+    )
     _same_policy(tmp_path / "dyna", tmp_path / "dyna2")
     assert s2["steps"] == s["steps"]
 
@@ -162,4 +189,27 @@ def test_bad_input_is_one_line_and_exit_2(cli, tmp_path, models):
             env="log",
             data=data,
             episodes=2,
+        )
+
+
+def test_init_policy_warm_starts_the_q_tables(tmp_path, models):
+    data = write_feature_table(tmp_path / "f.parquet", "passer", episodes=30)
+    kw = dict(env="log", data=data)
+    train(models, "passer", tmp_path / "sim", episodes=300, **kw)  # converged: a fixed point
+    train(models, "passer", tmp_path / "warm", episodes=1, init_policy=tmp_path / "sim", **kw)
+    train(models, "passer", tmp_path / "cold", episodes=1, **kw)
+    q_sim, q_warm, q_cold = (_arrays(tmp_path / n)["q__pass"] for n in ("sim", "warm", "cold"))
+    np.testing.assert_allclose(q_warm, q_sim, atol=1e-9)  # one more sweep of a fixed point
+    assert not np.allclose(q_cold, q_sim)
+    doc = json.loads((tmp_path / "warm" / "policy.json").read_text())
+    assert doc["config"]["init_policy"] == str(tmp_path / "sim")
+    with pytest.raises(BadInput, match="expected shooter"):
+        train(
+            models,
+            "shooter",
+            tmp_path / "x",
+            episodes=1,
+            init_policy=tmp_path / "sim",
+            env="log",
+            data=write_feature_table(tmp_path / "s.parquet", "shooter"),
         )

@@ -30,6 +30,11 @@ def train(
     passer: Path = typer.Option(
         None, "--passer", help="the fixed passer policy folder (when training the shooter)"
     ),
+    init_policy: Path = typer.Option(
+        None,
+        "--init-policy",
+        help="initialise the Q tables from this policy of the same role (e.g. sim -> real)",
+    ),
     seed: int = SeedOpt,
     resume: bool = typer.Option(False, "--resume", help="continue from the checkpoint in --out"),
     checkpoint_every: int = typer.Option(
@@ -39,9 +44,10 @@ def train(
     ),
     dims: int = typer.Option(2, "--dims", help="CVA state components used per target"),
     bins: str = typer.Option(
-        "4",
+        None,
         "--bins",
-        help="bins per state component, or a comma list per component (placed at data quantiles)",
+        help="bins per state component, or a comma list per component, at data quantiles "
+        "(default: passer 2,5; shooter 3)",
     ),
     world: str = typer.Option(
         "sim", "--world", help="world profile for --env sim: sim, real or FILE.toml"
@@ -79,6 +85,7 @@ def train(
         bins=bins,
         world=world,
         schedule=schedule,
+        init_policy=init_policy,
     )
     if json_out:
         emit_json(summary)
@@ -89,7 +96,15 @@ def train(
         f"Q updates: {summary['q_updates']}  wall time: {summary['wall_time_s']:.1f} s"
     )
     for name, p in summary["phases"].items():
+        rate = p["final_success_rate"]
+        kept = p.get("kept_snapshot")
         typer.echo(
-            f"  {name:<10} episodes {p['episodes']:>6}  final success {p['final_success_rate']:.2f}  "
+            f"  {name:<10} episodes {p['episodes']:>6}  "
+            f"final success {'n/a' if rate is None else f'{rate:.2f}'}  "
             f"final return {p['final_mean_return']:.3f}"
+            + (
+                f"  kept Q of episode {kept['episode']} (greedy {kept['score']:.2f})"
+                if kept
+                else ""
+            )
         )

@@ -22,7 +22,7 @@ from vslearn.rl.qlearning import Schedule, batch_update, td_targets
 #: share of the episode budget per phase.
 PHASE_SHARE = {
     "passer": (("pass", 1.0),),
-    "shooter": (("shoot", 0.4), ("avoid", 0.2), ("composite", 0.4)),
+    "shooter": (("shoot", 0.6), ("avoid", 0.1), ("composite", 0.3)),
 }
 MAX_EPISODE_STEPS = 10_000
 
@@ -36,12 +36,16 @@ class TrainConfig:
     episodes: int = 1000  # online: episodes over all phases; log: replay sweeps per phase
     seed: int = 0
     dims: int = 2
-    bins: int | list[int] = 4  # per component: one count, or a list (the last repeats)
+    bins: int | list[int] = 3  # per component: one count, or a list (the last repeats)
     bin_method: str = "quantile"
     warmup_episodes: int = 20  # random-action episodes per scenario to place the bins (sim)
     kernel_fraction: float = 0.2
     kernel_coverage: float = 0.9
     horizon: int = 40  # model env rollout length
+    eval_points: int = 10  # greedy evaluations per online phase (0: keep the last Q)
+    eval_episodes: int = 50  # episodes per greedy evaluation
+    init_policy: str | None = None  # the policy folder the Q tables were initialised from
+    composite_scenarios: list[str] = field(default_factory=lambda: [COMPOSITE_SCENARIO])
     world: str = "sim"
     schedule: Schedule = field(default_factory=Schedule)
 
@@ -77,6 +81,9 @@ class Progress:
     updates: int = 0
     wall_time_s: float = 0.0
     rows: list[dict] = field(default_factory=list)
+    evals: list[dict] = field(default_factory=list)  # greedy evaluations during training
+    best: dict = field(default_factory=dict)  # phase -> {"score", "episode"}
+    best_q: dict = field(default_factory=dict)  # phase -> (q, visits) of the best snapshot
 
 
 def episode_rng(seed: int, phase_index: int, episode: int) -> np.random.Generator:
@@ -109,8 +116,12 @@ def run_episode(
     config: TrainConfig,
     rng: np.random.Generator,
     epsilon: float,
+    learn: bool = True,
+    scenario: str | None = None,
 ) -> dict:
     """One episode of eq. (7) updates on held actions (plus a backward replay); its curve row.
+
+    ``learn=False`` plays the episode without touching Q (greedy evaluation).
 
     A decision picks an action (epsilon-greedy) and holds it until the discrete state (in the
     composite phase: the composite state or its area) changes, the episode ends, or
@@ -121,7 +132,7 @@ def run_episode(
     hold_max = max(1, int(sched.hold_max))
     composite = phase == "composite"
     module = None if composite else next(m for m in controller.modules if m.spec.name == phase)
-    scenario = _phase_scenario(controller, phase)
+    scenario = scenario or _phase_scenario(controller, phase)
     states = env.reset(scenario, int(rng.integers(2**31 - 1)))
     trajectory = []
     ret, steps, relearn, updates = 0.0, 0, 0, 0
@@ -163,6 +174,12 @@ def run_episode(
                 break
         done = res.done
         terminal = res.done and not res.truncated
+        if not learn:
+            if composite:
+                relearn += k if area == RELEARN else 0
+                idx, area = idx2, area2
+            key = key2
+            continue
         if composite:
             if area == RELEARN:
                 relearn += k
@@ -177,7 +194,7 @@ def run_episode(
             trajectory.append((s, a, g, disc, key2, terminal))
             updates += 1
         key = key2
-    if sched.replay_backward:
+    if sched.replay_backward and learn:
         lam = float(sched.lam)
         ret_next = None  # the lambda-return from the next decision (None after the last one)
         for item in reversed(trajectory):
@@ -220,10 +237,12 @@ def train_online(
     every: int = 0,
     advance=lambda n=1: None,
     stop_after: int | None = None,
+    on_composite=None,
 ) -> Progress:
     """Run (or continue) the schedule on an online env; ``checkpoint(progress)`` every N episodes.
 
-    ``stop_after`` ends the run after that many episodes of this call (to test resuming).
+    ``stop_after`` ends the run after that many episodes of this call (to test resuming);
+    ``on_composite(controller)`` runs once the composite Q is built (e.g. a warm start).
     """
     done_here = 0
     phases = config.phases()
@@ -232,12 +251,20 @@ def train_online(
             continue
         if phase == "composite" and controller.composite is None:
             build_kernels(controller, samples, config)
+            if on_composite is not None:
+                on_composite(controller)
         start = progress.episode_index if pi == progress.phase_index else 0
         for e in range(start, n_ep):
             t0 = time.perf_counter()
             rng = episode_rng(config.seed, pi, e)
             row = run_episode(
-                env, controller, phase, config, rng, config.schedule.epsilon(e / max(n_ep - 1, 1))
+                env,
+                controller,
+                phase,
+                config,
+                rng,
+                config.schedule.epsilon(e / max(n_ep - 1, 1)),
+                scenario=_episode_scenario(config, phase, e),
             )
             row["phase_episode"] = e
             row["episode"] = sum(c for _, c in phases[:pi]) + e
@@ -245,6 +272,8 @@ def train_online(
             progress.steps += row["steps"]
             progress.updates += row["updates"]
             progress.phase_index, progress.episode_index = pi, e + 1
+            if _eval_due(config, e, n_ep):
+                _greedy_evaluation(env, controller, phase, pi, e, config, progress)
             progress.wall_time_s += time.perf_counter() - t0
             advance(1)
             done_here += 1
@@ -252,8 +281,67 @@ def train_online(
                 checkpoint(progress)
             if stop_after is not None and done_here >= stop_after:
                 return progress
+        if phase in progress.best_q:  # keep the best greedy snapshot of the phase
+            table = _phase_table(controller, phase)
+            table.q[:], table.visits[:] = progress.best_q[phase]
         progress.phase_index, progress.episode_index = pi + 1, 0
     return progress
+
+
+def _episode_scenario(config: TrainConfig, phase: str, e: int) -> str | None:
+    """The composite phase cycles through ``composite_scenarios``; modules use their own."""
+    if phase != "composite":
+        return None
+    scenarios = list(config.composite_scenarios) or [COMPOSITE_SCENARIO]
+    return scenarios[e % len(scenarios)]
+
+
+def _eval_due(config: TrainConfig, e: int, n_ep: int) -> bool:
+    if config.eval_points <= 0 or config.eval_episodes <= 0:
+        return False
+    every = max(1, n_ep // config.eval_points)
+    return (e + 1) % every == 0 or e + 1 == n_ep
+
+
+def _phase_table(controller: ModularController, phase: str):
+    if phase == "composite":
+        return controller.composite
+    return next(m for m in controller.modules if m.spec.name == phase).q
+
+
+def _greedy_evaluation(
+    env, controller, phase: str, pi: int, e: int, config: TrainConfig, progress: Progress
+) -> None:
+    """Play the phase's fixed evaluation episodes greedily; keep the Q with the best success.
+
+    Tabular Q on aliased (partially observed) states does not settle: successive greedy
+    policies differ in success by much more than their sampling error, so the learner keeps
+    the best of its ``eval_points`` snapshots (ties: the later one) instead of the last.
+    """
+    wins, steps = 0, 0
+    for j in range(config.eval_episodes):
+        row = run_episode(
+            env,
+            controller,
+            phase,
+            config,
+            episode_rng(config.seed, pi, 10**9 + j),
+            0.0,
+            learn=False,
+            scenario=_episode_scenario(config, phase, j),
+        )
+        wins += bool(row["success"])
+        steps += row["steps"]
+    score = wins / config.eval_episodes
+    progress.steps += steps
+    progress.evals.append(
+        {"phase": phase, "phase_episode": e + 1, "success_rate": score, "steps": steps}
+    )
+    best = progress.best.get(phase)
+    if best is None or score >= best["score"]:
+        table = _phase_table(controller, phase)
+        progress.best[phase] = {"score": score, "episode": e + 1}
+        progress.best_q[phase] = (table.q.copy(), table.visits.copy())
 
 
 def held_segments(
@@ -305,6 +393,7 @@ def train_log(
     every: int = 0,
     advance=lambda n=1: None,
     stop_after: int | None = None,
+    on_composite=None,
 ) -> Progress:
     """Offline Q-learning: replay sweeps of eq. (7) over the logged (held-action) transitions."""
     sched = config.schedule
@@ -318,6 +407,8 @@ def train_log(
         if phase == "composite":
             if controller.composite is None:
                 build_kernels(controller, samples, config)
+                if on_composite is not None:
+                    on_composite(controller)
             area = controller.classify_batch(data.states)
             area2 = controller.classify_batch(data.next_states)
             idx = [m.index_batch(data.states) for m in controller.modules]

@@ -13,12 +13,15 @@ applies as it is, and the *re-learning* area X_rl, where modules compete:
   states sampled in its learning scenario, those whose spread of Q over actions,
   max_u Q_i - min_u Q_i, is in the top ``kernel_fraction`` (20 %). Their mean m_i and
   covariance S_i define the Mahalanobis distance d_i(x) = sqrt((x_i - m_i)' S_i^-1 (x_i - m_i))
-  on module i's continuous state x_i (the components that are binned); a lost target gives
+  on module i's continuous state x_i (the components that are binned); when some of the
+  module's targets are lost, on the visible ones (the kernel's marginal); none visible gives
   d_i = inf.
 - Module i is *near* when d_i <= tau_i, with tau_i^2 the chi-square ``coverage`` (90 %) quantile
-  for dim(x_i) degrees of freedom (most kernel states of a Gaussian cloud fall inside).
+  for as many degrees of freedom as components used (most of a Gaussian cloud falls inside).
 - x is in X_rl when two or more modules are near (their behaviours compete), in X_i when only
-  module i is near, and otherwise in X_j of the module j with the smallest d_j / tau_j.
+  module i is near, and otherwise in X_0, the task module's (``shoot``: no other behaviour
+  has a claim there). An earlier rule, "the module with the smallest d_i / tau_i", handed
+  half of the shoot scenario's steps to ``avoid`` and cut shooting from 0.26 to 0.18.
 
 In X_i the robot acts greedily with Q_i and nothing is updated. In X_rl it learns a composite
 Q over the product of the module states, initialised to sum_i Q_i (so it starts from the
@@ -132,36 +135,70 @@ class Module:
 
 @dataclass
 class Kernel:
-    """Mean, inverse covariance and radius of one module's kernel states."""
+    """Mean and covariance of one module's kernel states, and the chi-square coverage of
+    "near". ``blocks`` are the components per target: when some of a module's targets are
+    lost, the distance uses the marginal of the visible ones (the kernel's sub-mean and
+    sub-covariance), so a shooter that sees the ball but not the goal can still be near its
+    ``shoot`` kernel."""
 
     mean: np.ndarray
-    icov: np.ndarray
-    tau: float
+    cov: np.ndarray
+    coverage: float
     count: int
+    blocks: tuple[int, ...] = ()
 
-    def distance_batch(self, X: np.ndarray) -> np.ndarray:
+    @property
+    def tau(self) -> float:
+        """The radius of "near" with every target visible."""
+        return radius(self.coverage, len(self.mean))
+
+    def ratio_batch(self, X: np.ndarray) -> np.ndarray:
+        """d / tau per row (d the Mahalanobis distance on the visible targets; inf if none)."""
         X = np.atleast_2d(X)
-        if self.count == 0:
-            return np.full(len(X), np.inf)
-        d = X - self.mean
-        d2 = np.einsum("ni,ij,nj->n", d, self.icov, d)
-        out = np.sqrt(np.maximum(d2, 0.0))
-        out[~np.all(np.isfinite(X), axis=1)] = np.inf
+        out = np.full(len(X), np.inf)
+        if self.count == 0 or len(X) == 0:
+            return out
+        blocks = self.blocks or (len(self.mean),)
+        starts = np.cumsum((0,) + tuple(blocks))[:-1]
+        vis = np.stack(
+            [
+                np.all(np.isfinite(X[:, a : a + b]), axis=1)
+                for a, b in zip(starts, blocks, strict=True)
+            ],
+            axis=1,
+        )
+        patterns, which = np.unique(vis, axis=0, return_inverse=True)
+        for p_i, pattern in enumerate(patterns):
+            if not pattern.any():
+                continue
+            idx = np.concatenate(
+                [np.arange(a, a + b) for a, b, v in zip(starts, blocks, pattern, strict=True) if v]
+            )
+            rows = np.flatnonzero(which.reshape(-1) == p_i)
+            d = X[np.ix_(rows, idx)] - self.mean[idx]
+            icov = np.linalg.inv(self.cov[np.ix_(idx, idx)])
+            d2 = np.einsum("ni,ij,nj->n", d, icov, d)
+            out[rows] = np.sqrt(np.maximum(d2, 0.0)) / radius(self.coverage, len(idx))
         return out
+
+
+def radius(coverage: float, dim: int) -> float:
+    from scipy.stats import chi2
+
+    return float(np.sqrt(chi2.ppf(coverage, dim)))
 
 
 def choose_kernel(
     module: Module, samples: dict[str, np.ndarray], fraction: float = 0.2, coverage: float = 0.9
 ) -> Kernel:
     """Kernel states: sampled states where the module's Q spread over actions is largest."""
-    from scipy.stats import chi2
-
     X = module.vector_batch(samples)
     ok = np.all(np.isfinite(X), axis=1)
     X = X[ok]
     dim = X.shape[1]
+    blocks = tuple(module.dims)
     if len(X) < dim + 2:  # too few states to place a kernel: the module is never "near"
-        return Kernel(np.zeros(dim), np.eye(dim), 0.0, 0)
+        return Kernel(np.zeros(dim), np.eye(dim), coverage, 0, blocks)
     idx = module.index_batch(
         {k: np.atleast_2d(v)[ok] for k, v in samples.items() if k in module.keys}
     )
@@ -175,8 +212,7 @@ def choose_kernel(
     cov = np.atleast_2d(np.cov(kernel, rowvar=False)) if len(kernel) > 1 else np.eye(dim)
     # ridge: a thousandth of each component's overall variance, so a flat kernel stays invertible
     ridge = 1e-3 * np.maximum(np.var(X, axis=0), 1e-12)
-    icov = np.linalg.inv(cov + np.diag(ridge))
-    return Kernel(mean, icov, float(np.sqrt(chi2.ppf(coverage, dim))), int(len(kernel)))
+    return Kernel(mean, cov + np.diag(ridge), coverage, int(len(kernel)), blocks)
 
 
 class ModularController:
@@ -221,14 +257,16 @@ class ModularController:
             return np.zeros(N, dtype=np.int64)
         ratio = np.stack(
             [
-                k.distance_batch(m.vector_batch(states)) / max(k.tau, 1e-12)
+                k.ratio_batch(m.vector_batch(states))
                 for m, k in zip(self.modules, self.kernels, strict=True)
             ],
             axis=1,
         )
         near = ratio <= 1.0
-        area = np.argmin(ratio, axis=1)  # inf everywhere -> 0, the task module
-        area[near.sum(axis=1) >= 2] = RELEARN
+        n_near = near.sum(axis=1)
+        area = np.zeros(len(ratio), dtype=np.int64)  # none near: the task module (first)
+        area[n_near == 1] = np.argmax(near[n_near == 1], axis=1)
+        area[n_near >= 2] = RELEARN
         return area.astype(np.int64)
 
     def classify(self, states: dict) -> int:

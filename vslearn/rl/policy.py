@@ -10,7 +10,7 @@ A policy folder holds:
   exploration), ``seed``, ``env``, ``training`` (episodes per phase, wall time, steps, updates);
 - ``policy.npz``: the arrays, loaded with ``allow_pickle=False``: ``q__<module>``,
   ``visits__<module>``, ``edges__<module>__<j>`` (inner bin edges of the module's j-th target,
-  components x bins-1), ``kernel_mean__<module>``, ``kernel_icov__<module>``, ``q__composite``,
+  components x bins-1), ``kernel_mean__<module>``, ``kernel_cov__<module>``, ``q__composite``,
   ``visits__composite``;
 - ``models/``: the model files; ``curves.parquet`` and ``curves.png``: learning curves.
 """
@@ -45,7 +45,7 @@ def controller_arrays(controller: ModularController) -> dict[str, np.ndarray]:
         if controller.kernels is not None:
             k = controller.kernels[i]
             arrays[f"kernel_mean__{name}"] = k.mean
-            arrays[f"kernel_icov__{name}"] = k.icov
+            arrays[f"kernel_cov__{name}"] = k.cov
     if controller.composite is not None:
         arrays["q__composite"] = controller.composite.q
         arrays["visits__composite"] = controller.composite.visits
@@ -60,7 +60,12 @@ def controller_meta(controller: ModularController) -> dict:
         entry["kernel"] = (
             None
             if controller.kernels is None
-            else {"tau": controller.kernels[i].tau, "count": controller.kernels[i].count}
+            else {
+                "tau": controller.kernels[i].tau,
+                "coverage": controller.kernels[i].coverage,
+                "count": controller.kernels[i].count,
+                "blocks": list(controller.kernels[i].blocks),
+            }
         )
         modules.append(entry)
     return {
@@ -100,9 +105,10 @@ def build_controller(
                 kernels.append(
                     Kernel(
                         arrays[f"kernel_mean__{spec.name}"],
-                        arrays[f"kernel_icov__{spec.name}"],
-                        float(entry["kernel"]["tau"]),
+                        arrays[f"kernel_cov__{spec.name}"],
+                        float(entry["kernel"]["coverage"]),
                         int(entry["kernel"]["count"]),
+                        tuple(int(b) for b in entry["kernel"]["blocks"]),
                     )
                 )
         composite = None

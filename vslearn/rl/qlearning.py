@@ -3,8 +3,11 @@
     Q(x, u) <- (1 - alpha) Q(x, u) + alpha (r + gamma max_u' Q(x', u'))
 
 The learning rate decays per state-action pair with its number of updates,
-alpha = max(alpha_min, alpha0 / (1 + visits / alpha_tau)), so often-seen pairs settle while
-rare ones still learn fast. Exploration is epsilon-greedy with epsilon decaying linearly over a
+alpha = max(alpha_min, alpha0 / (1 + visits / alpha_tau)); the default (alpha0 = 1,
+alpha_tau = 1, alpha_min = 0.01) makes Q(x, u) the running average of its targets. On the
+aliased states of the task this was much steadier than a constant-ish rate (shoot module,
+2000 episodes: training success 0.50 / greedy 0.54 against 0.18 / 0.08 with alpha_min =
+0.02, alpha0 = 0.5, alpha_tau = 20). Exploration is epsilon-greedy with epsilon decaying linearly over a
 phase, or semi-uniform as in the paper's section 6.2 (a random action with a fixed
 probability, 20 % there, the greedy one otherwise).
 
@@ -38,9 +41,10 @@ class Schedule:
     """Learning rate, discount and exploration; stored in policy.json."""
 
     gamma: float = 0.95
-    alpha0: float = 0.5
-    alpha_min: float = 0.05
-    alpha_tau: float = 20.0
+    alpha0: float = 1.0
+    alpha_min: float = 0.01
+    alpha_tau: float = 1.0  # with alpha0 = 1: alpha = 1 / (1 + visits), a sample average
+    alpha_log: float = 1.0  # step of a replay sweep (its targets are already averaged)
     exploration: str = "epsilon-greedy"
     epsilon0: float = 0.3
     epsilon_min: float = 0.02
@@ -57,6 +61,8 @@ class Schedule:
             raise VslearnError(f"gamma must be in [0, 1), got {self.gamma}")
         if not 0.0 <= self.lam <= 1.0:
             raise VslearnError(f"lambda must be in [0, 1], got {self.lam}")
+        if not 0.0 < self.alpha_log <= 1.0:
+            raise VslearnError(f"alpha_log must be in (0, 1], got {self.alpha_log}")
         if not (0.0 < self.alpha_min <= self.alpha0 <= 1.0):
             raise VslearnError("need 0 < alpha_min <= alpha0 <= 1")
 
@@ -124,8 +130,8 @@ def batch_update(
     """One synchronous replay sweep of eq. (7) over a batch of logged transitions.
 
     Every transition's target is computed from the same Q (before the sweep); the targets of
-    one (x, u) are averaged, and Q(x, u) moves by alpha(visits) towards that mean. Repeated
-    sweeps are fitted Q iteration on the table: they converge to the optimal Q of the logged
+    one (x, u) are averaged, and Q(x, u) moves by ``alpha_log`` towards that mean. Repeated
+    sweeps (alpha_log = 1) are fitted Q iteration on the table: they converge to the optimal Q of the logged
     (empirical) MDP. Returns the number of transitions used (the Q updates of the sweep).
     """
     n_actions = table.q.shape[1]
@@ -136,7 +142,7 @@ def batch_update(
     hit = counts > 0
     qf = table.q.reshape(-1)
     vf = table.visits.reshape(-1)
-    alpha = schedule.alpha(vf[hit])
+    alpha = schedule.alpha_log
     qf[hit] += alpha * (sums[hit] / counts[hit] - qf[hit])
     vf[hit] += 1
     return len(flat)

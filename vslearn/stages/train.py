@@ -37,10 +37,13 @@ from vslearn.rl.qlearning import Schedule
 
 #: default budgets: a few minutes on one core with the sim world.
 DEFAULT_EPISODES = {
-    "sim": {"passer": 1500, "shooter": 2000},
+    "sim": {"passer": 2000, "shooter": 4000},
     "model": {"passer": 3000, "shooter": 4000},
     "log": {"passer": 300, "shooter": 300},
 }
+#: default bins per state component (distance, image column), measured in docs/learning.md:
+#: the passer aims the ball at a robot and gains from a finer column, the shooter does not.
+DEFAULT_BINS = {"passer": [2, 5], "shooter": 3}
 CHECKPOINT_DIR = "checkpoint"
 
 
@@ -146,6 +149,9 @@ def _save_checkpoint(
         **_samples_arrays(samples),
         "token": np.array([token]),
     }
+    for phase, (q, visits) in progress.best_q.items():
+        arrays[f"bestq__{phase}"] = q
+        arrays[f"bestvisits__{phase}"] = visits
     save_npz_atomic(folder / "state.npz", **arrays)
     write_json_atomic(
         folder / "state.json",
@@ -160,6 +166,8 @@ def _save_checkpoint(
                 "steps": progress.steps,
                 "updates": progress.updates,
                 "wall_time_s": progress.wall_time_s,
+                "evals": progress.evals,
+                "best": progress.best,
             },
             "rows": progress.rows,
         },
@@ -188,7 +196,11 @@ def _load_checkpoint(folder: Path, config: TrainConfig, role: str):
         int(p["updates"]),
         float(p["wall_time_s"]),
         list(meta["rows"]),
+        list(p.get("evals", [])),
+        dict(p.get("best", {})),
     )
+    for phase in progress.best:
+        progress.best_q[phase] = (arrays[f"bestq__{phase}"], arrays[f"bestvisits__{phase}"])
     return controller, _samples_from(arrays), progress
 
 
@@ -221,15 +233,21 @@ def train(
     resume: bool = False,
     checkpoint_every: int | None = None,
     dims: int = 2,
-    bins: int | list[int] | str = 4,
+    bins: int | list[int] | str | None = None,
     world: str = "sim",
     schedule: Schedule | None = None,
     warmup_episodes: int = 20,
+    eval_points: int = 10,
+    eval_episodes: int = 50,
+    init_policy: str | Path | None = None,
+    composite_scenarios: list[str] | None = None,
     stop_after: int | None = None,
     env_factory=None,
 ) -> dict:
     """Train one robot and write its policy folder; returns a summary dict.
 
+    ``init_policy`` (a policy folder of the same role, e.g. from simulation) initialises every
+    Q through :func:`vslearn.rl.warm_start.warm_start` (its bins and dims are the defaults);
     ``stop_after`` stops after that many episodes as if interrupted (the checkpoint is kept);
     ``env_factory(role, models, config)`` replaces the sim world (tests, other simulators).
     """
@@ -243,15 +261,31 @@ def train(
         raise VslearnError("--episodes must be >= 1")
     out = Path(out)
     models = role_models(load_models(models_dir), role, models_dir)
+    sim_policy = None
+    if init_policy is not None:
+        from vslearn.rl.policy import load_policy
+
+        sim_policy = load_policy(init_policy)
+        if sim_policy.role != role:
+            raise BadInput(init_policy, f"policy role is {sim_policy.role!r}, expected {role}")
+        first = sim_policy.controller.modules[0].disc.targets[0]
+        if bins is None:
+            bins = first.bins_per_dim
+        if dims == 2:
+            dims = first.dims
     config = TrainConfig(
         role=role,
         env=env,
         episodes=int(episodes or DEFAULT_EPISODES[env][role]),
         seed=int(seed),
         dims=int(dims),
-        bins=parse_bins(bins),
+        bins=parse_bins(DEFAULT_BINS.get(role, 3) if bins is None else bins),
         world=str(world),
         warmup_episodes=int(warmup_episodes),
+        eval_points=int(eval_points),
+        eval_episodes=int(eval_episodes),
+        init_policy=None if init_policy is None else str(init_policy),
+        composite_scenarios=list(composite_scenarios or [COMPOSITE_SCENARIO]),
         schedule=schedule or Schedule(),
     )
     if checkpoint_every is None:
@@ -303,9 +337,32 @@ def train(
             )
             samples = sample_states(envobj, role, models, config)
         controller = build_modules(role, samples, config)
+        if sim_policy is not None:
+            from vslearn.rl.warm_start import warm_start
+
+            for note in warm_start(controller, sim_policy, models):
+                log(f"train: warm start: {note}")
         progress = Progress()
         if ckpt.exists():
             shutil.rmtree(ckpt)
+        # a fresh run replaces any policy in --out: drop its marker first, so an interrupted
+        # run never leaves an old policy.json over new arrays
+        (out / "policy.json").unlink(missing_ok=True)
+
+    on_composite = None
+    if sim_policy is not None:
+
+        def on_composite(ctl):
+            """Composite Q from the simulation composite; the learned module Qs stay."""
+            from vslearn.rl.warm_start import warm_start
+
+            kept = [(m.q.q.copy(), m.q.visits.copy()) for m in ctl.modules]
+            notes = warm_start(ctl, sim_policy, models)
+            for m, (q, visits) in zip(ctl.modules, kept, strict=True):
+                m.q.q[:], m.q.visits[:] = q, visits
+            for note in notes:
+                if note.startswith("composite"):
+                    log(f"train: warm start: {note}")
 
     total = sum(n for _, n in config.phases())
     checkpoint = lambda p: _save_checkpoint(ckpt, config, controller, samples, p)  # noqa: E731
@@ -321,6 +378,7 @@ def train(
                 checkpoint_every,
                 advance,
                 stop_after,
+                on_composite,
             )
         else:
             train_online(
@@ -333,6 +391,7 @@ def train(
                 checkpoint_every,
                 advance,
                 stop_after,
+                on_composite,
             )
     if len(progress.rows) < total:
         _save_checkpoint(ckpt, config, controller, samples, progress)
@@ -353,8 +412,11 @@ def train(
         tail = rows[-max(1, len(rows) // 10) :]
         per_phase[name] = {
             "episodes": len(rows),
-            "final_success_rate": float(np.mean([r["success"] for r in tail])),
+            "final_success_rate": None
+            if env == "log"
+            else float(np.mean([r["success"] for r in tail])),
             "final_mean_return": float(np.mean([r["return"] for r in tail])),
+            "kept_snapshot": progress.best.get(name),  # best greedy evaluation, if any
         }
     training = {
         "episodes": {name: n for name, n in phases},
@@ -362,6 +424,7 @@ def train(
         "q_updates": progress.updates,
         "wall_time_s": round(progress.wall_time_s, 3),
         "phases": per_phase,
+        "greedy_evaluations": progress.evals,
         "partner": None if partner is None else str(passer),
         "data": None if data is None else str(data),
     }
@@ -372,7 +435,7 @@ def train(
         "config": config.to_json(),
         "training": training,
     }
-    write_curves(progress.rows, out, title=f"{role}: {env}, seed {seed}")
+    write_curves(progress.rows, out, title=f"{role}: {env}, seed {seed}", evals=progress.evals)
     save_policy(out, role, models, controller, extra)
     if ckpt.exists():
         shutil.rmtree(ckpt)

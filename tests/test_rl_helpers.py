@@ -1,4 +1,4 @@
-"""Synthetic model files, feature tables and a tiny environment for the RL tests."""
+"""Synthetic model files, feature tables and a tiny environment for the RL tests (no tests here)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,12 @@ from vslearn.rl.envs import StepResult
 
 
 def write_model(
-    folder: Path, observer: str, target: str, l: int = 1, n: int = 2, seed: int = 0  # noqa: E741
+    folder: Path,
+    observer: str,
+    target: str,
+    l: int = 1,  # noqa: E741
+    n: int = 2,
+    seed: int = 0,
 ) -> Path:
     """A "vslearn.cva/1" file whose states are linear in the target's features (contract form)."""
     rng = np.random.default_rng(seed)

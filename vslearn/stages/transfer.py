@@ -1,0 +1,349 @@
+"""``vslearn transfer``: the paper's schedule from simulation to a real (or reality-gapped) world.
+
+1. In the target world, ``trials`` episodes with the simulation policies acting 80 % greedy and
+   20 % at random (semi-uniform exploration): the data, and Table 2's "before learning" counts.
+2. Re-identify the local predictive models on that data (Table 1, real).
+3. Re-learn each robot on the new data (``--env log`` by default), its Q initialised from the
+   simulation Q (:mod:`vslearn.rl.warm_start`): the passer first, then the shooter.
+4. ``eval_trials`` greedy trials of the re-learned policies in the target world ("after").
+
+The target may also be a folder of logs recorded on a real robot: then steps 1 and 4 have no
+world to play in; the logs are the data, and Table 2 is not produced.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+
+from vslearn.errors import BadInput, VslearnError
+from vslearn.logs.artifacts import read_json, write_bytes_atomic, write_json_atomic
+from vslearn.logs.tables import write_table_atomic
+from vslearn.progress import log
+from vslearn.report.markdown import md_table, rate
+
+#: the paper's Table 1 and Table 2, for the report
+PAPER_TABLE1 = [
+    ("sim", "shooter", "ball", 2, 4, 0.23, 138),
+    ("sim", "shooter", "goal", 1, 2, -0.01, 121),
+    ("sim", "shooter", "passer", 3, 6, 1.22, 210),
+    ("sim", "passer", "ball", 2, 4, 0.78, 142),
+    ("sim", "passer", "shooter", 3, 5, 0.85, 198),
+    ("real", "shooter", "ball", 4, 4, 1.88, 284),
+    ("real", "shooter", "goal", 1, 3, -1.73, -817),
+    ("real", "shooter", "passer", 5, 4, 3.43, 329),
+    ("real", "passer", "ball", 4, 4, 1.36, 173),
+    ("real", "passer", "shooter", 5, 4, 2.17, 284),
+]
+PAPER_TABLE2 = {"shoot": ((57, 100), (32, 50)), "pass": ((30, 100), (22, 50))}
+SWAPS = (  # (observer whose data is predicted, target columns, own model, swapped model)
+    ("shooter", "ball", "shooter_ball.json", "passer_ball.json"),
+    ("passer", "ball", "passer_ball.json", "shooter_ball.json"),
+    ("shooter", "passer", "shooter_passer.json", "passer_shooter.json"),
+    ("passer", "shooter", "passer_shooter.json", "shooter_passer.json"),
+)
+
+
+@dataclass
+class TransferConfig:
+    models: str
+    passer: str
+    shooter: str
+    out: str
+    world: str = "real"
+    trials: int = 100
+    eval_trials: int = 50
+    epsilon: float = 0.2
+    seed: int = 0
+    scenario: str = "pass_shoot"
+    relearn_env: str = "log"
+    relearn_episodes: int | None = None
+    lmax: int = 10
+    nmax: int = 10
+
+
+def _is_log_folder(world: str) -> bool:
+    path = Path(world)
+    return path.is_dir()
+
+
+def _check(cfg: TransferConfig) -> None:
+    for name in ("models", "passer", "shooter"):
+        path = Path(getattr(cfg, name))
+        if not path.is_dir():
+            raise BadInput(path, f"--{name} must be a folder")
+    for role in ("passer", "shooter"):
+        if not (Path(getattr(cfg, role)) / "policy.json").is_file():
+            raise BadInput(getattr(cfg, role), "not a policy folder (no policy.json)")
+    if cfg.trials < 1 or cfg.eval_trials < 1:
+        raise VslearnError("--trials and --eval-trials must be at least 1")
+    if not 0 <= cfg.epsilon <= 1:
+        raise VslearnError("--epsilon must be in [0, 1]")
+    if cfg.relearn_env not in ("log", "model", "sim"):
+        raise VslearnError("--relearn-env must be log, model or sim")
+    if cfg.relearn_env == "sim" and _is_log_folder(cfg.world):
+        raise VslearnError("--relearn-env sim needs a world profile, not a folder of logs")
+    if not _is_log_folder(cfg.world):
+        from vslearn.world import load_profile
+
+        load_profile(cfg.world)
+
+
+def collect_data(cfg: TransferConfig, out: Path, executor: str, scheduler, workers) -> dict:
+    """Step 1: the 80/20 trials in the target world, logged as MCAP (features, no images)."""
+    from vslearn.stages.collect import CollectConfig, collect
+
+    config = CollectConfig(
+        out=str(out / "logs"),
+        episodes=cfg.trials,
+        world=cfg.world,
+        scenario=cfg.scenario,
+        images=False,
+        seed=cfg.seed,
+        policies=(("passer", cfg.passer), ("shooter", cfg.shooter)),
+        epsilon=cfg.epsilon,
+    )
+    return collect(config, executor=executor, scheduler=scheduler, workers=workers)
+
+
+def table1(sim_models: Path, real_models: Path) -> list[dict]:
+    """Estimated l, n, log|R|, AIC per observer and target, sim and real."""
+    rows = []
+    for world, folder in (("sim", sim_models), ("real", real_models)):
+        for path in sorted(folder.glob("*.json")):
+            data = read_json(path)
+            if not isinstance(data, dict) or not str(data.get("format", "")).startswith(
+                "vslearn.cva/"
+            ):
+                continue
+            rows.append(
+                {
+                    "world": world,
+                    "observer": data["observer"],
+                    "target": data["target"],
+                    "l": int(data["l"]),
+                    "n": int(data["n"]),
+                    "log_det_R": float(data["log_det_R"]),
+                    "aic": float(data["aic"]),
+                }
+            )
+    return rows
+
+
+def model_swap(models: Path, features: Path) -> list[dict]:
+    """Section 6.2: one-step errors of each observer's own model and of the other robot's."""
+    from vslearn.stages.identify import load_features
+    from vslearn.sysid.model_file import load_model
+    from vslearn.sysid.validate import validate
+
+    targets: dict[str, list[str]] = {}
+    for observer, target, own, other in SWAPS:
+        if (models / own).is_file() and (models / other).is_file():
+            targets.setdefault(observer, []).append(target)
+    if not targets:
+        return []
+    series = {
+        (s.observer, s.target): s for s in load_features([features], targets, screen_columns=False)
+    }
+    rows = []
+    for observer, target, own, other in SWAPS:
+        s = series.get((observer, target))
+        if s is None or not (models / own).is_file() or not (models / other).is_file():
+            continue
+        row = {"observer": observer, "target": target}
+        for label, file in (("own", own), ("swapped", other)):
+            model = load_model(models / file)
+            try:
+                cols_u = [s.inputs.index(c) for c in model.inputs_]
+                cols_y = [s.outputs.index(c) for c in model.outputs_]
+            except ValueError:
+                continue
+            report, _, _ = validate(model, s.u[:, cols_u], s.y[:, cols_y], s.episodes)
+            row[f"{label}_model"] = file
+            row[f"{label}_nrmse"] = float(np.nanmean(report["one_step_nrmse"]))
+            row[f"{label}_fit"] = float(np.nanmean(report["one_step_fit"]))
+        if "own_nrmse" in row and "swapped_nrmse" in row:
+            row["ratio"] = row["swapped_nrmse"] / max(row["own_nrmse"], 1e-12)
+            rows.append(row)
+    return rows
+
+
+def transfer(
+    cfg: TransferConfig,
+    executor: str = "local",
+    scheduler: str | None = None,
+    workers: int | None = None,
+) -> dict:
+    """Run the whole schedule into ``cfg.out``; returns the summary (also summary.json)."""
+    from vslearn.stages.evaluate import SUMMARY_KEYS, evaluate
+    from vslearn.stages.extract import extract
+    from vslearn.stages.identify import SearchOptions, identify
+    from vslearn.stages.train import train
+
+    _check(cfg)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    real_world = not _is_log_folder(cfg.world)
+    summary: dict = {"config": asdict(cfg)}
+    if real_world:
+        log("transfer: 1/4 collecting the 80/20 trials in the target world")
+        collected = collect_data(cfg, out, executor, scheduler, workers)
+        n = collected["episodes"]
+        summary["before"] = {
+            "trials": n,
+            "world": collected.get("world", cfg.world),
+            "pass_success": int(collected["passes"]),
+            "shoot_success": int(collected["goals"]),
+            "collisions": int(collected["collisions"]),
+            "pass_rate": collected["passes"] / n,
+            "shoot_rate": collected["goals"] / n,
+            "epsilon": cfg.epsilon,
+        }
+        logs = [out / "logs"]
+    else:
+        logs = [Path(cfg.world)]
+    features = out / "features.parquet"
+    extract(logs, features, source="features", executor=executor)
+    log("transfer: 2/4 re-identifying the local predictive models")
+    models_real = out / "models"
+    identify(
+        [features],
+        models_real,
+        options=SearchOptions(lmax=cfg.lmax, nmax=cfg.nmax),
+        executor=executor,
+        scheduler=scheduler,
+        workers=workers,
+    )
+    log("transfer: 3/4 re-learning the passer, then the shooter")
+    policies = {}
+    for role in ("passer", "shooter"):
+        policies[role] = out / role
+        train(
+            models_real,
+            role,
+            policies[role],
+            env=cfg.relearn_env,
+            data=features if cfg.relearn_env != "sim" else None,
+            episodes=cfg.relearn_episodes,
+            passer=policies["passer"] if role == "shooter" else None,
+            seed=cfg.seed,
+            world=cfg.world if real_world else "sim",
+            init_policy=getattr(cfg, role),
+        )
+    rows1 = table1(Path(cfg.models), models_real)
+    swap = model_swap(models_real, features)
+    if real_world:
+        log("transfer: 4/4 evaluating the re-learned policies")
+        after = evaluate(
+            out / "evaluate",
+            passer=str(policies["passer"]),
+            shooter=str(policies["shooter"]),
+            world=cfg.world,
+            trials=cfg.eval_trials,
+            seed=cfg.seed + 1,
+            scenario=cfg.scenario,
+            executor=executor,
+            scheduler=scheduler,
+            workers=workers,
+        )
+        summary["after"] = {k: after[k] for k in SUMMARY_KEYS}
+    write_tables(out, rows1, summary, swap)
+    write_json_atomic(out / "summary.json", summary)
+    return summary
+
+
+def table2(summary: dict) -> list[dict]:
+    rows = []
+    for task, key in (("shoot", "shoot_success"), ("pass", "pass_success")):
+        (pb, pbn), (pa_, pan) = PAPER_TABLE2[task]
+        b, a = summary.get("before"), summary.get("after")
+        rows.append(
+            {
+                "task": task,
+                "before": int(b[key]) if b else None,
+                "before_trials": int(b["trials"]) if b else None,
+                "after": int(a[key]) if a else None,
+                "after_trials": int(a["trials"]) if a else None,
+                "paper_before": pb,
+                "paper_before_trials": pbn,
+                "paper_after": pa_,
+                "paper_after_trials": pan,
+            }
+        )
+    return rows
+
+
+def write_tables(out: Path, rows1: list[dict], summary: dict, swap: list[dict]) -> None:
+    """table1/table2 (.parquet, .md), model_swap.parquet and report.md."""
+    rows2 = table2(summary) if summary.get("before") and summary.get("after") else []
+    if rows1:
+        write_table_atomic(pa.Table.from_pylist(rows1), out / "table1.parquet")
+    if rows2:
+        write_table_atomic(pa.Table.from_pylist(rows2), out / "table2.parquet")
+    if swap:
+        write_table_atomic(pa.Table.from_pylist(swap), out / "model_swap.parquet")
+    paper = {(w, o, t): rest for w, o, t, *rest in PAPER_TABLE1}
+    t1 = []
+    for r in rows1:
+        p = paper.get((r["world"], r["observer"], r["target"]))
+        t1.append(
+            {
+                **r,
+                "paper l": p[0] if p else "",
+                "paper n": p[1] if p else "",
+                "paper log|R|": p[2] if p else "",
+                "paper AIC": p[3] if p else "",
+            }
+        )
+    text = [
+        "# Transfer from simulation",
+        "",
+        "## Table 1: estimated dimensions",
+        "",
+        md_table(t1),
+        "",
+    ]
+    write_bytes_atomic(out / "table1.md", md_table(t1).encode())
+    if rows2:
+        t2 = [
+            {
+                "task": r["task"],
+                "before learning": rate(r["before"], r["before_trials"]),
+                "after learning": rate(r["after"], r["after_trials"]),
+                "paper before": rate(r["paper_before"], r["paper_before_trials"]),
+                "paper after": rate(r["paper_after"], r["paper_after_trials"]),
+            }
+            for r in rows2
+        ]
+        write_bytes_atomic(out / "table2.md", md_table(t2).encode())
+        text += [
+            "## Table 2: success in the target world",
+            "",
+            f"Before: the {summary['before']['trials']} data-collection trials "
+            f"({1 - summary['before']['epsilon']:.0%} greedy, {summary['before']['epsilon']:.0%} random); "
+            f"after: {summary['after']['trials']} greedy trials of the re-learned policies.",
+            "",
+            md_table(t2),
+            "",
+        ]
+    else:
+        text += ["Table 2 needs a world to play in; the target was a folder of logs.", ""]
+    if swap:
+        text += [
+            "## Model swap (section 6.2)",
+            "",
+            "One-step NRMSE (mean over outputs) of each robot's own model and of the other robot's "
+            "model for the same target, on the target-world data:",
+            "",
+            md_table(
+                [
+                    {k: r[k] for k in ("observer", "target", "own_nrmse", "swapped_nrmse", "ratio")}
+                    for r in swap
+                ]
+            ),
+            "",
+        ]
+    write_bytes_atomic(out / "report.md", "\n".join(text).encode())
