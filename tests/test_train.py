@@ -213,3 +213,47 @@ def test_init_policy_warm_starts_the_q_tables(tmp_path, models):
             env="log",
             data=write_feature_table(tmp_path / "s.parquet", "shooter"),
         )
+
+
+def test_logged_outcome_is_credited_to_the_action_that_led_to_it(tmp_path):
+    """Log convention: row s carries the reward/events/done that led to s (collect, extract).
+
+    A real collected episode with a goal: the transition into the goal row is the terminal one,
+    rewarded with the goal, and the final row (no action carried out) is not a transition.
+    """
+    from vslearn.rl.envs import logged_transitions
+    from vslearn.rl.estimator import load_models
+    from vslearn.stages.collect import CollectConfig, collect
+    from vslearn.stages.extract import extract
+
+    seed = next(
+        s
+        for s in range(40)
+        if collect(
+            CollectConfig(
+                out=str(tmp_path / f"l{s}"),
+                episodes=1,
+                behaviour="scripted",
+                scenario="shoot",
+                images=False,
+                seed=s,
+            ),
+            workers=1,
+        )["goals"]
+    )
+    extract([tmp_path / f"l{seed}"], tmp_path / "f.parquet", source="features", executor="local")
+    import pyarrow.parquet as pq
+
+    rows = [
+        r for r in pq.read_table(tmp_path / "f.parquet").to_pylist() if r["observer"] == "shooter"
+    ]
+    goal_row = next(i for i, r in enumerate(rows) if "goal" in r["event"])
+    assert rows[goal_row]["reward"] == 1.0
+    data = logged_transitions(
+        tmp_path / "f.parquet", "shooter", load_models(write_role_models(tmp_path / "m", "shooter"))
+    )
+    i = int(np.flatnonzero(data.step == rows[goal_row]["step"] - 1)[0])
+    assert data.rewards[i] == 1.0 and data.events["goal"][i] and data.terminal[i] and data.usable[i]
+    last = int(np.flatnonzero(data.step == rows[-1]["step"])[0])
+    assert not data.usable[last]
+    assert data.rewards[int(np.flatnonzero(data.step == rows[goal_row]["step"])[0])] == 0.0

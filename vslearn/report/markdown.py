@@ -7,7 +7,7 @@ from collections.abc import Sequence
 
 def _cell(value) -> str:
     if isinstance(value, float):
-        return f"{value:.3g}" if abs(value) < 1e4 else f"{value:.0f}"
+        return f"{value:.3g}" if abs(value) < 100 else f"{value:.0f}"
     if value is None:
         return ""
     return str(value).replace("|", "\\|")

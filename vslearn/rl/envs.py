@@ -174,15 +174,21 @@ def logged_transitions(path, role: str, models: dict[str, CvaModel]) -> LoggedTr
         n2 = s[nxt].copy()
         n2[~has_next] = np.nan
         next_states[k] = n2
+    # The log convention (collect, extract): row s holds the frame, the command chosen from
+    # it, and the reward, events and done that *led to* s. The outcome of row t's action is
+    # therefore on row t + 1; a final row (done) has no action that was carried out.
     event_cells = table.column("event").to_pylist()
     parsed = [set(parse_events(c)) for c in event_cells]
-    events = {e: np.array([e in p for p in parsed], dtype=bool) for e in EVENTS}
-    done = table.column("done").to_numpy(zero_copy_only=False).astype(bool)
-    rewards = np.nan_to_num(
+    row_events = {e: np.array([e in p for p in parsed], dtype=bool) for e in EVENTS}
+    row_done = table.column("done").to_numpy(zero_copy_only=False).astype(bool)
+    row_rewards = np.nan_to_num(
         table.column("reward").to_numpy(zero_copy_only=False).astype(np.float64)
     )
+    events = {e: np.where(has_next, v[nxt], False) for e, v in row_events.items()}
+    done = np.where(has_next, row_done[nxt], False)
+    rewards = np.where(has_next, row_rewards[nxt], 0.0)
     terminal = done & ~events["timeout"]
-    usable = terminal | (has_next & ~done)
+    usable = has_next & ~row_done
     return LoggedTransitions(
         list(mine),
         states,

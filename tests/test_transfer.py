@@ -1,0 +1,125 @@
+"""transfer on a tiny budget: the schedule runs end to end and its tables add up."""
+
+from __future__ import annotations
+
+import json
+
+import pyarrow.parquet as pq
+import pytest
+
+
+@pytest.fixture(scope="module")
+def sim_results(tmp_path_factory):
+    """Models and policies from simulation, made through the real chain on a tiny budget."""
+    from vslearn.stages.collect import CollectConfig, collect
+    from vslearn.stages.extract import extract
+    from vslearn.stages.identify import SearchOptions, identify
+    from vslearn.stages.train import train
+
+    root = tmp_path_factory.mktemp("sim")
+    collect(
+        CollectConfig(out=str(root / "logs"), episodes=12, images=False, seed=3, steps=80),
+        workers=1,
+    )
+    extract([root / "logs"], root / "features.parquet", source="features", executor="local")
+    identify(
+        [root / "features.parquet"],
+        root / "models",
+        options=SearchOptions(lmax=2, nmax=3),
+        workers=1,
+    )
+    data = root / "features.parquet"
+    train(root / "models", "passer", root / "passer", env="log", data=data, episodes=3, seed=1)
+    train(root / "models", "shooter", root / "shooter", env="log", data=data, episodes=3, seed=1)
+    return root
+
+
+def test_transfer_schedule_on_a_tiny_budget(cli, sim_results, tmp_path):
+    out = tmp_path / "transfer"
+    code, stdout, err = cli(
+        "transfer",
+        "--models",
+        sim_results / "models",
+        "--passer",
+        sim_results / "passer",
+        "--shooter",
+        sim_results / "shooter",
+        "--out",
+        out,
+        "--world",
+        "real",
+        "--trials",
+        "12",
+        "--eval-trials",
+        "4",
+        "--relearn-episodes",
+        "2",
+        "--lmax",
+        "2",
+        "--nmax",
+        "3",
+        "--workers",
+        "1",
+        "--seed",
+        "4",
+        "--json",
+    )
+    assert code == 0, err
+    summary = json.loads(stdout)
+    assert summary == json.loads((out / "summary.json").read_text())
+    contract = "trials world pass_success shoot_success collisions pass_rate shoot_rate".split()
+    for phase, trials in (("before", 12), ("after", 4)):
+        assert all(k in summary[phase] for k in contract)
+        assert summary[phase]["trials"] == trials
+        assert summary[phase]["pass_rate"] == summary[phase]["pass_success"] / trials
+    assert len(list((out / "logs").glob("*.mcap"))) == 12
+    t1 = pq.read_table(out / "table1.parquet").to_pylist()
+    assert {(r["world"], r["observer"], r["target"]) for r in t1} == {
+        (w, o, t)
+        for w in ("sim", "real")
+        for o, t in [
+            ("shooter", "ball"),
+            ("shooter", "goal"),
+            ("shooter", "passer"),
+            ("passer", "ball"),
+            ("passer", "shooter"),
+        ]
+    }
+    assert all(1 <= r["l"] <= 2 for r in t1 if r["world"] == "real")
+    t2 = {r["task"]: r for r in pq.read_table(out / "table2.parquet").to_pylist()}
+    assert t2["pass"]["before"] == summary["before"]["pass_success"]
+    assert t2["shoot"]["after"] == summary["after"]["shoot_success"]
+    assert (t2["shoot"]["paper_before"], t2["shoot"]["paper_after"]) == (57, 32)
+    evaluated = pq.read_table(out / "evaluate" / "results.parquet")
+    assert (
+        evaluated.num_rows == 4
+        and sum(evaluated.column("passed").to_pylist()) == summary["after"]["pass_success"]
+    )
+    for role in ("passer", "shooter"):
+        policy = json.loads((out / role / "policy.json").read_text())
+        assert policy["format"] == "vslearn.policy/1" and policy["role"] == role
+    swap = pq.read_table(out / "model_swap.parquet").to_pylist()
+    assert {(r["observer"], r["target"]) for r in swap} <= {
+        ("shooter", "ball"),
+        ("passer", "ball"),
+        ("shooter", "passer"),
+        ("passer", "shooter"),
+    }
+    report = (out / "report.md").read_text()
+    assert "Table 1" in report and "Table 2" in report and "57/100" in report
+
+
+def test_transfer_rejects_bad_folders(cli, sim_results, tmp_path):
+    code, _, err = cli(
+        "transfer",
+        "--models",
+        sim_results / "models",
+        "--passer",
+        sim_results / "models",
+        "--shooter",
+        sim_results / "shooter",
+        "--out",
+        tmp_path / "t",
+    )
+    assert code == 2 and "no policy.json" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "t").exists()
