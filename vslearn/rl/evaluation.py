@@ -13,6 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
+from vslearn.logs.tables import ROLES as _ROLES
+
 
 def make_agent(spec, role: str):
     """A Policy, a policy folder, a behaviour name or object, or None -> an agent (or None)."""
@@ -54,58 +56,96 @@ def run_trials(
     agents = {"passer": make_agent(passer, "passer"), "shooter": make_agent(shooter, "shooter")}
     profile = world if not isinstance(world, str | Path) else load_profile(str(world))
     sim = SoccerWorld(profile, seed=0, images=False)
-    rows = []
-    for i in range(int(trials)):
-        ss = np.random.SeedSequence([int(seed), i])
-        world_ss, agent_ss = ss.spawn(2)
-        rngs = {r: np.random.default_rng(s) for r, s in zip(agents, agent_ss.spawn(2), strict=True)}
-        obs = sim.reset(scenario=scenario, seed=world_ss)
-        for a in agents.values():
-            if a is not None:
-                a.reset()
-        returns = {"passer": 0.0, "shooter": 0.0}
-        steps = 0
-        done = False
-        while not done:
-            actions = {}
-            for role, agent in agents.items():
-                if agent is None:
-                    actions[role] = 0
-                elif epsilon > 0 and hasattr(agent, "controller"):
-                    actions[role] = agent.act(obs[role], rngs[role], epsilon)
-                else:
-                    actions[role] = agent.act(obs[role], rngs[role])
-            step = sim.step(actions)
-            obs = step.observations
-            for role in returns:
-                returns[role] += step.rewards[role]
-            steps += 1
-            done = step.done
-        rows.append(
-            {
-                "trial": i,
-                "scenario": scenario,
-                "passed": bool(sim.passed),
-                "scored": bool(sim.scored),
-                "collisions": int(sim.collisions),
-                "steps": steps,
-                "return_passer": returns["passer"],
-                "return_shooter": returns["shooter"],
-            }
-        )
-    n = max(len(rows), 1)
-    passes = sum(r["passed"] for r in rows)
-    goals = sum(r["scored"] for r in rows)
-    out = {
-        "trials": len(rows),
-        "scenario": scenario,
-        "world": str(getattr(profile, "name", world)),
-        "pass_success": passes,
-        "shoot_success": goals,
-        "collisions": sum(r["collisions"] for r in rows),
-        "pass_rate": passes / n,
-        "shoot_rate": goals / n,
-    }
+    rows = [play_trial(sim, agents, scenario, seed, i, epsilon) for i in range(int(trials))]
+    out = {**summarise(rows, str(getattr(profile, "name", world))), "scenario": scenario}
     if keep_rows:
         out["rows"] = rows
     return out
+
+
+def play_trial(
+    world,
+    agents: dict,
+    scenario: str,
+    seed: int,
+    trial: int,
+    epsilon: float = 0.0,
+    record: bool = False,
+) -> dict:
+    """One episode; returns its row (and, with ``record``, frames and trails under '_film')."""
+    ss = np.random.SeedSequence([int(seed), int(trial)])
+    world_ss, agent_ss = ss.spawn(2)
+    rngs = {
+        r: np.random.default_rng(s)
+        for r, s in zip(agents, agent_ss.spawn(len(agents)), strict=True)
+    }
+    obs = world.reset(scenario=scenario, seed=world_ss)
+    for agent in agents.values():
+        if agent is not None:
+            agent.reset()
+    returns = dict.fromkeys(_ROLES, 0.0)
+    events: list[str] = []
+    film = (
+        {
+            "frames": {r: [obs[r].image] for r in _ROLES},
+            "trails": {k: [] for k in ("ball", *_ROLES)},
+        }
+        if record
+        else None
+    )
+    steps = 0
+    done = False
+    while not done:
+        if film is not None:
+            for k in film["trails"]:
+                film["trails"][k].append((world.truth[k]["x"], world.truth[k]["y"]))
+        actions = {}
+        for role, agent in agents.items():
+            if agent is None:
+                actions[role] = 0
+            elif epsilon > 0 and hasattr(agent, "controller"):
+                actions[role] = agent.act(obs[role], rngs[role], epsilon)
+            else:
+                actions[role] = agent.act(obs[role], rngs[role])
+        step = world.step(actions)
+        obs = step.observations
+        for role in _ROLES:
+            returns[role] += float(step.rewards[role])
+        events.extend(step.events)
+        if film is not None:
+            for r in _ROLES:
+                film["frames"][r].append(obs[r].image)
+        steps += 1
+        done = bool(step.done)
+    row = {
+        "trial": int(trial),
+        "scenario": scenario,
+        "passed": bool(world.passed),
+        "scored": bool(world.scored),
+        "collisions": int(world.collisions),
+        "steps": steps,
+        "return_passer": returns["passer"],
+        "return_shooter": returns["shooter"],
+        "events": ",".join(events),
+    }
+    if film is not None:
+        film["trails"] = {k: np.array(v) for k, v in film["trails"].items()}
+        film["top_view"] = world.render_top_view(scale=120, trails=film["trails"])
+        row["_film"] = film
+    return row
+
+
+def summarise(rows: list[dict], world: str) -> dict:
+    """The contract's summary.json fields from trial rows."""
+    n = len(rows)
+    passes = sum(bool(r["passed"]) for r in rows)
+    goals = sum(bool(r["scored"]) for r in rows)
+    return {
+        "trials": n,
+        "world": world,
+        "pass_success": passes,
+        "shoot_success": goals,
+        "collisions": int(sum(int(r["collisions"]) for r in rows)),
+        "pass_rate": passes / n if n else 0.0,
+        "shoot_rate": goals / n if n else 0.0,
+    }

@@ -15,9 +15,10 @@ import pyarrow as pa
 
 from vslearn.errors import BadInput, VslearnError
 from vslearn.logs.artifacts import write_json_atomic
-from vslearn.logs.tables import ROLES, write_table_atomic
+from vslearn.logs.tables import write_table_atomic
 from vslearn.parallel import get_executor
 from vslearn.progress import log
+from vslearn.rl.evaluation import make_agent, play_trial, summarise
 
 SUMMARY_KEYS = (
     "trials",
@@ -45,87 +46,12 @@ class TrialSpec:
     max_steps: int | None = None
 
 
-def make_agents(agents: dict[str, str | None]) -> dict:
-    from vslearn.rl.evaluation import make_agent
-
-    return {role: make_agent(spec, role) for role, spec in agents.items()}
-
-
-def play_trial(
-    world,
-    agents: dict,
-    scenario: str,
-    seed: int,
-    trial: int,
-    epsilon: float = 0.0,
-    record: bool = False,
-) -> dict:
-    """One episode; returns its row (and, with ``record``, frames and trails under '_film')."""
-    ss = np.random.SeedSequence([int(seed), int(trial)])
-    world_ss, agent_ss = ss.spawn(2)
-    rngs = {
-        r: np.random.default_rng(s)
-        for r, s in zip(agents, agent_ss.spawn(len(agents)), strict=True)
-    }
-    obs = world.reset(scenario=scenario, seed=world_ss)
-    for agent in agents.values():
-        if agent is not None:
-            agent.reset()
-    returns = dict.fromkeys(ROLES, 0.0)
-    events: list[str] = []
-    film = (
-        {"frames": {r: [obs[r].image] for r in ROLES}, "trails": {k: [] for k in ("ball", *ROLES)}}
-        if record
-        else None
-    )
-    steps = 0
-    done = False
-    while not done:
-        if film is not None:
-            for k in film["trails"]:
-                film["trails"][k].append((world.truth[k]["x"], world.truth[k]["y"]))
-        actions = {}
-        for role, agent in agents.items():
-            if agent is None:
-                actions[role] = 0
-            elif epsilon > 0 and hasattr(agent, "controller"):
-                actions[role] = agent.act(obs[role], rngs[role], epsilon)
-            else:
-                actions[role] = agent.act(obs[role], rngs[role])
-        step = world.step(actions)
-        obs = step.observations
-        for role in ROLES:
-            returns[role] += float(step.rewards[role])
-        events.extend(step.events)
-        if film is not None:
-            for r in ROLES:
-                film["frames"][r].append(obs[r].image)
-        steps += 1
-        done = bool(step.done)
-    row = {
-        "trial": int(trial),
-        "scenario": scenario,
-        "passed": bool(world.passed),
-        "scored": bool(world.scored),
-        "collisions": int(world.collisions),
-        "steps": steps,
-        "return_passer": returns["passer"],
-        "return_shooter": returns["shooter"],
-        "events": ",".join(events),
-    }
-    if film is not None:
-        film["trails"] = {k: np.array(v) for k, v in film["trails"].items()}
-        film["top_view"] = world.render_top_view(scale=120, trails=film["trails"])
-        row["_film"] = film
-    return row
-
-
 def run_trial_chunk(spec: TrialSpec) -> list[dict]:
     """Play ``spec.trials`` (a worker task)."""
     from vslearn.world import SoccerWorld, load_profile
 
     profile = load_profile(spec.world)
-    agents = make_agents(spec.agents)
+    agents = {role: make_agent(s, role) for role, s in spec.agents.items()}
     rows = []
     plain = SoccerWorld(profile, seed=0, images=False, max_steps=spec.max_steps)
     filming = (
@@ -138,22 +64,6 @@ def run_trial_chunk(spec: TrialSpec) -> list[dict]:
             play_trial(world, agents, spec.scenario, spec.seed, trial, spec.epsilon, record)
         )
     return rows
-
-
-def summarise(rows: list[dict], world: str) -> dict:
-    """The contract's summary.json fields from trial rows."""
-    n = len(rows)
-    passes = sum(bool(r["passed"]) for r in rows)
-    goals = sum(bool(r["scored"]) for r in rows)
-    return {
-        "trials": n,
-        "world": world,
-        "pass_success": passes,
-        "shoot_success": goals,
-        "collisions": int(sum(int(r["collisions"]) for r in rows)),
-        "pass_rate": passes / n if n else 0.0,
-        "shoot_rate": goals / n if n else 0.0,
-    }
 
 
 def check_agent(spec: str | None, role: str) -> str | None:
