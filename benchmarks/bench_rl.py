@@ -91,54 +91,29 @@ def bench_sim(models_dir: Path | None, steps: int = 3000) -> dict:
 
 
 def simulate_table(path: Path, episodes: int, seed: int = 0) -> Path:
-    """A feature table of random play (the world's ``random`` behaviour for both robots)."""
-    from vslearn.features import features_to_row
-    from vslearn.logs.tables import FEATURE_COLUMNS, FeatureTableWriter
-    from vslearn.world import SoccerWorld, make_behaviour
+    """A feature table of random play, made as a user would: ``vslearn collect`` (the world's
+    ``random`` behaviour for both robots, a third of the episodes in each scenario, no images),
+    then ``vslearn extract --source features``."""
+    from vslearn.stages.collect import CollectConfig, collect
+    from vslearn.stages.extract import extract
 
-    world = SoccerWorld("sim", seed=seed)
-    cols = {c: [] for c in FEATURE_COLUMNS}
-    scenarios = ("pass", "shoot", "pass_shoot")
-    with FeatureTableWriter(path) as writer:
-        for ep in range(episodes):
-            scenario = scenarios[ep % 3]
-            ss = np.random.SeedSequence([seed, ep])
-            wss, ass = ss.spawn(2)
-            obs = world.reset(scenario=scenario, seed=wss)
-            agents = {r: make_behaviour("random", r) for r in ("passer", "shooter")}
-            rngs = {r: np.random.default_rng(s) for r, s in zip(agents, ass.spawn(2), strict=True)}
-            step_i, done = 0, False
-            while not done:
-                acts = {r: a.act(obs[r], rngs[r]) for r, a in agents.items()}
-                st = world.step(acts)
-                for role in ("shooter", "passer"):
-                    row = features_to_row(obs[role].features)
-                    from vslearn.actions import ACTIONS
-
-                    v, p = ACTIONS[acts[role]]
-                    cols["log"].append(f"random_{scenario}")
-                    cols["episode"].append(ep)
-                    cols["step"].append(step_i)
-                    cols["t"].append(0.1 * step_i)
-                    cols["observer"].append(role)
-                    cols["u_v"].append(int(v))
-                    cols["u_phi"].append(int(p))
-                    for k, val in row.items():
-                        cols[k].append(val)
-                    cols["reward"].append(st.rewards[role])
-                    cols["event"].append(",".join(st.events))
-                    cols["done"].append(bool(st.done))
-                obs = st.observations
-                done = st.done
-                step_i += 1
-            if (ep + 1) % 50 == 0 or ep == episodes - 1:
-                writer.write(
-                    {
-                        k: (np.asarray(v) if k not in ("log", "observer", "event") else v)
-                        for k, v in cols.items()
-                    }
-                )
-                cols = {c: [] for c in FEATURE_COLUMNS}
+    logs = path.parent / "random_logs"
+    folders = []
+    for i, scenario in enumerate(("pass", "shoot", "pass_shoot")):
+        count = episodes // 3 + (1 if i < episodes % 3 else 0)
+        folder = logs / scenario
+        collect(
+            CollectConfig(
+                out=str(folder),
+                episodes=count,
+                behaviour="random",
+                scenario=scenario,
+                images=False,
+                seed=seed,
+            )
+        )
+        folders.append(folder)
+    extract(folders, path, source="features")
     return path
 
 

@@ -136,6 +136,8 @@ def test_cli_start_up_imports_no_heavy_engine():
         "heavy = [m for m in ('pymunk', 'cv2', 'dask', 'distributed', 'matplotlib', 'scipy', 'gymnasium') "
         "if m in sys.modules]; print(','.join(heavy))"
     )
-    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    result = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120
+    )
     assert result.returncode == 0, result.stderr
     assert result.stdout.strip() == ""
