@@ -32,6 +32,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from vslearn.colours import CONTRACT_RGB  # noqa: F401 - re-exported: the colours our logs use
 from vslearn.errors import BadInput, VslearnError
 
 DATA_DIR = Path(__file__).resolve().parents[1] / "data" / "colors"
@@ -43,16 +44,6 @@ BORDER_MODES = ("fit", "visible")
 _FIELD_KEYS = {"hsv_min", "hsv_max", "margin"}
 _CLEANING_KEYS = {"median", "open"}
 _TOP_KEYS = {"name", "description", "cleaning", *TARGET_TABLES}
-
-#: The contract colours (DESIGN.md "Default colours"), RGB.
-CONTRACT_RGB: dict[str, tuple[int, int, int]] = {
-    "ball": (255, 128, 0),
-    "goal": (30, 60, 230),
-    "shooter": (230, 0, 230),
-    "passer": (0, 220, 220),
-    "field": (40, 140, 40),
-    "wall": (255, 255, 255),
-}
 
 
 @dataclass(frozen=True)

@@ -16,18 +16,11 @@ import math
 import cv2
 import numpy as np
 
+from vslearn.colours import CONTRACT_RGB
 from vslearn.world.camera import N_CIRCLE, NEAR, Camera
 from vslearn.world.profiles import NoiseParams, WorldProfile
 
-#: the contract colours (DESIGN.md), RGB.
-COLOURS = {
-    "ball": (255, 128, 0),
-    "goal": (30, 60, 230),
-    "shooter": (230, 0, 230),
-    "passer": (0, 220, 220),
-    "field": (40, 140, 40),
-    "wall": (255, 255, 255),
-}
+COLOURS = CONTRACT_RGB  # the contract colours (DESIGN.md), RGB
 BACKGROUND = (120, 120, 120)  # beyond the walls
 _SHIFT = 4
 _SCALE = float(1 << _SHIFT)
