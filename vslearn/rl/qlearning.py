@@ -143,6 +143,11 @@ def batch_update(
     qf = table.q.reshape(-1)
     vf = table.visits.reshape(-1)
     alpha = schedule.alpha_log
-    qf[hit] += alpha * (sums[hit] / counts[hit] - qf[hit])
+    target_mean = sums[hit] / counts[hit]
+    prior_n = getattr(table, "prior_n", None)
+    if prior_n is not None:  # warm-started: the prior (simulation) Q weighs as its visit count
+        pn = prior_n.reshape(-1)[hit]
+        target_mean = (pn * table.prior_q.reshape(-1)[hit] + sums[hit]) / (pn + counts[hit])
+    qf[hit] += alpha * (target_mean - qf[hit])
     vf[hit] += 1
     return len(flat)

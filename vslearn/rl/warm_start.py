@@ -11,7 +11,8 @@ either world. The mapping is therefore:
   is aligned by the output direction it drives, sign(<s_out * C_sim[:, j], s_out * C_new[:, j]>)
   over the outputs both models share (no data needed);
 - a flipped component maps new bin b to simulation bin B-1-b; "target lost" maps to "lost";
-- Q_new(x, u) = Q_sim(map(x), u) for every module (and the composite area's Q).
+- Q_new(x, u) = Q_sim(map(x), u) for every module (and the composite area's Q), and the
+  simulation's visit counts come along as the prior's weight (:func:`set_prior`).
 
 A module whose layout differs (other dims or bins, e.g. a new order below ``dims``) is left at
 zero and reported, never silently mis-mapped.
@@ -70,6 +71,20 @@ def state_map(
     return index
 
 
+def set_prior(table, q: np.ndarray, visits: np.ndarray) -> None:
+    """Start ``table`` at the simulation values, which count as ``visits`` earlier samples.
+
+    Online updates then average new targets with the simulation's (alpha = 1/(1 + visits));
+    replay sweeps (:func:`vslearn.rl.qlearning.batch_update`) combine the prior and the new
+    targets by their counts, so the new data refines the simulation Q in proportion to the
+    evidence instead of replacing it at its first visit.
+    """
+    table.q[:] = q
+    table.visits[:] = visits
+    table.prior_q = q.copy()
+    table.prior_n = visits.astype(np.float64)
+
+
 def warm_start(controller, sim_policy, new_models: dict) -> list[str]:
     """Copy ``sim_policy``'s Q into ``controller`` through the state map; returns notes."""
     notes = []
@@ -91,7 +106,7 @@ def warm_start(controller, sim_policy, new_models: dict) -> list[str]:
                 f"{module.spec.name}: layout differs from the simulation policy; Q starts at 0"
             )
             continue
-        module.q.q[:] = sim_module.q.q[mapping]
+        set_prior(module.q, sim_module.q.q[mapping], sim_module.q.visits[mapping])
         flipped = {k: int((s < 0).sum()) for k, s in signs.items() if (s < 0).any()}
         notes.append(
             f"{module.spec.name}: Q from simulation"
@@ -110,6 +125,6 @@ def warm_start(controller, sim_policy, new_models: dict) -> list[str]:
         ):
             index = (index[:, None] * r_sim + m[None, :]).reshape(-1)
         if len(index) == controller.composite.q.shape[0] and int(np.prod(radix)) == len(index):
-            controller.composite.q[:] = sim_comp.q[index]
+            set_prior(controller.composite, sim_comp.q[index], sim_comp.visits[index])
             notes.append("composite: Q from simulation")
     return notes
