@@ -57,3 +57,17 @@ def test_flipped_component_maps_states_to_mirrored_bins_and_lost_to_lost():
 def test_other_layout_is_not_mapped():
     assert state_map(_disc([[3, 3]]), _disc([[3, 4]]), {}) is None
     assert state_map(_disc([[3]]), _disc([[3], [2]]), {}) is None
+
+
+def test_prior_weighs_the_simulation_q_by_its_visits():
+    from vslearn.rl.qlearning import QTable, Schedule, batch_update
+    from vslearn.rl.warm_start import set_prior
+
+    table = QTable(2, 2)
+    set_prior(table, np.array([[1.0, 0.0], [0.0, 0.0]]), np.array([[3, 0], [0, 0]]))
+    S, A = np.array([0, 1, 1]), np.array([0, 1, 1])
+    for _ in range(3):  # fitted sweeps with fixed targets settle at the count-weighted mean
+        batch_update(table, S, A, np.array([5.0, 2.0, 4.0]), Schedule())
+    assert table.q[0, 0] == (3 * 1.0 + 5.0) / 4  # prior of 3 visits and one new target
+    assert table.q[1, 1] == 3.0  # no prior: the mean of the new targets
+    assert table.q[0, 1] == 0.0 and table.q[1, 0] == 0.0  # never visited: the prior stays
