@@ -41,6 +41,7 @@ class TrainConfig:
     warmup_episodes: int = 20  # random-action episodes per scenario to place the bins (sim)
     kernel_fraction: float = 0.2
     kernel_coverage: float = 0.9
+    kernel_min_spread: float = 0.1  # kernel states: Q spread >= this x the largest |reward|
     horizon: int = 40  # model env rollout length
     eval_points: int = 10  # greedy evaluations per online phase (0: keep the last Q)
     eval_episodes: int = 50  # episodes per greedy evaluation
@@ -103,7 +104,13 @@ def build_kernels(
 ) -> None:
     """Kernel states of every module from the states sampled in its scenario, then Q_rl."""
     controller.kernels = [
-        choose_kernel(m, samples[m.spec.scenario], config.kernel_fraction, config.kernel_coverage)
+        choose_kernel(
+            m,
+            samples[m.spec.scenario],
+            config.kernel_fraction,
+            config.kernel_coverage,
+            config.kernel_min_spread,
+        )
         for m in controller.modules
     ]
     controller.init_composite()

@@ -189,9 +189,18 @@ def radius(coverage: float, dim: int) -> float:
 
 
 def choose_kernel(
-    module: Module, samples: dict[str, np.ndarray], fraction: float = 0.2, coverage: float = 0.9
+    module: Module,
+    samples: dict[str, np.ndarray],
+    fraction: float = 0.2,
+    coverage: float = 0.9,
+    min_spread: float = 0.1,
 ) -> Kernel:
-    """Kernel states: sampled states where the module's Q spread over actions is largest."""
+    """Kernel states: sampled states where the module's Q spread over actions is largest.
+
+    The top ``fraction`` by spread, and only states whose spread is at least ``min_spread``
+    times the module's largest |reward|: where the choice of action matters materially. A
+    module whose choice matters nowhere (fewer such states than dim + 2) is never near.
+    """
     X = module.vector_batch(samples)
     ok = np.all(np.isfinite(X), axis=1)
     X = X[ok]
@@ -204,8 +213,12 @@ def choose_kernel(
     )
     q = module.q.q[idx]
     spread = q.max(axis=1) - q.min(axis=1)
-    cut = np.quantile(spread, 1.0 - fraction)
-    kernel = X[spread >= cut] if np.any(spread > 0) else X
+    scale = max((abs(v) for _, v in module.spec.rewards), default=0.0)
+    floor = float(min_spread) * scale
+    cut = max(float(np.quantile(spread, 1.0 - fraction)), floor)
+    kernel = X[spread >= cut] if (floor > 0 or np.any(spread > 0)) else X
+    if floor > 0 and len(kernel) < dim + 2:  # the choice matters nowhere: never near
+        return Kernel(np.zeros(dim), np.eye(dim), coverage, 0, blocks)
     if len(kernel) < dim + 2:
         kernel = X[np.argsort(-spread, kind="stable")[: dim + 2]]
     mean = kernel.mean(axis=0)
