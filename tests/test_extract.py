@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+from drawing import fill
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -20,25 +21,6 @@ from vslearn.vision.colors import CONTRACT_RGB
 
 W, H = 160, 120
 STEP_NS = 100_000_000
-
-
-def inset(poly, amount=0.375):
-    """As the world's renderer: edges moved in by amount * (|nx| + |ny|) against fillPoly's overfill."""
-    p = np.asarray(poly, np.float64)
-    e = np.roll(p, -1, axis=0) - p
-    n = np.stack([e[:, 1], -e[:, 0]], axis=1) / np.hypot(e[:, 0], e[:, 1])[:, None]
-    n = -n if np.sum(p[:, 0] * np.roll(p[:, 1], -1) - np.roll(p[:, 0], -1) * p[:, 1]) < 0 else n
-    c = np.sum(n * p, axis=1) - amount * np.abs(n).sum(axis=1)
-    n0, c0 = np.roll(n, 1, axis=0), np.roll(c, 1)
-    det = n0[:, 0] * n[:, 1] - n0[:, 1] * n[:, 0]
-    return np.stack(
-        [(c0 * n[:, 1] - c * n0[:, 1]) / det, (n0[:, 0] * c - n[:, 0] * c0) / det], axis=1
-    )
-
-
-def fill(img, poly, colour):
-    pts = np.round(inset(poly) * 16).astype(np.int32)
-    cv2.fillPoly(img, [pts], colour, cv2.LINE_8, 4)
 
 
 def scene(step: int, observer: str):
