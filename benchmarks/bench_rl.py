@@ -174,6 +174,29 @@ def study(
     return report
 
 
+def retrain_shooter(study_dir: Path, out: Path, seed: int, trials: int = 200) -> dict:
+    """Retrain only the shooter (defaults) on a study's models and passer; the study's trials."""
+    from vslearn.rl.evaluation import run_trials
+    from vslearn.rl.policy import load_policy
+    from vslearn.stages.train import train
+
+    passer = study_dir / "passer"
+    t = train(study_dir / "models", "shooter", out, passer=passer, seed=seed)
+    policy = load_policy(out)
+    report = {
+        "shooter_train": {k: t[k] for k in ("episodes", "steps", "wall_time_s")},
+        "shoot": run_trials("shoot", trials, seed + 1, shooter=policy, keep_rows=False),
+        "pass_shoot": run_trials(
+            "pass_shoot", trials, seed + 1, passer=passer, shooter=policy, keep_rows=False
+        ),
+    }
+    policy.controller.kernels = None  # the shoot module alone, no modular split
+    report["shoot_module_alone"] = run_trials(
+        "shoot", trials, seed + 1, shooter=policy, keep_rows=False
+    )
+    return report
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -189,7 +212,25 @@ def main(argv=None) -> int:
     st.add_argument("--trials", type=int, default=200)
     st.add_argument("--passer-episodes", type=int, default=None)
     st.add_argument("--shooter-episodes", type=int, default=None)
+    rs = sub.add_parser("shooter", help="retrain the shooter on a study folder's models/passer")
+    rs.add_argument("--study", type=Path, required=True)
+    rs.add_argument("--out", type=Path, required=True)
+    rs.add_argument("--seed", type=int, default=0)
+    rs.add_argument("--trials", type=int, default=200)
     args = ap.parse_args(argv)
+    if args.cmd == "shooter":
+        r = retrain_shooter(args.study, args.out, args.seed, args.trials)
+        for name in ("shoot", "pass_shoot", "shoot_module_alone"):
+            ev = r[name]
+            print(
+                f"{name}: passes {ev['pass_success']} goals {ev['shoot_success']}/{ev['trials']}"
+                f" collisions {ev['collisions']}"
+            )
+        t = r["shooter_train"]
+        print(
+            f"shooter training: episodes {t['episodes']} steps {t['steps']} wall {t['wall_time_s']} s"
+        )
+        return 0
     if args.cmd == "speed":
         ups = bench_updates()
         print(f"Q updates/s (--env log replay sweep, 1M transitions, 4913x7 table): {ups:,.0f}")

@@ -79,6 +79,37 @@ def test_kernel_states_are_where_the_action_matters():
     np.testing.assert_allclose(k.tau, np.sqrt(-2 * np.log(0.1)), rtol=1e-9)  # chi2(2) 90 %
 
 
+def test_kernel_needs_a_material_q_spread():
+    """Kernel states need a Q spread of at least 10 % of the module's largest |reward|; with
+    too few such states the plain top-fraction rule applies."""
+    ctl = _shooter_controller()
+    avoid = ctl.modules[1]  # reward: collision -0.3, so the floor is 0.03
+    rng = np.random.default_rng(1)
+    passer = rng.normal(0, 1, size=(400, 1))
+    samples = {"shooter/passer": passer}
+    avoid.q.q[:] = rng.uniform(-0.01, 0.0, size=avoid.q.q.shape)  # spread < 0.01 everywhere
+    avoid.q.q[0] = [-0.3, 0, 0, 0, 0, 0, 0]  # passer < 0: the choice matters
+    avoid.q.q[1] = [-0.02, 0, 0, 0, 0, 0, 0]  # passer >= 0: a small spread only
+    # 0.2 of the states by spread alone would take some of the small-spread ones ...
+    plain = choose_kernel(avoid, samples, fraction=0.7, min_spread=0.0)
+    assert plain.count > np.sum(passer < 0)
+    # ... the floor keeps only those where the choice matters
+    k = choose_kernel(avoid, samples, fraction=0.7)
+    assert k.count == int(np.sum(passer < 0))
+    assert k.mean[0] < -0.5
+    ctl.kernels = [Kernel(np.zeros(2), np.eye(2), C2, 0, (1, 1)), k]
+    lost = {"shooter/ball": None, "shooter/goal": None}
+    assert ctl.classify({**lost, "shooter/passer": np.array([-0.8])}) == 1
+    assert ctl.classify({**lost, "shooter/passer": np.array([2.5])}) == 0
+    # nowhere material: the floor is dropped (the plain rule), so an untrained module still
+    # has a kernel
+    avoid.q.q[0] = avoid.q.q[1]
+    assert (
+        choose_kernel(avoid, samples, fraction=0.2).count
+        == choose_kernel(avoid, samples, fraction=0.2, min_spread=0.0).count
+    )
+
+
 def test_composite_learns_only_in_the_relearning_area():
     from vslearn.rl.envs import LoggedTransitions
     from vslearn.rl.learner import Progress, TrainConfig, train_log

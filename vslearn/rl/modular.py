@@ -11,7 +11,9 @@ applies as it is, and the *re-learning* area X_rl, where modules compete:
 
 - **Kernel states** of module i are the states where its choice of action matters most: of the
   states sampled in its learning scenario, those whose spread of Q over actions,
-  max_u Q_i - min_u Q_i, is in the top ``kernel_fraction`` (20 %). Their mean m_i and
+  max_u Q_i - min_u Q_i, is in the top ``kernel_fraction`` (20 %) and at least
+  ``min_spread`` (10 %) of the module's largest |reward| (so ``avoid`` does not take over
+  where its Q rows are flat, i.e. no collision threatens). Their mean m_i and
   covariance S_i define the Mahalanobis distance d_i(x) = sqrt((x_i - m_i)' S_i^-1 (x_i - m_i))
   on module i's continuous state x_i (the components that are binned); when some of the
   module's targets are lost, on the visible ones (the kernel's marginal); none visible gives
@@ -197,9 +199,10 @@ def choose_kernel(
 ) -> Kernel:
     """Kernel states: sampled states where the module's Q spread over actions is largest.
 
-    The top ``fraction`` by spread, and only states whose spread is at least ``min_spread``
-    times the module's largest |reward|: where the choice of action matters materially. A
-    module whose choice matters nowhere (fewer such states than dim + 2) is never near.
+    The top ``fraction`` by spread, and of those only states whose spread is at least
+    ``min_spread`` times the module's largest |reward| (where the choice of action matters
+    materially), unless fewer than dim + 2 states reach that (an untrained or flat module:
+    then the plain top ``fraction``, all states when Q is flat).
     """
     X = module.vector_batch(samples)
     ok = np.all(np.isfinite(X), axis=1)
@@ -215,10 +218,10 @@ def choose_kernel(
     spread = q.max(axis=1) - q.min(axis=1)
     scale = max((abs(v) for _, v in module.spec.rewards), default=0.0)
     floor = float(min_spread) * scale
-    cut = max(float(np.quantile(spread, 1.0 - fraction)), floor)
-    kernel = X[spread >= cut] if (floor > 0 or np.any(spread > 0)) else X
-    if floor > 0 and len(kernel) < dim + 2:  # the choice matters nowhere: never near
-        return Kernel(np.zeros(dim), np.eye(dim), coverage, 0, blocks)
+    cut = float(np.quantile(spread, 1.0 - fraction))
+    if np.sum(spread >= max(cut, floor)) >= dim + 2:
+        cut = max(cut, floor)
+    kernel = X[spread >= cut] if np.any(spread > 0) else X
     if len(kernel) < dim + 2:
         kernel = X[np.argsort(-spread, kind="stable")[: dim + 2]]
     mean = kernel.mean(axis=0)
