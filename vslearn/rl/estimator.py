@@ -71,58 +71,35 @@ class CvaModel:
         return len(self.outputs)
 
 
-def _array(data: dict, name: str, shape: tuple[int, ...], path: Path) -> np.ndarray:
-    if name not in data:
-        raise BadInput(path, f"model file has no {name!r}")
-    try:
-        arr = np.asarray(data[name], dtype=np.float64)
-    except (TypeError, ValueError):
-        raise BadInput(path, f"{name!r} is not numeric") from None
-    if shape and arr.size == 0 and 0 in shape:
-        arr = arr.reshape(shape)
-    if arr.shape != shape:
-        raise BadInput(path, f"{name!r} has shape {arr.shape}, expected {shape}")
-    if not np.all(np.isfinite(arr)):
-        raise BadInput(path, f"{name!r} has non-finite values")
-    return arr
-
-
 def load_model(path: str | Path) -> CvaModel:
-    """Read and check one model file (shapes against l, n, inputs, outputs)."""
+    """Read and check one model file: the contract check is the identifier's own
+    (:func:`vslearn.sysid.model_file.model_from_dict`: format, fields, every shape, finite values,
+    positive scales); this keeps the numbers the run-time estimator needs."""
+    from vslearn.sysid.model_file import FAMILY, model_from_dict
+
     path = Path(path)
-    data = read_versioned_json(path, "vslearn.cva", (1,))
-    try:
-        inputs = [str(c) for c in data["inputs"]]
-        outputs = [str(c) for c in data["outputs"]]
-        lag, n = int(data["l"]), int(data["n"])
-        observer, target = str(data["observer"]), str(data["target"])
-    except (KeyError, TypeError, ValueError) as exc:
-        raise BadInput(path, f"model file lacks or mistypes field {exc}") from None
-    if lag < 1 or n < 0 or not outputs:
-        raise BadInput(path, f"model file has l={lag}, n={n}, {len(outputs)} outputs")
-    m, q = len(inputs), len(outputs)
-    width = lag * (m + q)
-    scale_in = _array(data, "input_scale", (m,), path)
-    scale_out = _array(data, "output_scale", (q,), path)
-    if np.any(scale_in <= 0) or np.any(scale_out <= 0):
-        raise BadInput(path, "input_scale and output_scale must be positive")
+    data = read_versioned_json(path, FAMILY, (1,))
+    cva = model_from_dict(data, path)
+    info = cva.info_
+    if cva.l < 1 or not cva.outputs_:
+        raise BadInput(path, f"model file has l={cva.l}, {len(cva.outputs_)} outputs")
     return CvaModel(
-        observer=observer,
-        target=target,
-        inputs=inputs,
-        outputs=outputs,
-        l=lag,
-        n=n,
-        input_mean=_array(data, "input_mean", (m,), path),
-        input_scale=scale_in,
-        output_mean=_array(data, "output_mean", (q,), path),
-        output_scale=scale_out,
-        past_mean=_array(data, "past_mean", (width,), path),
-        state_projection=_array(data, "state_projection", (n, width), path),
-        A=_array(data, "A", (n, n), path),
-        B=_array(data, "B", (n, m), path),
-        C=_array(data, "C", (q, n), path),
-        D=_array(data, "D", (q, m), path),
+        observer=str(info.get("observer")),
+        target=str(info.get("target")),
+        inputs=[str(c) for c in cva.inputs_],
+        outputs=[str(c) for c in cva.outputs_],
+        l=int(cva.l),
+        n=int(cva.n_),
+        input_mean=cva.input_mean_,
+        input_scale=cva.input_scale_,
+        output_mean=cva.output_mean_,
+        output_scale=cva.output_scale_,
+        past_mean=cva.past_mean_,
+        state_projection=cva.state_projection_,
+        A=cva.A_,
+        B=cva.B_,
+        C=cva.C_,
+        D=cva.D_,
         path=str(path),
         raw=data,
     )
