@@ -11,7 +11,17 @@ from hypothesis import strategies as st
 from test_rl_helpers import write_model
 
 from vslearn.errors import BadInput
-from vslearn.rl.estimator import StateEstimator, batch_states, load_model, load_models
+from vslearn.rl.estimator import (
+    HIGH,
+    LOW,
+    UNSEEN,
+    StateEstimator,
+    batch_sides,
+    batch_states,
+    load_model,
+    load_models,
+    observe,
+)
 
 
 def _contract_mu(data: dict, U: np.ndarray, Y: np.ndarray, t: int) -> np.ndarray:
@@ -98,16 +108,38 @@ def test_batch_states_match_the_ring_buffer(tmp_path_factory, lag, seed, p_missi
     Y = 5 + rng.standard_normal((N, 11))
     Y[rng.random(N) < p_missing] = np.nan
     batch = batch_states(model, U, Y, episode, step, fill=fill)
+    sides = batch_sides(model, Y, episode, step)
     est = StateEstimator(model, fill=fill)
     for i in range(N):
         new_run = i == 0 or episode[i] != episode[i - 1] or step[i] != step[i - 1] + 1
         if new_run:
             est.reset()
         s = est.update(None if new_run else U[i - 1], Y[i])
+        assert est.side == sides[i]
         if s is None:
             assert np.all(np.isnan(batch[i]))
         else:
             np.testing.assert_allclose(batch[i], s, atol=1e-10)
+
+
+def test_a_lost_target_remembers_the_image_side_it_was_last_seen_on(tmp_path):
+    model = load_model(write_model(tmp_path, "shooter", "ball", l=2))
+    cx = model.outputs.index("ball_cx")
+    est = {"shooter/ball": StateEstimator(model)}
+
+    def seen_at(x):
+        return {c: (x if c == "ball_cx" else 5.0) for c in model.outputs}
+
+    states = observe(est, None, {})  # nothing seen yet
+    assert states["shooter/ball"] is None and states["shooter/ball#side"] == UNSEEN
+    low, high = model.output_mean[cx] - 3.0, model.output_mean[cx] + 3.0
+    assert observe(est, [1, 0], seen_at(low))["shooter/ball#side"] == LOW
+    states = observe(est, [1, 0], {})
+    assert states["shooter/ball"] is None and states["shooter/ball#side"] == LOW
+    observe(est, [1, 0], seen_at(high))
+    assert observe(est, [1, 0], {})["shooter/ball#side"] == HIGH
+    est["shooter/ball"].reset()
+    assert observe(est, None, {})["shooter/ball#side"] == UNSEEN
 
 
 def test_bad_model_files_name_the_file(tmp_path):

@@ -159,3 +159,34 @@ def test_bins_per_component():
     assert codes.max() == 14 and len(np.unique(codes)) == 15
     with pytest.raises(VslearnError):
         fit_edges(x, 2, [0])
+
+
+@settings(max_examples=30, deadline=None)
+@given(seed=st.integers(0, 10_000), bins=st.integers(1, 4))
+def test_lost_codes_tell_the_last_seen_side_apart(seed, bins):
+    from vslearn.rl.discretise import side_key
+
+    rng = np.random.default_rng(seed)
+    x = rng.standard_normal((100, 2))
+    edges = fit_edges(x, 2, bins)
+    three, one = TargetBins("shooter/ball", edges, 3), TargetBins("shooter/ball", edges)
+    assert three.codes == one.codes + 2 == bins**2 + 3
+    probe = rng.standard_normal((60, 2))
+    probe[::3] = np.nan
+    sides = rng.integers(0, 3, size=60)
+    codes = three.code(probe, sides)
+    np.testing.assert_array_equal(codes[::3], three.lost_code + sides[::3])  # one code per side
+    visible = np.ones(60, dtype=bool)
+    visible[::3] = False
+    np.testing.assert_array_equal(codes[visible], one.code(probe)[visible])  # sides only when lost
+    assert np.all(one.code(probe, sides)[::3] == one.lost_code)  # one code: the side is ignored
+    disc = Discretiser([three])
+    batch = disc.index({"shooter/ball": probe, side_key("shooter/ball"): sides})
+    for i in (0, 1, 3):
+        s = None if i % 3 == 0 else probe[i]
+        assert (
+            disc.index_one({"shooter/ball": s, side_key("shooter/ball"): int(sides[i])}) == batch[i]
+        )
+    assert disc.index_one({"shooter/ball": None}) == three.lost_code  # no side given: unseen
+    with pytest.raises(VslearnError, match="lost_codes"):
+        TargetBins("shooter/ball", edges, 2)

@@ -10,24 +10,24 @@ from vslearn.rl.discretise import Discretiser, TargetBins
 from vslearn.rl.warm_start import state_map
 
 
-def _disc(bins_per_target: list[list[int]]) -> Discretiser:
+def _disc(bins_per_target: list[list[int]], lost_codes: int = 1) -> Discretiser:
     targets = []
     for i, bins in enumerate(bins_per_target):
         width = max(bins) - 1
         edges = np.full((len(bins), width), np.inf)
         for d, b in enumerate(bins):
             edges[d, : b - 1] = np.arange(1, b)
-        targets.append(TargetBins(f"shooter/t{i}", edges))
+        targets.append(TargetBins(f"shooter/t{i}", edges, lost_codes))
     return Discretiser(targets)
 
 
 layouts = st.lists(st.lists(st.integers(1, 4), min_size=1, max_size=3), min_size=1, max_size=2)
 
 
-@given(layouts, st.data())
+@given(layouts, st.sampled_from([1, 3]), st.data())
 @settings(max_examples=60, deadline=None)
-def test_state_map_is_a_bijection_and_flips_are_involutions(layout, data):
-    disc = _disc(layout)
+def test_state_map_is_a_bijection_and_flips_are_involutions(layout, lost_codes, data):
+    disc = _disc(layout, lost_codes)
     signs = {
         t.key: np.array(
             data.draw(st.lists(st.sampled_from([-1.0, 1.0]), min_size=t.dims, max_size=t.dims))
@@ -54,7 +54,14 @@ def test_flipped_component_maps_states_to_mirrored_bins_and_lost_to_lost():
     )
 
 
+def test_lost_codes_map_to_themselves():
+    disc = _disc([[3]], lost_codes=3)
+    mapping = state_map(disc, disc, {"shooter/t0": np.array([-1.0])})
+    assert mapping.tolist() == [2, 1, 0, 3, 4, 5]  # unseen, lost low, lost high stay put
+
+
 def test_other_layout_is_not_mapped():
+    assert state_map(_disc([[3]], 3), _disc([[3]], 1), {}) is None
     assert state_map(_disc([[3, 3]]), _disc([[3, 4]]), {}) is None
     assert state_map(_disc([[3]]), _disc([[3], [2]]), {}) is None
 
@@ -71,3 +78,39 @@ def test_prior_weighs_the_simulation_q_by_its_visits():
     assert table.q[0, 0] == (3 * 1.0 + 5.0) / 4  # prior of 3 visits and one new target
     assert table.q[1, 1] == 3.0  # no prior: the mean of the new targets
     assert table.q[0, 1] == 0.0 and table.q[1, 0] == 0.0  # never visited: the prior stays
+
+
+def test_warm_start_from_logged_rows_follows_the_simulation_policy_in_any_basis():
+    """New models whose components come reordered and negated (a basis the component map
+    cannot align): through the logged rows the new greedy policy is the simulation's on
+    every row."""
+    from types import SimpleNamespace
+
+    from vslearn.rl.discretise import fit_discretiser
+    from vslearn.rl.modular import ROLE_MODULES, ModularController, Module
+    from vslearn.rl.warm_start import warm_start
+
+    rng = np.random.default_rng(4)
+    keys = ["passer/ball", "passer/shooter"]
+    sim_states = {k: rng.standard_normal((401, 2)) for k in keys}  # no edge on a row
+    sim_states["passer/ball"][::5] = np.nan  # lost rows
+    new_states = {k: -v[:, ::-1] for k, v in sim_states.items()}  # reordered and negated
+
+    def controller(states):
+        disc = fit_discretiser(states, keys, 2, 3, lost_codes=3)
+        return ModularController([Module(ROLE_MODULES["passer"][0], "passer", disc)])
+
+    sim, new = controller(sim_states), controller(new_states)
+    sim_module = sim.modules[0]
+    sim_module.q.q[:] = rng.standard_normal(sim_module.q.q.shape)
+    sim_module.q.visits[:] = 7
+    notes = warm_start(new, SimpleNamespace(controller=sim, models={}), {}, new_states, sim_states)
+    assert "through the logged rows" in notes[0]
+    s_new = new.modules[0].index_batch(new_states)
+    s_sim = sim_module.index_batch(sim_states)
+    # components 0, 1 of the new basis are the negated components 1, 0 of the simulation one
+    # and the bins are quantiles, so each new state holds the rows of one simulation state
+    np.testing.assert_array_equal(
+        new.modules[0].q.q[s_new].argmax(axis=1), sim_module.q.q[s_sim].argmax(axis=1)
+    )
+    assert np.all(new.modules[0].q.prior_n[s_new] == 7)

@@ -63,8 +63,13 @@ def test_cli_log_env_writes_the_policy_folder(cli, tmp_path, models):
     assert doc["format"] == "vslearn.policy/1" and doc["role"] == "shooter" and doc["seed"] == 0
     assert [m["name"] for m in doc["modules"]] == ["shoot", "avoid"]
     assert {m["key"] for m in doc["models"]} == {"shooter/ball", "shooter/goal", "shooter/passer"}
-    assert doc["discretisation"]["shoot"][0] == {"model": "shooter/ball", "dims": 2, "bins": 3}
-    assert doc["composite"]["n_states"] == 10 * 10 * 10  # (3 x 3 bins + lost) per target
+    assert doc["discretisation"]["shoot"][0] == {
+        "model": "shooter/ball",
+        "dims": 2,
+        "bins": 3,
+        "lost_codes": 3,
+    }
+    assert doc["composite"]["n_states"] == 12 * 12 * 12  # (3 x 3 bins + 3 lost codes) per target
     for name in ("curves.parquet", "curves.png", "policy.npz", "models/shooter_ball.json"):
         assert (out / name).is_file(), name
     assert not (out / "checkpoint").exists()

@@ -49,6 +49,12 @@ def train(
         help="bins per state component, or a comma list per component, at data quantiles "
         "(default: passer 2,5; shooter 3)",
     ),
+    lost_codes: int = typer.Option(
+        None,
+        "--lost-codes",
+        help="codes for a lost target: 3 (unseen, lost on the low / high image side; "
+        "the default) or 1",
+    ),
     world: str = typer.Option(
         "sim", "--world", help="world profile for --env sim: sim, real or FILE.toml"
     ),
@@ -83,6 +89,7 @@ def train(
         checkpoint_every=checkpoint_every,
         dims=dims,
         bins=bins,
+        lost_codes=lost_codes,
         world=world,
         schedule=schedule,
         init_policy=init_policy,

@@ -3,9 +3,15 @@
 A module reads a few targets (e.g. the shooter's ``ball`` and ``goal`` models). Of each target's
 state vector s(t) it uses the first ``dims`` components (CVA orders them by canonical
 correlation with the future, so the first ones are the most predictive), cuts each into
-``bins`` intervals and combines them mixed-radix into one code per target, plus one extra
-code for "target lost". The module's state index is the mixed-radix combination of its
-targets' codes, so a module with targets of b**d + 1 codes each has prod(b**d + 1) states.
+``bins`` intervals and combines them mixed-radix into one code per target, plus the "target
+lost" codes. The module's state index is the mixed-radix combination of its targets' codes,
+so a module with targets of b**d + L codes each has prod(b**d + L) states.
+
+"Lost" is one code (``lost_codes=1``) or three (``lost_codes=3``, the default of ``train``):
+not seen yet in this episode, and lost after last being seen on the low or the high side of
+the image column (:func:`vslearn.rl.estimator.side_of`). A robot that lost the ball to its
+left should turn left; one shared "lost" code cannot tell it so. The side comes in the states
+dict under :func:`side_key` of the target (an int per step, an (N,) array per batch).
 
 Edges come from data quantiles by default (every bin holds about the same share of the
 visited states, so no bin is wasted on rare extremes); ``method="uniform"`` spaces them evenly
@@ -21,6 +27,12 @@ import numpy as np
 from vslearn.errors import VslearnError
 
 METHODS = ("quantile", "uniform")
+LOST_CODES = (1, 3)
+
+
+def side_key(key: str) -> str:
+    """The states-dict key of a target's last-seen side (0 unseen, 1 low, 2 high)."""
+    return f"{key}#side"
 
 
 @dataclass
@@ -30,6 +42,11 @@ class TargetBins:
 
     key: str
     edges: np.ndarray  # (dims, max bins - 1)
+    lost_codes: int = 1  # 1: one "lost" code; 3: unseen / lost low side / lost high side
+
+    def __post_init__(self):
+        if self.lost_codes not in LOST_CODES:
+            raise VslearnError(f"{self.key}: lost_codes must be 1 or 3, got {self.lost_codes}")
 
     @property
     def dims(self) -> int:
@@ -46,14 +63,20 @@ class TargetBins:
 
     @property
     def codes(self) -> int:
-        return int(np.prod(self.bins_per_dim)) + 1  # the last code is "lost"
+        return int(np.prod(self.bins_per_dim)) + self.lost_codes  # the last ones are "lost"
 
     @property
     def lost_code(self) -> int:
-        return self.codes - 1
+        """The first "lost" code (the only one with ``lost_codes=1``)."""
+        return self.codes - self.lost_codes
 
-    def code(self, states: np.ndarray) -> np.ndarray:
-        """(N, n) states (NaN rows = lost) -> (N,) codes."""
+    def lost_code_of(self, side) -> np.ndarray | int:
+        """The lost code for a last-seen side (0 unseen, 1 low, 2 high; None: unseen)."""
+        side = np.asarray(0 if side is None else side, dtype=np.int64)
+        return self.lost_code + np.clip(side, 0, self.lost_codes - 1)
+
+    def code(self, states: np.ndarray, sides=None) -> np.ndarray:
+        """(N, n) states (NaN rows = lost) and (N,) last-seen sides -> (N,) codes."""
         states = np.atleast_2d(np.asarray(states, dtype=np.float64))
         if states.shape[1] < self.dims:
             raise VslearnError(
@@ -65,7 +88,7 @@ class TargetBins:
         for d, b in enumerate(self.bins_per_dim):
             idx = np.searchsorted(self.edges[d], np.where(lost, 0.0, x[:, d]), side="right")
             code = code * b + np.minimum(idx, b - 1)
-        code[lost] = self.lost_code
+        code[lost] = np.broadcast_to(self.lost_code_of(sides), code.shape)[lost]
         return code
 
 
@@ -123,7 +146,7 @@ class Discretiser:
         """Batch: dict key -> (N, n) states (NaN rows lost) -> (N,) state indices."""
         out = None
         for t in self.targets:
-            code = t.code(states[t.key])
+            code = t.code(states[t.key], states.get(side_key(t.key)))
             out = code if out is None else out * t.codes + code
         return out if out is not None else np.zeros(1, dtype=np.int64)
 
@@ -132,21 +155,32 @@ class Discretiser:
         index = 0
         for t in self.targets:
             s = states.get(t.key)
-            code = t.lost_code if s is None else int(t.code(np.asarray(s)[None, :])[0])
+            if s is None:
+                code = int(t.lost_code_of(states.get(side_key(t.key))))
+            else:
+                code = int(t.code(np.asarray(s)[None, :])[0])
             index = index * t.codes + code
         return index
 
     def to_json(self) -> list[dict]:
-        return [{"model": t.key, "dims": t.dims, "bins": t.bins} for t in self.targets]
+        return [
+            {"model": t.key, "dims": t.dims, "bins": t.bins, "lost_codes": t.lost_codes}
+            for t in self.targets
+        ]
 
 
 def fit_discretiser(
-    samples: dict[str, np.ndarray], keys: list[str], dims: int, bins, method: str = "quantile"
+    samples: dict[str, np.ndarray],
+    keys: list[str],
+    dims: int,
+    bins,
+    method: str = "quantile",
+    lost_codes: int = 1,
 ) -> Discretiser:
     """Bins for ``keys`` from sample states (dict key -> (N, n), NaN rows ignored)."""
     targets = []
     for key in keys:
         x = np.atleast_2d(samples[key])
         d = min(dims, x.shape[1])
-        targets.append(TargetBins(key, fit_edges(x, d, bins, method)))
+        targets.append(TargetBins(key, fit_edges(x, d, bins, method), lost_codes))
     return Discretiser(targets)

@@ -29,8 +29,15 @@ import numpy as np
 from vslearn.actions import ACTIONS, action_command, action_index
 from vslearn.errors import BadInput, VslearnError
 from vslearn.logs.tables import other_role, table_to_numpy
-from vslearn.rl.discretise import Discretiser
-from vslearn.rl.estimator import CvaModel, StateEstimator, batch_states, observation_outputs
+from vslearn.rl.discretise import Discretiser, side_key
+from vslearn.rl.estimator import (
+    CvaModel,
+    StateEstimator,
+    batch_sides,
+    batch_states,
+    current_states,
+    observe,
+)
 
 EVENTS = ("pass", "goal", "collision", "timeout", "out")
 ENVS = ("sim", "log", "model")
@@ -80,10 +87,7 @@ class SimEnv:
         self._obs = None
 
     def _states(self, observation, u_prev) -> dict[str, np.ndarray | None]:
-        return {
-            k: est.update(u_prev, observation_outputs(est.model, observation))
-            for k, est in self.estimators.items()
-        }
+        return observe(self.estimators, u_prev, observation)
 
     def reset(self, scenario: str, seed: int) -> dict[str, np.ndarray | None]:
         self._obs = self.world.reset(scenario=scenario, seed=int(seed))
@@ -166,6 +170,7 @@ def logged_transitions(path, role: str, models: dict[str, CvaModel]) -> LoggedTr
     Y = {k: table_to_numpy(table, m.outputs) for k, m in mine.items()}
     states = {k: batch_states(m, U, Y[k], episode, step) for k, m in mine.items()}
     N = table.num_rows
+    sides = {side_key(k): batch_sides(m, Y[k], episode, step) for k, m in mine.items()}
     has_next = np.zeros(N, dtype=bool)
     has_next[:-1] = (episode[1:] == episode[:-1]) & (step[1:] == step[:-1] + 1)
     nxt = np.minimum(np.arange(N) + 1, N - 1)
@@ -174,6 +179,9 @@ def logged_transitions(path, role: str, models: dict[str, CvaModel]) -> LoggedTr
         n2 = s[nxt].copy()
         n2[~has_next] = np.nan
         next_states[k] = n2
+    for k, side in sides.items():
+        next_states[k] = np.where(has_next, side[nxt], 0)
+    states.update(sides)
     # The log convention (collect, extract): row s holds the frame, the command chosen from
     # it, and the reward, events and done that *led to* s. The outcome of row t's action is
     # therefore on row t + 1; a final row (done) has no action that was carried out.
@@ -273,7 +281,7 @@ class ModelEnv:
                 u_prev = self.data.U[r - 1] if r > row - self._lmax + 1 else None
                 est.update(u_prev, self.data.Y[k][r])
         self._t = 0
-        self._states = {k: est.state() for k, est in self.estimators.items()}
+        self._states = current_states(self.estimators)
         return dict(self._states)
 
     def _predict(self, key: str, u) -> np.ndarray | None:
@@ -301,7 +309,7 @@ class ModelEnv:
         predicted = {k: self._predict(k, u) for k in self.estimators}
         for k, est in self.estimators.items():
             est.update(u, predicted[k])
-        self._states = {k: est.state() for k, est in self.estimators.items()}
+        self._states = current_states(self.estimators)
         self._t += 1
         truncated = not end and self._t >= self.horizon
         reward = sum(self._reward_of[e] for e in events if e in self._own)

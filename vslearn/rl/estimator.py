@@ -21,6 +21,10 @@ before the episode start are the data mean (u~ = 0). With ``fill=False`` the sta
 defined only after l consecutive visible frames (strict: no made-up history). The default
 is measured in docs/learning.md: with l = 4 the strict rule leaves the passer's ball
 "lost" in most steps of random play.
+
+Each estimator also remembers on which side of the image column the target was last seen
+(:func:`side_of`: 0 not yet this episode, 1 low cx, 2 high cx); :func:`observe` puts it in the
+states dict beside the state, under ``side_key(key)``, for the discretiser's lost codes.
 """
 
 from __future__ import annotations
@@ -33,6 +37,9 @@ import numpy as np
 from vslearn.errors import BadInput
 from vslearn.features import features_to_row
 from vslearn.logs.artifacts import read_versioned_json
+from vslearn.rl.discretise import side_key
+
+UNSEEN, LOW, HIGH = 0, 1, 2
 
 
 @dataclass(frozen=True)
@@ -146,6 +153,7 @@ class StateEstimator:
         self._Pu = P[:, : lag * m].reshape(model.n, lag, m)  # block j multiplies u~(t-1-j)
         self._Py = P[:, lag * m :].reshape(model.n, lag, q)  # block j multiplies y~(t-1-j)
         self._offset = P @ model.past_mean
+        self._column = column_output(model)
         self.reset()
 
     def reset(self) -> None:
@@ -154,6 +162,7 @@ class StateEstimator:
         self._y = np.zeros((lag + 1, self.model.q))  # row j: y~(t-j)
         self._ok = np.zeros(lag + 1, dtype=bool)  # row j present
         self._steps = 0
+        self.side = UNSEEN  # where in the image column the target was last seen
 
     def scale_input(self, u) -> np.ndarray:
         return (np.asarray(u, dtype=np.float64) - self.model.input_mean) / self.model.input_scale
@@ -170,6 +179,8 @@ class StateEstimator:
         present = y_arr is not None and bool(np.all(np.isfinite(y_arr)))
         self._ok[0] = present
         self._y[0] = (y_arr - self.model.output_mean) / self.model.output_scale if present else 0.0
+        if present and self._column is not None:
+            self.side = int(side_of(self.model, y_arr[self._column]))
         return self.state()
 
     @property
@@ -212,6 +223,58 @@ class StateEstimator:
         return self.model.output_mean + self.model.output_scale * (
             self.model.C @ mu + self.model.D @ u_s
         )
+
+
+def column_output(model: CvaModel) -> int | None:
+    """Index of the model output that is the target's image column (``*_cx``), if any."""
+    return next((i for i, c in enumerate(model.outputs) if c.endswith("_cx")), None)
+
+
+def side_of(model: CvaModel, cx) -> np.ndarray:
+    """LOW when the image column is below the data mean of the column, else HIGH."""
+    col = column_output(model)
+    return np.where(np.asarray(cx) < model.output_mean[col], LOW, HIGH)
+
+
+def current_states(estimators: dict[str, StateEstimator]) -> dict:
+    """The states dict of a set of estimators: key -> s(t) or None, side_key(key) -> side."""
+    out: dict = {}
+    for k, est in estimators.items():
+        out[k] = est.state()
+        out[side_key(k)] = est.side
+    return out
+
+
+def observe(estimators: dict[str, StateEstimator], u_prev, observation) -> dict:
+    """Feed every estimator u(t-1) and its outputs from ``observation``; the states dict."""
+    for est in estimators.values():
+        est.update(u_prev, observation_outputs(est.model, observation))
+    return current_states(estimators)
+
+
+def batch_sides(
+    model: CvaModel, Y: np.ndarray, episode: np.ndarray, step: np.ndarray
+) -> np.ndarray:
+    """(N,) last-seen sides of every row, as :class:`StateEstimator` fed the rows one by one.
+
+    Rows sorted by episode then step; an episode start or a gap in the steps starts afresh
+    (UNSEEN), as an estimator that is reset there.
+    """
+    col = column_output(model)
+    N = len(Y)
+    if col is None or N == 0:
+        return np.zeros(N, dtype=np.int64)
+    Y = np.asarray(Y, dtype=np.float64)
+    present = np.all(np.isfinite(Y), axis=1)
+    rows = np.arange(N)
+    new_run = np.ones(N, dtype=bool)
+    new_run[1:] = (episode[1:] != episode[:-1]) | (step[1:] != step[:-1] + 1)
+    run = np.cumsum(new_run)
+    last = np.maximum.accumulate(np.where(present, rows, -1))
+    src = np.maximum(last, 0)
+    seen = (last >= 0) & (run[src] == run)
+    side = side_of(model, np.where(present[src], Y[src, col], 0.0))
+    return np.where(seen, side, UNSEEN).astype(np.int64)
 
 
 def observation_outputs(model: CvaModel, observation) -> np.ndarray | None:

@@ -38,6 +38,7 @@ class TrainConfig:
     dims: int = 2
     bins: int | list[int] = 3  # per component: one count, or a list (the last repeats)
     bin_method: str = "quantile"
+    lost_codes: int = 3  # per target: 3 = unseen / lost low side / lost high side; 1 = one code
     warmup_episodes: int = 20  # random-action episodes per scenario to place the bins (sim)
     kernel_fraction: float = 0.2
     kernel_coverage: float = 0.9

@@ -286,14 +286,12 @@ class ModularController:
         return area.astype(np.int64)
 
     def classify(self, states: dict) -> int:
-        batch = {
-            k: (np.full((1, 1), np.nan) if v is None else np.asarray(v)[None, :])
-            for k, v in states.items()
-        }
+        batch = {}
         for m in self.modules:
             for key, d in zip(m.keys, m.dims, strict=True):
-                if batch[key].shape[1] < d:
-                    batch[key] = np.full((1, d), np.nan)
+                v = states.get(key)
+                v = None if v is None else np.asarray(v, dtype=np.float64)[None, :]
+                batch[key] = v if v is not None and v.shape[1] >= d else np.full((1, d), np.nan)
         return int(self.classify_batch(batch)[0])
 
     def module_indices(self, states: dict) -> list[int]:

@@ -27,7 +27,7 @@ from vslearn.actions import action_command
 from vslearn.errors import BadInput, VslearnError
 from vslearn.logs.artifacts import load_npz, read_versioned_json, save_npz_atomic, write_json_atomic
 from vslearn.rl.discretise import Discretiser, TargetBins
-from vslearn.rl.estimator import CvaModel, StateEstimator, load_model, observation_outputs
+from vslearn.rl.estimator import CvaModel, StateEstimator, load_model, observe
 from vslearn.rl.modular import Kernel, ModularController, Module, ModuleSpec
 from vslearn.rl.qlearning import QTable
 
@@ -88,7 +88,9 @@ def build_controller(
             bins = meta["discretisation"][spec.name]
             targets = [
                 TargetBins(
-                    b["model"], np.asarray(arrays[f"edges__{spec.name}__{j}"], dtype=np.float64)
+                    b["model"],
+                    np.asarray(arrays[f"edges__{spec.name}__{j}"], dtype=np.float64),
+                    int(b.get("lost_codes", 1)),
                 )
                 for j, b in enumerate(bins)
             ]
@@ -206,10 +208,7 @@ class Policy:
         self._ties = np.random.default_rng(int(self.meta.get("seed", 0) or 0))
 
     def states(self, observation) -> dict[str, np.ndarray | None]:
-        return {
-            k: est.update(self._u_prev, observation_outputs(est.model, observation))
-            for k, est in self.estimators.items()
-        }
+        return observe(self.estimators, self._u_prev, observation)
 
     def act(self, observation, rng: np.random.Generator | None = None, epsilon: float = 0.0) -> int:
         states = self.states(observation)

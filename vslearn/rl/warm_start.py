@@ -10,12 +10,23 @@ either world. The mapping is therefore:
 - component j of the new model corresponds to component j of the simulation model; its sign
   is aligned by the output direction it drives, sign(<s_out * C_sim[:, j], s_out * C_new[:, j]>)
   over the outputs both models share (no data needed);
-- a flipped component maps new bin b to simulation bin B-1-b; "target lost" maps to "lost";
+- a flipped component maps new bin b to simulation bin B-1-b; each "target lost" code maps to
+  the same lost code (the last-seen side is read from the image column, not from a component);
 - Q_new(x, u) = Q_sim(map(x), u) for every module (and the composite area's Q), and the
   simulation's visit counts come along as the prior's weight (:func:`set_prior`).
 
 A module whose layout differs (other dims or bins, e.g. a new order below ``dims``) is left at
 zero and reported, never silently mis-mapped.
+
+**From data** (:func:`warm_start` with ``data``/``sim_data``, used by ``train --env log|model
+--init-policy``, i.e. the transfer stage): the logged rows of the target world give, row by
+row, both the new state (new models) and the simulation state (the simulation policy's own
+models on the same features). Each new state then starts at the mean, over the rows that fall
+in it, of the simulation Q that the simulation robot acted on there: its module's Q, and for
+the composite the Q of the area the simulation controller put the row in. This needs no
+correspondence between the two bases at all (components may reorder or rotate between
+identifications, orders and layouts may differ); new states with no logged row fall back to
+the component mapping above when the layouts agree, else stay at zero.
 """
 
 from __future__ import annotations
@@ -38,8 +49,8 @@ def component_signs(sim_model, new_model, dims: int) -> np.ndarray:
     return signs
 
 
-def _target_code_map(bins: list[int], signs: np.ndarray) -> np.ndarray:
-    """New code -> sim code for one target's mixed-radix bins (+ the final 'lost' code)."""
+def _target_code_map(bins: list[int], signs: np.ndarray, lost_codes: int = 1) -> np.ndarray:
+    """New code -> sim code for one target's mixed-radix bins (+ the final 'lost' codes)."""
     total = int(np.prod(bins))
     codes = np.arange(total)
     digits = []
@@ -51,7 +62,7 @@ def _target_code_map(bins: list[int], signs: np.ndarray) -> np.ndarray:
     mapped = np.zeros(total, dtype=np.int64)
     for d, (b, digit) in enumerate(zip(bins, digits, strict=True)):
         mapped = mapped * b + (b - 1 - digit if signs[d] < 0 else digit)
-    return np.append(mapped, total)
+    return np.append(mapped, total + np.arange(lost_codes))
 
 
 def state_map(
@@ -62,9 +73,11 @@ def state_map(
         return None
     per_target = []
     for tn, ts in zip(new.targets, sim.targets, strict=True):
-        if tn.bins_per_dim != ts.bins_per_dim:
+        if tn.bins_per_dim != ts.bins_per_dim or tn.lost_codes != ts.lost_codes:
             return None
-        per_target.append(_target_code_map(tn.bins_per_dim, signs.get(tn.key, np.ones(tn.dims))))
+        per_target.append(
+            _target_code_map(tn.bins_per_dim, signs.get(tn.key, np.ones(tn.dims)), tn.lost_codes)
+        )
     index = np.zeros(1, dtype=np.int64)
     for codes in per_target:
         index = (index[:, None] * len(codes) + codes[None, :]).reshape(-1)
@@ -85,8 +98,61 @@ def set_prior(table, q: np.ndarray, visits: np.ndarray) -> None:
     table.prior_n = visits.astype(np.float64)
 
 
-def warm_start(controller, sim_policy, new_models: dict) -> list[str]:
-    """Copy ``sim_policy``'s Q into ``controller`` through the state map; returns notes."""
+def row_mean(index: np.ndarray, rows: np.ndarray, n_states: int):
+    """Per state: the mean of ``rows`` (N, A) over the rows whose state is ``index``; the mask
+    of states that have rows."""
+    index = np.asarray(index, dtype=np.int64)
+    counts = np.bincount(index, minlength=n_states).astype(np.float64)
+    out = np.zeros((n_states, rows.shape[1]))
+    for a in range(rows.shape[1]):
+        out[:, a] = np.bincount(index, weights=rows[:, a], minlength=n_states)
+    hit = counts > 0
+    out[hit] /= counts[hit, None]
+    return out, hit
+
+
+def _prior_from_rows(table, index, q_rows, n_rows, fallback=None) -> float:
+    """Set ``table``'s prior from per-row simulation Q and visits; returns the share of states
+    with rows (the rest: ``fallback`` (q, visits) or left as they are)."""
+    q, hit = row_mean(index, q_rows, table.n_states)
+    n, _ = row_mean(index, n_rows.astype(np.float64), table.n_states)
+    if fallback is not None:
+        q[~hit], n[~hit] = fallback[0][~hit], fallback[1][~hit]
+    else:
+        q[~hit], n[~hit] = table.q[~hit], table.visits[~hit]
+    set_prior(table, q, np.rint(n).astype(np.int64))
+    return float(hit.mean())
+
+
+def sim_acting_rows(sim_controller, sim_states: dict):
+    """Per logged row, the simulation controller's Q row and visits it would act on."""
+    idx = [m.index_batch(sim_states) for m in sim_controller.modules]
+    area = (
+        sim_controller.classify_batch(sim_states)
+        if sim_controller.composite is not None
+        else np.zeros(len(idx[0]), dtype=np.int64)
+    )
+    q = np.zeros((len(area), sim_controller.modules[0].q.q.shape[1]))
+    n = np.zeros_like(q)
+    for i, m in enumerate(sim_controller.modules):
+        sel = area == i
+        q[sel], n[sel] = m.q.q[idx[i][sel]], m.q.visits[idx[i][sel]]
+    if sim_controller.composite is not None:
+        sel = area < 0
+        c = np.asarray(sim_controller.composite_index(idx))[sel]
+        q[sel], n[sel] = sim_controller.composite.q[c], sim_controller.composite.visits[c]
+    return q, n
+
+
+def warm_start(
+    controller, sim_policy, new_models: dict, data: dict | None = None, sim_data: dict | None = None
+) -> list[str]:
+    """Copy ``sim_policy``'s Q into ``controller``; returns notes.
+
+    Without data, through the component state map; with ``data`` (states of the logged rows
+    under the new models) and ``sim_data`` (the same rows under the simulation models), from
+    the rows (module docstring), the state map filling states without rows.
+    """
     notes = []
     sim_modules = {m.spec.name: m for m in sim_policy.controller.modules}
     maps = []
@@ -101,18 +167,47 @@ def warm_start(controller, sim_policy, new_models: dict) -> list[str]:
             }
             mapping = state_map(module.disc, sim_module.disc, signs)
         maps.append(mapping)
+        fallback = (
+            None if mapping is None else (sim_module.q.q[mapping], sim_module.q.visits[mapping])
+        )
+        if data is not None and sim_module is not None:
+            sim_idx = sim_module.index_batch(sim_data)
+            share = _prior_from_rows(
+                module.q,
+                module.index_batch(data),
+                sim_module.q.q[sim_idx],
+                sim_module.q.visits[sim_idx],
+                fallback,
+            )
+            notes.append(
+                f"{module.spec.name}: Q from simulation through the logged rows "
+                f"({share:.0%} of the states; the rest "
+                + ("by the component map)" if mapping is not None else "at 0)")
+            )
+            continue
         if mapping is None:
             notes.append(
                 f"{module.spec.name}: layout differs from the simulation policy; Q starts at 0"
             )
             continue
-        set_prior(module.q, sim_module.q.q[mapping], sim_module.q.visits[mapping])
+        set_prior(module.q, *fallback)
         flipped = {k: int((s < 0).sum()) for k, s in signs.items() if (s < 0).any()}
         notes.append(
             f"{module.spec.name}: Q from simulation"
             + (f" (flipped components: {flipped})" if flipped else "")
         )
     sim_comp = sim_policy.controller.composite
+    if controller.composite is not None and sim_comp is not None and data is not None:
+        q_rows, n_rows = sim_acting_rows(sim_policy.controller, sim_data)
+        idx = [m.index_batch(data) for m in controller.modules]
+        init = (controller.composite.q.copy(), controller.composite.visits.copy())
+        share = _prior_from_rows(
+            controller.composite, controller.composite_index(idx), q_rows, n_rows, init
+        )
+        notes.append(
+            f"composite: Q from simulation through the logged rows ({share:.0%} of the states)"
+        )
+        return notes
     if (
         controller.composite is not None
         and sim_comp is not None

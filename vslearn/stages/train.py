@@ -15,7 +15,7 @@ import numpy as np
 from vslearn.errors import BadInput, VslearnError
 from vslearn.logs.artifacts import load_npz, read_json, save_npz_atomic, write_json_atomic
 from vslearn.progress import log, progress_bar
-from vslearn.rl.discretise import Discretiser, TargetBins, fit_edges
+from vslearn.rl.discretise import LOST_CODES, Discretiser, TargetBins, fit_edges
 from vslearn.rl.envs import ENVS
 from vslearn.rl.estimator import load_models
 from vslearn.rl.learner import (
@@ -107,7 +107,8 @@ def sample_states(
 
 def build_modules(role: str, samples: dict, config: TrainConfig) -> ModularController:
     pooled = {}
-    for key in {k for per in samples.values() for k in per}:
+    keys = {f"{role}/{t}" for spec in ROLE_MODULES[role] for t in spec.targets}
+    for key in sorted(keys):
         pooled[key] = np.vstack([per[key] for per in samples.values() if key in per])
     edges = {}
     for key, x in pooled.items():
@@ -118,7 +119,12 @@ def build_modules(role: str, samples: dict, config: TrainConfig) -> ModularContr
             raise VslearnError(f"cannot place the bins of {key}: {exc}") from None
     modules = []
     for spec in ROLE_MODULES[role]:
-        disc = Discretiser([TargetBins(f"{role}/{t}", edges[f"{role}/{t}"]) for t in spec.targets])
+        disc = Discretiser(
+            [
+                TargetBins(f"{role}/{t}", edges[f"{role}/{t}"], config.lost_codes)
+                for t in spec.targets
+            ]
+        )
         modules.append(Module(spec, role, disc))
     return ModularController(modules)
 
@@ -215,7 +221,12 @@ def make_env(
         from vslearn.rl.discretise import fit_discretiser
 
         disc = fit_discretiser(
-            data.states, list(models), config.dims, config.bins, config.bin_method
+            data.states,
+            list(models),
+            config.dims,
+            config.bins,
+            config.bin_method,
+            config.lost_codes,
         )
         return ModelEnv(role, models, data, disc, horizon=config.horizon)
     raise VslearnError(f"unknown env {kind!r}")
@@ -234,6 +245,7 @@ def train(
     checkpoint_every: int | None = None,
     dims: int = 2,
     bins: int | list[int] | str | None = None,
+    lost_codes: int | None = None,
     world: str = "sim",
     schedule: Schedule | None = None,
     warmup_episodes: int = 20,
@@ -259,6 +271,8 @@ def train(
         raise VslearnError(f"--env {env} needs --data FILE.parquet (logged transitions)")
     if episodes is not None and episodes < 1:
         raise VslearnError("--episodes must be >= 1")
+    if lost_codes is not None and lost_codes not in LOST_CODES:
+        raise VslearnError(f"--lost-codes must be 1 or 3, got {lost_codes}")
     out = Path(out)
     models = role_models(load_models(models_dir), role, models_dir)
     sim_policy = None
@@ -273,6 +287,8 @@ def train(
             bins = first.bins_per_dim
         if dims == 2:
             dims = first.dims
+        if lost_codes is None:
+            lost_codes = first.lost_codes
     config = TrainConfig(
         role=role,
         env=env,
@@ -280,6 +296,7 @@ def train(
         seed=int(seed),
         dims=int(dims),
         bins=parse_bins(DEFAULT_BINS.get(role, 3) if bins is None else bins),
+        lost_codes=int(3 if lost_codes is None else lost_codes),
         world=str(world),
         warmup_episodes=int(warmup_episodes),
         eval_points=int(eval_points),
@@ -326,6 +343,11 @@ def train(
     else:
         envobj = None
 
+    rows_for_warm_start = ()
+    if sim_policy is not None and dataset is not None:
+        # the same logged rows under the simulation policy's own models (warm start from data)
+        sim_rows = logged_transitions(data, role, role_models(sim_policy.models, role, init_policy))
+        rows_for_warm_start = (dataset.states, sim_rows.states)
     if loaded is not None:
         controller, samples, progress = loaded
     else:
@@ -340,7 +362,7 @@ def train(
         if sim_policy is not None:
             from vslearn.rl.warm_start import warm_start
 
-            for note in warm_start(controller, sim_policy, models):
+            for note in warm_start(controller, sim_policy, models, *rows_for_warm_start):
                 log(f"train: warm start: {note}")
         progress = Progress()
         if ckpt.exists():
@@ -357,7 +379,7 @@ def train(
             from vslearn.rl.warm_start import warm_start
 
             kept = [(m.q.q.copy(), m.q.visits.copy()) for m in ctl.modules]
-            notes = warm_start(ctl, sim_policy, models)
+            notes = warm_start(ctl, sim_policy, models, *rows_for_warm_start)
             for m, (q, visits) in zip(ctl.modules, kept, strict=True):
                 m.q.q[:], m.q.visits[:] = q, visits
             for note in notes:
