@@ -262,6 +262,12 @@ def train_online(
             if on_composite is not None:
                 on_composite(controller)
         start = progress.episode_index if pi == progress.phase_index else 0
+        if start == 0 and config.init_policy is not None and config.eval_points > 0:
+            # a warm-started Q is a candidate too: the kept snapshot never does worse than the
+            # starting policy on the evaluation episodes
+            t0 = time.perf_counter()
+            _greedy_evaluation(env, controller, phase, pi, -1, config, progress)
+            progress.wall_time_s += time.perf_counter() - t0
         for e in range(start, n_ep):
             t0 = time.perf_counter()
             rng = episode_rng(config.seed, pi, e)
