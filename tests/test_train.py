@@ -220,6 +220,24 @@ def test_init_policy_warm_starts_the_q_tables(tmp_path, models):
         )
 
 
+def test_warm_started_online_run_counts_its_starting_q_as_a_snapshot(tmp_path, models):
+    kw = dict(env_factory=chase_factory, warmup_episodes=4, seed=2, eval_episodes=5)
+    train(models, "passer", tmp_path / "sim", episodes=60, **kw)
+    train(models, "passer", tmp_path / "warm", episodes=30, init_policy=tmp_path / "sim", **kw)
+    evals = json.loads((tmp_path / "warm" / "policy.json").read_text())["training"][
+        "greedy_evaluations"
+    ]
+    assert evals[0]["phase_episode"] == 0  # the warm start itself, before any update
+    assert [e["phase_episode"] for e in evals[1:]] == list(range(3, 31, 3))
+    best = max(e["success_rate"] for e in evals)
+    kept = json.loads((tmp_path / "warm" / "policy.json").read_text())["training"]["phases"][
+        "pass"
+    ]["kept_snapshot"]
+    assert kept["score"] == best
+    cold = json.loads((tmp_path / "sim" / "policy.json").read_text())["training"]
+    assert cold["greedy_evaluations"][0]["phase_episode"] > 0  # a cold start has no such entry
+
+
 def test_logged_outcome_is_credited_to_the_action_that_led_to_it(tmp_path):
     """Log convention: row s carries the reward/events/done that led to s (collect, extract).
 
