@@ -220,6 +220,56 @@ def test_init_policy_warm_starts_the_q_tables(tmp_path, models):
         )
 
 
+def test_continue_mode_goes_on_with_the_policy_itself(tmp_path, models):
+    data = write_feature_table(tmp_path / "f.parquet", "shooter", episodes=30)
+    other = write_feature_table(tmp_path / "g.parquet", "shooter", episodes=30, seed=9)
+    kw = dict(env="log", data=data)
+    train(models, "shooter", tmp_path / "sim", episodes=40, **kw)
+    own_models = tmp_path / "sim" / "models"
+    train(
+        own_models,
+        "shooter",
+        tmp_path / "cont",
+        env="log",
+        data=other,
+        episodes=3,
+        init_policy=tmp_path / "sim",
+        init_mode="continue",
+    )
+    sim, cont = _arrays(tmp_path / "sim"), _arrays(tmp_path / "cont")
+    for name in sim:  # bins and kernels are the policy's own; Q moved by the new data
+        if name.startswith(("edges__", "kernel_")):
+            np.testing.assert_array_equal(sim[name], cont[name])
+    assert sim["q__shoot"].shape == cont["q__shoot"].shape
+    assert not np.array_equal(sim["q__shoot"], cont["q__shoot"])
+    with pytest.raises(BadInput, match="init-policy; --init-mode continue"):
+        train(
+            _other_models(tmp_path, models),
+            "shooter",
+            tmp_path / "x",
+            env="log",
+            data=other,
+            episodes=1,
+            init_policy=tmp_path / "sim",
+            init_mode="continue",
+        )
+    with pytest.raises(VslearnError, match="needs --init-policy"):
+        train(models, "shooter", tmp_path / "y", env="log", data=data, init_mode="continue")
+
+
+def _other_models(tmp_path, models):
+    """A copy of the model folder with one model changed."""
+    import shutil
+
+    folder = tmp_path / "other_models"
+    shutil.copytree(models, folder)
+    path = next(folder.glob("shooter_ball*.json"))
+    doc = json.loads(path.read_text())
+    doc["aic"] = float(doc["aic"]) + 1.0
+    path.write_text(json.dumps(doc))
+    return folder
+
+
 def test_warm_started_online_run_counts_its_starting_q_as_a_snapshot(tmp_path, models):
     kw = dict(env_factory=chase_factory, warmup_episodes=4, seed=2, eval_episodes=5)
     train(models, "passer", tmp_path / "sim", episodes=60, **kw)

@@ -107,6 +107,19 @@ def test_transfer_schedule_on_a_tiny_budget(cli, sim_results, tmp_path):
     }
     report = (out / "report.md").read_text()
     assert "Table 1" in report and "Table 2" in report and "57/100" in report
+    # the paper's rule: a robot whose model orders did not grow goes on with its own models
+    sim_n = {(r["observer"], r["target"]): r["n"] for r in t1 if r["world"] == "sim"}
+    real_n = {(r["observer"], r["target"]): r["n"] for r in t1 if r["world"] == "real"}
+    for role in ("passer", "shooter"):
+        plan = summary["relearn"][role]
+        grew = sorted(f"{o}/{t}" for (o, t), n in real_n.items() if o == role and n > sim_n[(o, t)])
+        assert plan["grew"] == grew and plan["mode"] == ("map" if grew else "continue")
+        policy = json.loads((out / role / "policy.json").read_text())
+        assert policy["config"]["init_mode"] == plan["mode"]
+        own = {m["key"]: m["sha256"] for m in policy["models"]}
+        sim = json.loads((sim_results / role / "policy.json").read_text())
+        if plan["mode"] == "continue":
+            assert own == {m["key"]: m["sha256"] for m in sim["models"]}
 
 
 def test_transfer_rejects_bad_folders(cli, sim_results, tmp_path):

@@ -35,6 +35,12 @@ def train(
         "--init-policy",
         help="initialise the Q tables from this policy of the same role (e.g. sim -> real)",
     ),
+    init_mode: str = typer.Option(
+        "map",
+        "--init-mode",
+        help="with --init-policy: map its Q onto the --models' states (from the --data rows), "
+        "or continue the policy itself (--models: its own models/ folder)",
+    ),
     seed: int = SeedOpt,
     resume: bool = typer.Option(False, "--resume", help="continue from the checkpoint in --out"),
     checkpoint_every: int = typer.Option(
@@ -93,6 +99,7 @@ def train(
         world=world,
         schedule=schedule,
         init_policy=init_policy,
+        init_mode=init_mode,
     )
     if json_out:
         emit_json(summary)

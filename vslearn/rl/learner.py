@@ -47,6 +47,7 @@ class TrainConfig:
     eval_points: int = 10  # greedy evaluations per online phase (0: keep the last Q)
     eval_episodes: int = 50  # episodes per greedy evaluation
     init_policy: str | None = None  # the policy folder the Q tables were initialised from
+    init_mode: str = "map"  # map its Q onto new models, or continue the policy itself
     composite_scenarios: list[str] = field(default_factory=lambda: [COMPOSITE_SCENARIO])
     world: str = "sim"
     schedule: Schedule = field(default_factory=Schedule)

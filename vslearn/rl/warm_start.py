@@ -223,3 +223,15 @@ def warm_start(
             set_prior(controller.composite, sim_comp.q[index], sim_comp.visits[index])
             notes.append("composite: Q from simulation")
     return notes
+
+
+def continue_from(policy):
+    """The policy's own controller, each Q table its own prior (weighted by its visits), so
+    new data refine it in proportion to the evidence (:func:`set_prior`)."""
+    controller = policy.controller
+    tables = [m.q for m in controller.modules]
+    if controller.composite is not None:
+        tables.append(controller.composite)
+    for table in tables:
+        set_prior(table, table.q.copy(), table.visits.copy())
+    return controller

@@ -45,6 +45,8 @@ DEFAULT_EPISODES = {
 #: the passer aims the ball at a robot and gains from a finer column, the shooter does not.
 DEFAULT_BINS = {"passer": [2, 5], "shooter": 3}
 CHECKPOINT_DIR = "checkpoint"
+#: how --init-policy initialises: map its Q onto new models, or continue the policy itself
+INIT_MODES = ("map", "continue")
 
 
 def parse_bins(bins) -> int | list[int]:
@@ -210,6 +212,18 @@ def _load_checkpoint(folder: Path, config: TrainConfig, role: str):
     return controller, _samples_from(arrays), progress
 
 
+def _check_same_models(models: dict, policy, source) -> None:
+    """``continue`` learns on the policy's own state vectors: the models must be its own."""
+    for key, model in models.items():
+        own = policy.models.get(key)
+        if own is None or own.raw != model.raw:
+            raise BadInput(
+                source,
+                f"model {key} is not the one of the --init-policy; --init-mode continue "
+                "needs the policy's own models (its models/ folder)",
+            )
+
+
 def make_env(
     kind: str, role: str, models: dict, config: TrainConfig, data_path=None, partner=None, data=None
 ):
@@ -252,6 +266,7 @@ def train(
     eval_points: int = 10,
     eval_episodes: int = 50,
     init_policy: str | Path | None = None,
+    init_mode: str = "map",
     composite_scenarios: list[str] | None = None,
     stop_after: int | None = None,
     env_factory=None,
@@ -260,6 +275,8 @@ def train(
 
     ``init_policy`` (a policy folder of the same role, e.g. from simulation) initialises every
     Q through :func:`vslearn.rl.warm_start.warm_start` (its bins and dims are the defaults);
+    with ``init_mode="continue"`` the policy itself goes on learning: its models (``models_dir``
+    must hold the same ones), bins, kernels and Q, its visit counts the prior's weight;
     ``stop_after`` stops after that many episodes as if interrupted (the checkpoint is kept);
     ``env_factory(role, models, config)`` replaces the sim world (tests, other simulators).
     """
@@ -271,6 +288,10 @@ def train(
         raise VslearnError(f"--env {env} needs --data FILE.parquet (logged transitions)")
     if episodes is not None and episodes < 1:
         raise VslearnError("--episodes must be >= 1")
+    if init_mode not in INIT_MODES:
+        raise VslearnError(f"--init-mode must be {' or '.join(INIT_MODES)}, got {init_mode!r}")
+    if init_mode == "continue" and init_policy is None:
+        raise VslearnError("--init-mode continue needs --init-policy")
     if lost_codes is not None and lost_codes not in LOST_CODES:
         raise VslearnError(f"--lost-codes must be 1 or 3, got {lost_codes}")
     out = Path(out)
@@ -289,6 +310,8 @@ def train(
             dims = first.dims
         if lost_codes is None:
             lost_codes = first.lost_codes
+        if init_mode == "continue":
+            _check_same_models(models, sim_policy, models_dir)
     config = TrainConfig(
         role=role,
         env=env,
@@ -302,6 +325,7 @@ def train(
         eval_points=int(eval_points),
         eval_episodes=int(eval_episodes),
         init_policy=None if init_policy is None else str(init_policy),
+        init_mode=str(init_mode),
         composite_scenarios=list(composite_scenarios or [COMPOSITE_SCENARIO]),
         schedule=schedule or Schedule(),
     )
@@ -344,7 +368,7 @@ def train(
         envobj = None
 
     rows_for_warm_start = ()
-    if sim_policy is not None and dataset is not None:
+    if sim_policy is not None and dataset is not None and init_mode == "map":
         # the same logged rows under the simulation policy's own models (warm start from data)
         sim_rows = logged_transitions(data, role, role_models(sim_policy.models, role, init_policy))
         rows_for_warm_start = (dataset.states, sim_rows.states)
@@ -358,8 +382,14 @@ def train(
                 f"train: sampling states with random actions ({config.warmup_episodes} episodes per scenario)"
             )
             samples = sample_states(envobj, role, models, config)
-        controller = build_modules(role, samples, config)
-        if sim_policy is not None:
+        if init_mode == "continue":
+            from vslearn.rl.warm_start import continue_from
+
+            controller = continue_from(sim_policy)
+            log(f"train: continuing {init_policy} (its models, bins, kernels and Q)")
+        else:
+            controller = build_modules(role, samples, config)
+        if sim_policy is not None and init_mode == "map":
             from vslearn.rl.warm_start import warm_start
 
             for note in warm_start(controller, sim_policy, models, *rows_for_warm_start):
@@ -372,7 +402,7 @@ def train(
         (out / "policy.json").unlink(missing_ok=True)
 
     on_composite = None
-    if sim_policy is not None:
+    if sim_policy is not None and init_mode == "map":
 
         def on_composite(ctl):
             """Composite Q from the simulation composite; the learned module Qs stay."""

@@ -3,8 +3,11 @@
 1. In the target world, ``trials`` episodes with the simulation policies acting 80 % greedy and
    20 % at random (semi-uniform exploration): the data, and Table 2's "before learning" counts.
 2. Re-identify the local predictive models on that data (Table 1, real).
-3. Re-learn each robot on the new data (``--env log`` by default), its Q initialised from the
-   simulation Q (:mod:`vslearn.rl.warm_start`): the passer first, then the shooter.
+3. Re-learn each robot on the new data (``--env log`` by default), the passer first, then the
+   shooter. The paper's rule decides how: a robot one of whose models grew in order (n) gets
+   the new models, its Q initialised from the simulation Q (:mod:`vslearn.rl.warm_start`,
+   through the logged rows); a robot whose orders did not grow keeps its simulation models,
+   bins and Q and goes on learning from the new data (``train --init-mode continue``).
 4. ``eval_trials`` greedy trials of the re-learned policies in the target world ("after").
 
 The target may also be a folder of logs recorded on a real robot: then steps 1 and 4 have no
@@ -90,6 +93,26 @@ def _check(cfg: TransferConfig) -> None:
         from vslearn.world import load_profile
 
         load_profile(cfg.world)
+
+
+def relearn_plan(policy_dir: str | Path, real_models: Path) -> dict:
+    """How one robot re-learns: ``map`` onto the new models when one of its models grew in
+    order n, else ``continue`` its simulation policy; with the orders compared."""
+    from vslearn.rl.estimator import load_models
+    from vslearn.rl.policy import load_policy
+
+    policy = load_policy(policy_dir)
+    real = load_models(real_models)
+    orders = {}
+    for key, model in sorted(policy.models.items()):
+        new = real.get(key)
+        if new is None:
+            raise BadInput(real_models, f"re-identification gave no model for {key}")
+        orders[key] = {"sim_n": model.n, "real_n": new.n, "sim_l": model.l, "real_l": new.l}
+    grew = [k for k, o in orders.items() if o["real_n"] > o["sim_n"]]
+    mode = "map" if grew else "continue"
+    models = real_models if grew else Path(policy_dir) / "models"
+    return {"mode": mode, "grew": grew, "orders": orders, "models": str(models)}
 
 
 def collect_data(cfg: TransferConfig, out: Path, executor: str, scheduler, workers) -> dict:
@@ -219,10 +242,21 @@ def transfer(
     )
     log("transfer: 3/4 re-learning the passer, then the shooter")
     policies = {}
+    summary["relearn"] = {}
     for role in ("passer", "shooter"):
         policies[role] = out / role
+        plan = relearn_plan(getattr(cfg, role), models_real)
+        summary["relearn"][role] = plan
+        log(
+            f"transfer: {role}: "
+            + (
+                f"order grew for {', '.join(plan['grew'])}: new models, Q from simulation"
+                if plan["grew"]
+                else "no order grew: the simulation policy goes on learning"
+            )
+        )
         train(
-            models_real,
+            plan["models"],
             role,
             policies[role],
             env=cfg.relearn_env,
@@ -232,6 +266,7 @@ def transfer(
             seed=cfg.seed,
             world=cfg.world if real_world else "sim",
             init_policy=getattr(cfg, role),
+            init_mode=plan["mode"],
         )
     rows1 = table1(Path(cfg.models), models_real)
     swap = model_swap(models_real, features)
@@ -331,6 +366,19 @@ def write_tables(out: Path, rows1: list[dict], summary: dict, swap: list[dict]) 
         ]
     else:
         text += ["Table 2 needs a world to play in; the target was a folder of logs.", ""]
+    if summary.get("relearn"):
+        text += ["## Re-learning", ""]
+        for role, plan in summary["relearn"].items():
+            orders = ", ".join(
+                f"{k} n {o['sim_n']} -> {o['real_n']}" for k, o in plan["orders"].items()
+            )
+            how = (
+                "new models, Q from simulation through the logged rows"
+                if plan["mode"] == "map"
+                else "no order grew: the simulation policy (models, bins, Q) went on learning"
+            )
+            text.append(f"- {role}: {how} ({orders})")
+        text.append("")
     if swap:
         text += [
             "## Model swap (section 6.2)",
