@@ -41,6 +41,11 @@ def train(
         help="with --init-policy: map its Q onto the --models' states (from the --data rows), "
         "or continue the policy itself (--models: its own models/ folder)",
     ),
+    prior_cap: float = typer.Option(
+        None,
+        "--prior-cap",
+        help="with --init-policy: its Q counts as at most this many samples per state-action",
+    ),
     seed: int = SeedOpt,
     resume: bool = typer.Option(False, "--resume", help="continue from the checkpoint in --out"),
     checkpoint_every: int = typer.Option(
@@ -100,6 +105,7 @@ def train(
         schedule=schedule,
         init_policy=init_policy,
         init_mode=init_mode,
+        prior_cap=prior_cap,
     )
     if json_out:
         emit_json(summary)

@@ -36,6 +36,12 @@ def transfer(
     relearn_episodes: int | None = typer.Option(
         None, "--relearn-episodes", help="training budget of the re-learning (default: train's)"
     ),
+    prior_cap: float | None = typer.Option(
+        None,
+        "--prior-cap",
+        help="the simulation Q counts as at most this many samples per state-action "
+        "(default: its visit counts)",
+    ),
     lmax: int = typer.Option(
         10, "--lmax", help="largest history length l of the re-identification"
     ),
@@ -63,6 +69,7 @@ def transfer(
         scenario=scenario,
         relearn_env=relearn_env,
         relearn_episodes=relearn_episodes,
+        prior_cap=prior_cap,
         lmax=lmax,
         nmax=nmax,
     )

@@ -48,6 +48,7 @@ class TrainConfig:
     eval_episodes: int = 50  # episodes per greedy evaluation
     init_policy: str | None = None  # the policy folder the Q tables were initialised from
     init_mode: str = "map"  # map its Q onto new models, or continue the policy itself
+    prior_cap: float | None = None  # the initial Q counts as at most this many samples
     composite_scenarios: list[str] = field(default_factory=lambda: [COMPOSITE_SCENARIO])
     world: str = "sim"
     schedule: Schedule = field(default_factory=Schedule)

@@ -229,9 +229,27 @@ def continue_from(policy):
     """The policy's own controller, each Q table its own prior (weighted by its visits), so
     new data refine it in proportion to the evidence (:func:`set_prior`)."""
     controller = policy.controller
-    tables = [m.q for m in controller.modules]
-    if controller.composite is not None:
-        tables.append(controller.composite)
-    for table in tables:
+    for table in q_tables(controller):
         set_prior(table, table.q.copy(), table.visits.copy())
     return controller
+
+
+def q_tables(controller) -> list:
+    """The module Q tables and the composite's (when built) of a controller."""
+    tables = [m.q for m in controller.modules]
+    return tables + ([controller.composite] if controller.composite is not None else [])
+
+
+def cap_prior(tables, cap: float | None) -> None:
+    """Let the prior count as at most ``cap`` samples per state-action (None: its visits).
+
+    The simulation's visit counts run to thousands, so 100 target-world episodes could never
+    move a Q that weighs them all; a cap lets the new data decide where they are plentiful
+    while rare actions stay near the simulation value (shrinkage against the optimizer's curse).
+    """
+    if cap is None:
+        return
+    for table in tables:
+        if getattr(table, "prior_n", None) is not None:
+            table.prior_n = np.minimum(table.prior_n, float(cap))
+            table.visits[:] = np.minimum(table.visits, int(cap))

@@ -267,6 +267,7 @@ def train(
     eval_episodes: int = 50,
     init_policy: str | Path | None = None,
     init_mode: str = "map",
+    prior_cap: float | None = None,
     composite_scenarios: list[str] | None = None,
     stop_after: int | None = None,
     env_factory=None,
@@ -290,6 +291,8 @@ def train(
         raise VslearnError("--episodes must be >= 1")
     if init_mode not in INIT_MODES:
         raise VslearnError(f"--init-mode must be {' or '.join(INIT_MODES)}, got {init_mode!r}")
+    if prior_cap is not None and prior_cap < 0:
+        raise VslearnError(f"--prior-cap must be >= 0, got {prior_cap}")
     if init_mode == "continue" and init_policy is None:
         raise VslearnError("--init-mode continue needs --init-policy")
     if lost_codes is not None and lost_codes not in LOST_CODES:
@@ -326,6 +329,7 @@ def train(
         eval_episodes=int(eval_episodes),
         init_policy=None if init_policy is None else str(init_policy),
         init_mode=str(init_mode),
+        prior_cap=None if prior_cap is None else float(prior_cap),
         composite_scenarios=list(composite_scenarios or [COMPOSITE_SCENARIO]),
         schedule=schedule or Schedule(),
     )
@@ -383,17 +387,19 @@ def train(
             )
             samples = sample_states(envobj, role, models, config)
         if init_mode == "continue":
-            from vslearn.rl.warm_start import continue_from
+            from vslearn.rl.warm_start import cap_prior, continue_from, q_tables
 
             controller = continue_from(sim_policy)
+            cap_prior(q_tables(controller), config.prior_cap)
             log(f"train: continuing {init_policy} (its models, bins, kernels and Q)")
         else:
             controller = build_modules(role, samples, config)
         if sim_policy is not None and init_mode == "map":
-            from vslearn.rl.warm_start import warm_start
+            from vslearn.rl.warm_start import cap_prior, q_tables, warm_start
 
             for note in warm_start(controller, sim_policy, models, *rows_for_warm_start):
                 log(f"train: warm start: {note}")
+            cap_prior(q_tables(controller), config.prior_cap)
         progress = Progress()
         if ckpt.exists():
             shutil.rmtree(ckpt)
@@ -406,12 +412,13 @@ def train(
 
         def on_composite(ctl):
             """Composite Q from the simulation composite; the learned module Qs stay."""
-            from vslearn.rl.warm_start import warm_start
+            from vslearn.rl.warm_start import cap_prior, warm_start
 
             kept = [(m.q.q.copy(), m.q.visits.copy()) for m in ctl.modules]
             notes = warm_start(ctl, sim_policy, models, *rows_for_warm_start)
             for m, (q, visits) in zip(ctl.modules, kept, strict=True):
                 m.q.q[:], m.q.visits[:] = q, visits
+            cap_prior([ctl.composite], config.prior_cap)
             for note in notes:
                 if note.startswith("composite"):
                     log(f"train: warm start: {note}")

@@ -64,6 +64,7 @@ class TransferConfig:
     scenario: str = "pass_shoot"
     relearn_env: str = "log"
     relearn_episodes: int | None = None
+    prior_cap: float | None = None
     lmax: int = 10
     nmax: int = 10
 
@@ -85,6 +86,8 @@ def _check(cfg: TransferConfig) -> None:
         raise VslearnError("--trials and --eval-trials must be at least 1")
     if not 0 <= cfg.epsilon <= 1:
         raise VslearnError("--epsilon must be in [0, 1]")
+    if cfg.prior_cap is not None and cfg.prior_cap < 0:
+        raise VslearnError("--prior-cap must be >= 0")
     if cfg.relearn_env not in ("log", "model", "sim"):
         raise VslearnError("--relearn-env must be log, model or sim")
     if cfg.relearn_env == "sim" and _is_log_folder(cfg.world):
@@ -267,6 +270,7 @@ def transfer(
             world=cfg.world if real_world else "sim",
             init_policy=getattr(cfg, role),
             init_mode=plan["mode"],
+            prior_cap=cfg.prior_cap,
         )
     rows1 = table1(Path(cfg.models), models_real)
     swap = model_swap(models_real, features)
