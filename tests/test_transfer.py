@@ -54,10 +54,6 @@ def test_transfer_schedule_on_a_tiny_budget(cli, sim_results, tmp_path):
         "4",
         "--relearn-episodes",
         "2",
-        "--lmax",
-        "2",
-        "--nmax",
-        "3",
         "--workers",
         "1",
         "--seed",
@@ -85,7 +81,9 @@ def test_transfer_schedule_on_a_tiny_budget(cli, sim_results, tmp_path):
             ("passer", "shooter"),
         ]
     }
-    assert all(1 <= r["l"] <= 2 for r in t1 if r["world"] == "real")
+    # no --lmax/--nmax: the re-identification searches the simulation models' range
+    assert summary["search"] == {"lmax": 2, "nmax": 3, "simulation": [2, 3]}
+    assert all(1 <= r["l"] <= 2 and r["n"] <= 3 for r in t1 if r["world"] == "real")
     t2 = {r["task"]: r for r in pq.read_table(out / "table2.parquet").to_pylist()}
     assert t2["pass"]["before"] == summary["before"]["pass_success"]
     assert t2["shoot"]["after"] == summary["after"]["shoot_success"]

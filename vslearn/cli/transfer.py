@@ -43,9 +43,16 @@ def transfer(
         "(default: its visit counts)",
     ),
     lmax: int = typer.Option(
-        10, "--lmax", help="largest history length l of the re-identification"
+        None,
+        "--lmax",
+        help="largest history length l of the re-identification "
+        "(default: the simulation models' search range)",
     ),
-    nmax: int = typer.Option(10, "--nmax", help="largest state order n of the re-identification"),
+    nmax: int = typer.Option(
+        None,
+        "--nmax",
+        help="largest state order n of the re-identification (default: as in simulation)",
+    ),
     seed: int = SeedOpt,
     executor: str = ExecutorOpt,
     scheduler: str | None = SchedulerOpt,

@@ -65,8 +65,8 @@ class TransferConfig:
     relearn_env: str = "log"
     relearn_episodes: int | None = None
     prior_cap: float | None = None
-    lmax: int = 10
-    nmax: int = 10
+    lmax: int | None = None  # None: the simulation models' search range
+    nmax: int | None = None
 
 
 def _is_log_folder(world: str) -> bool:
@@ -86,6 +86,8 @@ def _check(cfg: TransferConfig) -> None:
         raise VslearnError("--trials and --eval-trials must be at least 1")
     if not 0 <= cfg.epsilon <= 1:
         raise VslearnError("--epsilon must be in [0, 1]")
+    if any(v is not None and v < 1 for v in (cfg.lmax, cfg.nmax)):
+        raise VslearnError("--lmax and --nmax must be at least 1")
     if cfg.prior_cap is not None and cfg.prior_cap < 0:
         raise VslearnError("--prior-cap must be >= 0")
     if cfg.relearn_env not in ("log", "model", "sim"):
@@ -96,6 +98,24 @@ def _check(cfg: TransferConfig) -> None:
         from vslearn.world import load_profile
 
         load_profile(cfg.world)
+
+
+def search_range(models: str | Path) -> tuple[int, int]:
+    """The largest l and n that the simulation models' l/AIC search tried.
+
+    Re-identifying over the same range makes "the order grew" a statement about the data,
+    not about a wider search."""
+    lmax = nmax = 0
+    for path in sorted(Path(models).glob("*.json")):
+        data = read_json(path)
+        if not isinstance(data, dict) or not str(data.get("format", "")).startswith("vslearn.cva/"):
+            continue
+        tried = data.get("search") or [{"l": data.get("l", 0), "n": data.get("n", 0)}]
+        lmax = max([lmax] + [int(e.get("l", 0)) for e in tried])
+        nmax = max([nmax] + [int(e.get("n", 0)) for e in tried])
+    if lmax < 1 or nmax < 1:
+        raise BadInput(models, "no vslearn.cva model files with a search range in this folder")
+    return lmax, nmax
 
 
 def relearn_plan(policy_dir: str | Path, real_models: Path) -> dict:
@@ -214,6 +234,9 @@ def transfer(
     out.mkdir(parents=True, exist_ok=True)
     real_world = not _is_log_folder(cfg.world)
     summary: dict = {"config": asdict(cfg)}
+    sim_lmax, sim_nmax = search_range(cfg.models)
+    lmax, nmax = cfg.lmax or sim_lmax, cfg.nmax or sim_nmax
+    summary["search"] = {"lmax": lmax, "nmax": nmax, "simulation": [sim_lmax, sim_nmax]}
     if real_world:
         log("transfer: 1/4 collecting the 80/20 trials in the target world")
         collected = collect_data(cfg, out, executor, scheduler, workers)
@@ -233,12 +256,12 @@ def transfer(
         logs = [Path(cfg.world)]
     features = out / "features.parquet"
     extract(logs, features, source="features", executor=executor)
-    log("transfer: 2/4 re-identifying the local predictive models")
+    log(f"transfer: 2/4 re-identifying the local predictive models (l <= {lmax}, n <= {nmax})")
     models_real = out / "models"
     identify(
         [features],
         models_real,
-        options=SearchOptions(lmax=cfg.lmax, nmax=cfg.nmax),
+        options=SearchOptions(lmax=lmax, nmax=nmax),
         executor=executor,
         scheduler=scheduler,
         workers=workers,
