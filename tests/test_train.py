@@ -225,17 +225,8 @@ def test_continue_mode_goes_on_with_the_policy_itself(tmp_path, models):
     other = write_feature_table(tmp_path / "g.parquet", "shooter", episodes=30, seed=9)
     kw = dict(env="log", data=data)
     train(models, "shooter", tmp_path / "sim", episodes=40, **kw)
-    own_models = tmp_path / "sim" / "models"
-    train(
-        own_models,
-        "shooter",
-        tmp_path / "cont",
-        env="log",
-        data=other,
-        episodes=3,
-        init_policy=tmp_path / "sim",
-        init_mode="continue",
-    )
+    go_on = dict(env="log", data=other, init_policy=tmp_path / "sim", init_mode="continue")
+    train(tmp_path / "sim" / "models", "shooter", tmp_path / "cont", episodes=3, **go_on)
     sim, cont = _arrays(tmp_path / "sim"), _arrays(tmp_path / "cont")
     for name in sim:  # bins and kernels are the policy's own; Q moved by the new data
         if name.startswith(("edges__", "kernel_")):
@@ -243,16 +234,7 @@ def test_continue_mode_goes_on_with_the_policy_itself(tmp_path, models):
     assert sim["q__shoot"].shape == cont["q__shoot"].shape
     assert not np.array_equal(sim["q__shoot"], cont["q__shoot"])
     with pytest.raises(BadInput, match="init-policy; --init-mode continue"):
-        train(
-            _other_models(tmp_path, models),
-            "shooter",
-            tmp_path / "x",
-            env="log",
-            data=other,
-            episodes=1,
-            init_policy=tmp_path / "sim",
-            init_mode="continue",
-        )
+        train(_other_models(tmp_path, models), "shooter", tmp_path / "x", episodes=1, **go_on)
     with pytest.raises(VslearnError, match="needs --init-policy"):
         train(models, "shooter", tmp_path / "y", env="log", data=data, init_mode="continue")
 
