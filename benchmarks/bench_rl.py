@@ -2,6 +2,7 @@
 
     python benchmarks/bench_rl.py speed            # Q updates/s (--env log), sim steps/s
     python benchmarks/bench_rl.py study --out DIR  # data -> identify -> train passer, shooter -> 200 trials
+    python benchmarks/bench_rl.py shoot-module --models DIR --seeds 0 1 2 [--alpha-min A ...]
 
 Speed: the replay sweep of eq. (7) on 1M synthetic transitions over a 4913 x 7 table (one
 core), and sim steps per second with the state estimators in the loop beside the bare world.
@@ -197,6 +198,39 @@ def retrain_shooter(study_dir: Path, out: Path, seed: int, trials: int = 200) ->
     return report
 
 
+def shoot_module(models_dir: Path, seeds, episodes: int, trials: int, **settings) -> list[dict]:
+    """The shoot module alone (the shooter's hard skill): its phase only, per seed, then
+    ``trials`` greedy shoot trials of it without the modular split (trial seeds 10**6 + i, never
+    used in training). ``settings`` go to TrainConfig or its Schedule."""
+    from dataclasses import fields
+
+    from vslearn.rl.estimator import load_models
+    from vslearn.rl.evaluation import run_trials
+    from vslearn.rl.learner import Progress, TrainConfig, train_online
+    from vslearn.rl.policy import Policy
+    from vslearn.rl.qlearning import Schedule
+    from vslearn.stages.train import build_modules, make_env, role_models, sample_states
+
+    models = role_models(load_models(models_dir), "shooter", models_dir)
+    sched_names = {f.name for f in fields(Schedule)}
+    schedule = Schedule(**{k: v for k, v in settings.items() if k in sched_names})
+    rest = {k: v for k, v in settings.items() if k not in sched_names}
+    out = []
+    for seed in seeds:
+        config = TrainConfig(role="shooter", seed=seed, schedule=schedule, **rest)
+        config.phases = lambda n=episodes: [("shoot", n)]  # this phase only
+        env = make_env("sim", "shooter", models, config)
+        samples = sample_states(env, "shooter", models, config)
+        controller = build_modules("shooter", samples, config)
+        t0 = time.perf_counter()
+        train_online(env, controller, samples, config, Progress())
+        wall = time.perf_counter() - t0
+        policy = Policy("shooter", models, controller, {"seed": seed})
+        ev = run_trials("shoot", trials, 10**6, shooter=policy, keep_rows=False)
+        out.append({"seed": seed, "goals": ev["shoot_success"], "trials": trials, "wall_s": wall})
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -217,7 +251,25 @@ def main(argv=None) -> int:
     rs.add_argument("--out", type=Path, required=True)
     rs.add_argument("--seed", type=int, default=0)
     rs.add_argument("--trials", type=int, default=200)
+    sm = sub.add_parser("shoot-module", help="the shoot module alone, several seeds")
+    sm.add_argument("--models", type=Path, required=True)
+    sm.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    sm.add_argument("--episodes", type=int, default=2400)
+    sm.add_argument("--trials", type=int, default=200)
+    sm.add_argument("--alpha-min", type=float, default=None)
+    sm.add_argument("--eval-episodes", type=int, default=None)
+    sm.add_argument("--lost-codes", type=int, default=None)
+    sm.add_argument("--hold-max", type=int, default=None)
     args = ap.parse_args(argv)
+    if args.cmd == "shoot-module":
+        names = ("alpha_min", "eval_episodes", "lost_codes", "hold_max")
+        settings = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
+        rows = shoot_module(args.models, args.seeds, args.episodes, args.trials, **settings)
+        for r in rows:
+            print(f"seed {r['seed']}: goals {r['goals']}/{r['trials']}  train {r['wall_s']:.0f} s")
+        total = sum(r["goals"] for r in rows)
+        print(f"{settings or 'defaults'}: {total}/{sum(r['trials'] for r in rows)} goals")
+        return 0
     if args.cmd == "shooter":
         r = retrain_shooter(args.study, args.out, args.seed, args.trials)
         for name in ("shoot", "pass_shoot", "shoot_module_alone"):

@@ -114,3 +114,18 @@ def test_warm_start_from_logged_rows_follows_the_simulation_policy_in_any_basis(
         new.modules[0].q.q[s_new].argmax(axis=1), sim_module.q.q[s_sim].argmax(axis=1)
     )
     assert np.all(new.modules[0].q.prior_n[s_new] == 7)
+
+
+def test_too_few_new_samples_keep_the_prior():
+    from vslearn.rl.qlearning import QTable, Schedule, batch_update
+    from vslearn.rl.warm_start import set_prior
+
+    table = QTable(2, 2)
+    set_prior(table, np.array([[1.0, 0.0], [0.0, 0.5]]), np.array([[3, 0], [0, 1]]))
+    S, A = np.array([0, 1, 1]), np.array([0, 1, 1])
+    batch_update(table, S, A, np.array([5.0, 2.0, 4.0]), Schedule(), min_count=2)
+    assert table.q[0, 0] == 1.0  # one new sample: the prior stands
+    assert table.q[1, 1] == (1 * 0.5 + 2.0 + 4.0) / 3  # two: prior and data by their counts
+    cold = QTable(2, 2)  # no prior: every sample counts, whatever min_count
+    batch_update(cold, S, A, np.array([5.0, 2.0, 4.0]), Schedule(), min_count=2)
+    assert cold.q[0, 0] == 5.0

@@ -46,6 +46,12 @@ def train(
         "--prior-cap",
         help="with --init-policy: its Q counts as at most this many samples per state-action",
     ),
+    prior_min_count: int = typer.Option(
+        10,
+        "--prior-min-count",
+        help="--env log with --init-policy: state-actions with fewer logged transitions keep "
+        "the initial Q",
+    ),
     seed: int = SeedOpt,
     resume: bool = typer.Option(False, "--resume", help="continue from the checkpoint in --out"),
     checkpoint_every: int = typer.Option(
@@ -106,6 +112,7 @@ def train(
         init_policy=init_policy,
         init_mode=init_mode,
         prior_cap=prior_cap,
+        prior_min_count=prior_min_count,
     )
     if json_out:
         emit_json(summary)

@@ -42,6 +42,11 @@ def transfer(
         help="the simulation Q counts as at most this many samples per state-action "
         "(default: its visit counts)",
     ),
+    prior_min_count: int = typer.Option(
+        10,
+        "--prior-min-count",
+        help="state-actions with fewer new transitions keep the simulation Q (--relearn-env log)",
+    ),
     lmax: int = typer.Option(
         None,
         "--lmax",
@@ -77,6 +82,7 @@ def transfer(
         relearn_env=relearn_env,
         relearn_episodes=relearn_episodes,
         prior_cap=prior_cap,
+        prior_min_count=prior_min_count,
         lmax=lmax,
         nmax=nmax,
     )

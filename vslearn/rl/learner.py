@@ -49,6 +49,7 @@ class TrainConfig:
     init_policy: str | None = None  # the policy folder the Q tables were initialised from
     init_mode: str = "map"  # map its Q onto new models, or continue the policy itself
     prior_cap: float | None = None  # the initial Q counts as at most this many samples
+    prior_min_count: int = 10  # --env log on a warm start: pairs with fewer rows keep the prior
     composite_scenarios: list[str] = field(default_factory=lambda: [COMPOSITE_SCENARIO])
     world: str = "sim"
     schedule: Schedule = field(default_factory=Schedule)
@@ -463,7 +464,9 @@ def train_log(
                 v2 = module.q.value(S2)
                 table = module.q
             before = table.q.copy() if (k + 1) == n_sweeps or k % 10 == 0 else None
-            n_upd = batch_update(table, S, A, td_targets(G, v2, T, D), sched)
+            n_upd = batch_update(
+                table, S, A, td_targets(G, v2, T, D), sched, config.prior_min_count
+            )
             dq = float(np.abs(table.q - before).max()) if before is not None else float("nan")
             progress.rows.append(
                 {

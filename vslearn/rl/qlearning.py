@@ -125,7 +125,12 @@ def td_targets(rewards, next_values, terminal, gamma) -> np.ndarray:
 
 
 def batch_update(
-    table: QTable, S: np.ndarray, A: np.ndarray, targets: np.ndarray, schedule: Schedule
+    table: QTable,
+    S: np.ndarray,
+    A: np.ndarray,
+    targets: np.ndarray,
+    schedule: Schedule,
+    min_count: int = 1,
 ) -> int:
     """One synchronous replay sweep of eq. (7) over a batch of logged transitions.
 
@@ -133,18 +138,23 @@ def batch_update(
     one (x, u) are averaged, and Q(x, u) moves by ``alpha_log`` towards that mean. Repeated
     sweeps (alpha_log = 1) are fitted Q iteration on the table: they converge to the optimal Q of the logged
     (empirical) MDP. Returns the number of transitions used (the Q updates of the sweep).
+
+    On a warm-started table (a prior), pairs with fewer than ``min_count`` transitions keep the
+    prior value: a few logged samples cannot outvote it, so the greedy policy changes only
+    where the data support the change (the idea of safe policy improvement with baseline
+    bootstrapping, SPIBB, Laroche et al. 2019, with the prior's values as the baseline's).
     """
     n_actions = table.q.shape[1]
     flat = np.asarray(S, dtype=np.int64) * n_actions + np.asarray(A, dtype=np.int64)
     size = table.q.size
     counts = np.bincount(flat, minlength=size)
     sums = np.bincount(flat, weights=targets, minlength=size)
-    hit = counts > 0
+    prior_n = getattr(table, "prior_n", None)
+    hit = counts >= (max(1, int(min_count)) if prior_n is not None else 1)
     qf = table.q.reshape(-1)
     vf = table.visits.reshape(-1)
     alpha = schedule.alpha_log
     target_mean = sums[hit] / counts[hit]
-    prior_n = getattr(table, "prior_n", None)
     if prior_n is not None:  # warm-started: the prior (simulation) Q weighs as its visit count
         pn = prior_n.reshape(-1)[hit]
         target_mean = (pn * table.prior_q.reshape(-1)[hit] + sums[hit]) / (pn + counts[hit])

@@ -268,6 +268,7 @@ def train(
     init_policy: str | Path | None = None,
     init_mode: str = "map",
     prior_cap: float | None = None,
+    prior_min_count: int = 10,
     composite_scenarios: list[str] | None = None,
     stop_after: int | None = None,
     env_factory=None,
@@ -291,6 +292,8 @@ def train(
         raise VslearnError("--episodes must be >= 1")
     if init_mode not in INIT_MODES:
         raise VslearnError(f"--init-mode must be {' or '.join(INIT_MODES)}, got {init_mode!r}")
+    if prior_min_count < 1:
+        raise VslearnError(f"--prior-min-count must be >= 1, got {prior_min_count}")
     if prior_cap is not None and prior_cap < 0:
         raise VslearnError(f"--prior-cap must be >= 0, got {prior_cap}")
     if init_mode == "continue" and init_policy is None:
@@ -330,6 +333,7 @@ def train(
         init_policy=None if init_policy is None else str(init_policy),
         init_mode=str(init_mode),
         prior_cap=None if prior_cap is None else float(prior_cap),
+        prior_min_count=int(prior_min_count),
         composite_scenarios=list(composite_scenarios or [COMPOSITE_SCENARIO]),
         schedule=schedule or Schedule(),
     )

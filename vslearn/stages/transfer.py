@@ -65,6 +65,7 @@ class TransferConfig:
     relearn_env: str = "log"
     relearn_episodes: int | None = None
     prior_cap: float | None = None
+    prior_min_count: int = 10
     lmax: int | None = None  # None: the simulation models' search range
     nmax: int | None = None
 
@@ -88,6 +89,8 @@ def _check(cfg: TransferConfig) -> None:
         raise VslearnError("--epsilon must be in [0, 1]")
     if any(v is not None and v < 1 for v in (cfg.lmax, cfg.nmax)):
         raise VslearnError("--lmax and --nmax must be at least 1")
+    if cfg.prior_min_count < 1:
+        raise VslearnError("--prior-min-count must be at least 1")
     if cfg.prior_cap is not None and cfg.prior_cap < 0:
         raise VslearnError("--prior-cap must be >= 0")
     if cfg.relearn_env not in ("log", "model", "sim"):
@@ -294,6 +297,7 @@ def transfer(
             init_policy=getattr(cfg, role),
             init_mode=plan["mode"],
             prior_cap=cfg.prior_cap,
+            prior_min_count=cfg.prior_min_count,
         )
     rows1 = table1(Path(cfg.models), models_real)
     swap = model_swap(models_real, features)
