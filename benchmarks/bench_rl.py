@@ -260,10 +260,16 @@ def main(argv=None) -> int:
     sm.add_argument("--eval-episodes", type=int, default=None)
     sm.add_argument("--lost-codes", type=int, default=None)
     sm.add_argument("--hold-max", type=int, default=None)
+    sm.add_argument("--dims", type=int, default=None)
+    sm.add_argument("--bins", type=str, default=None, help="a count or a comma list per component")
     args = ap.parse_args(argv)
     if args.cmd == "shoot-module":
-        names = ("alpha_min", "eval_episodes", "lost_codes", "hold_max")
+        names = ("alpha_min", "eval_episodes", "lost_codes", "hold_max", "dims", "bins")
         settings = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
+        if "bins" in settings:
+            from vslearn.stages.train import parse_bins
+
+            settings["bins"] = parse_bins(settings["bins"])
         rows = shoot_module(args.models, args.seeds, args.episodes, args.trials, **settings)
         for r in rows:
             print(f"seed {r['seed']}: goals {r['goals']}/{r['trials']}  train {r['wall_s']:.0f} s")
