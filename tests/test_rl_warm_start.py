@@ -129,3 +129,26 @@ def test_too_few_new_samples_keep_the_prior():
     cold = QTable(2, 2)  # no prior: every sample counts, whatever min_count
     batch_update(cold, S, A, np.array([5.0, 2.0, 4.0]), Schedule(), min_count=2)
     assert cold.q[0, 0] == 5.0
+
+
+def test_an_untried_action_does_not_overtake_the_prior_choice():
+    """The target world is harder: the data lower the prior's (tried) choice below an
+    alternative the data never tried; the greedy choice stays with the tried one."""
+    from vslearn.rl.qlearning import QTable, Schedule, batch_update
+    from vslearn.rl.warm_start import set_prior
+
+    table = QTable(2, 3)
+    set_prior(table, np.array([[0.8, 0.7, 0.1], [0.5, 0.0, 0.0]]), np.full((2, 3), 5))
+    S = np.zeros(40, dtype=np.int64)
+    A = np.r_[np.zeros(30, dtype=np.int64), np.full(10, 2)]
+    targets = np.r_[np.full(30, 0.2), np.full(10, 0.3)]  # both tried actions come out low
+    batch_update(table, S, A, targets, Schedule(), min_count=10)
+    assert table.q[0, 0] < 0.7  # the tried choice fell below the untried action's prior
+    assert table.q[0].argmax() == 0  # the best tried action is greedy, not the untried one
+    assert table.q[0, 1] < table.q[0, 0] and table.q[0, 2] < table.q[0, 0]
+    np.testing.assert_array_equal(table.q[1], [0.5, 0.0, 0.0])  # a state without rows: as it was
+    # with min_count 1 (no restriction) the untried action would have taken over
+    free = QTable(2, 3)
+    set_prior(free, np.array([[0.8, 0.7, 0.1], [0.5, 0.0, 0.0]]), np.full((2, 3), 5))
+    batch_update(free, S, A, targets, Schedule(), min_count=1)
+    assert free.q[0].argmax() == 1

@@ -139,10 +139,12 @@ def batch_update(
     sweeps (alpha_log = 1) are fitted Q iteration on the table: they converge to the optimal Q of the logged
     (empirical) MDP. Returns the number of transitions used (the Q updates of the sweep).
 
-    On a warm-started table (a prior), pairs with fewer than ``min_count`` transitions keep the
-    prior value: a few logged samples cannot outvote it, so the greedy policy changes only
-    where the data support the change (the idea of safe policy improvement with baseline
-    bootstrapping, SPIBB, Laroche et al. 2019, with the prior's values as the baseline's).
+    On a warm-started table (a prior) this is safe policy improvement in the manner of SPIBB
+    (Laroche et al. 2019) with the prior's greedy policy as the baseline: pairs with fewer than
+    ``min_count`` transitions keep the prior value, and in a state with logged rows such an
+    unsupported action may not become greedy unless the prior chose it. (Without that second
+    rule a harder target world lowers every supported value while the unsupported ones keep
+    their simulation optimism, and the greedy choice drifts to actions the data never tried.)
     """
     n_actions = table.q.shape[1]
     flat = np.asarray(S, dtype=np.int64) * n_actions + np.asarray(A, dtype=np.int64)
@@ -160,4 +162,20 @@ def batch_update(
         target_mean = (pn * table.prior_q.reshape(-1)[hit] + sums[hit]) / (pn + counts[hit])
     qf[hit] += alpha * (target_mean - qf[hit])
     vf[hit] += 1
+    if prior_n is not None and min_count > 1:
+        _restrict_to_supported(table, counts.reshape(table.q.shape), int(min_count))
     return len(flat)
+
+
+def _restrict_to_supported(table: QTable, counts: np.ndarray, min_count: int) -> None:
+    """In states with logged rows, lower each action with fewer than ``min_count`` of them
+    that is not one of the prior's greedy actions just below the best allowed action, so it
+    is never the greedy choice there."""
+    prior = table.prior_q
+    allowed = (counts >= min_count) | (prior >= prior.max(axis=1, keepdims=True))
+    seen = counts.sum(axis=1, keepdims=True) > 0
+    q = table.q
+    best = np.where(allowed, q, -np.inf).max(axis=1, keepdims=True)
+    lowered = best - 1e-9 * (1.0 + np.abs(best))
+    blocked = ~allowed & seen & (q >= lowered)
+    q[blocked] = np.broadcast_to(lowered, q.shape)[blocked]
