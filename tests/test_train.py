@@ -239,6 +239,22 @@ def test_continue_mode_goes_on_with_the_policy_itself(tmp_path, models):
         train(models, "shooter", tmp_path / "y", env="log", data=data, init_mode="continue")
 
 
+@pytest.mark.parametrize("mode", ["map", "continue"])
+def test_resumed_warm_start_ends_with_the_same_policy(tmp_path, models, mode):
+    """The warm start's prior is part of the checkpoint: a resumed run equals a whole one."""
+    data = write_feature_table(tmp_path / "f.parquet", "shooter", episodes=30)
+    other = write_feature_table(tmp_path / "g.parquet", "shooter", episodes=30, seed=9)
+    train(models, "shooter", tmp_path / "sim", env="log", data=data, episodes=40)
+    folder = tmp_path / "sim" / "models" if mode == "continue" else models
+    kw = dict(env="log", data=other, episodes=6, checkpoint_every=2, init_mode=mode)
+    kw["init_policy"] = tmp_path / "sim"
+    train(folder, "shooter", tmp_path / "full", **kw)
+    part = train(folder, "shooter", tmp_path / "cut", stop_after=7, **kw)
+    assert not part["complete"]
+    assert train(folder, "shooter", tmp_path / "cut", resume=True, **kw)["complete"]
+    _same_policy(tmp_path / "full", tmp_path / "cut")
+
+
 def _other_models(tmp_path, models):
     """A copy of the model folder with one model changed."""
     import shutil

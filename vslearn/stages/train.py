@@ -160,6 +160,9 @@ def _save_checkpoint(
     for phase, (q, visits) in progress.best_q.items():
         arrays[f"bestq__{phase}"] = q
         arrays[f"bestvisits__{phase}"] = visits
+    for name, table in _named_tables(controller):
+        if getattr(table, "prior_n", None) is not None:  # a warm start's prior
+            arrays[f"priorq__{name}"], arrays[f"priorn__{name}"] = table.prior_q, table.prior_n
     save_npz_atomic(folder / "state.npz", **arrays)
     write_json_atomic(
         folder / "state.json",
@@ -209,7 +212,16 @@ def _load_checkpoint(folder: Path, config: TrainConfig, role: str):
     )
     for phase in progress.best:
         progress.best_q[phase] = (arrays[f"bestq__{phase}"], arrays[f"bestvisits__{phase}"])
+    for name, table in _named_tables(controller):
+        if f"priorq__{name}" in arrays:
+            table.prior_q, table.prior_n = arrays[f"priorq__{name}"], arrays[f"priorn__{name}"]
     return controller, _samples_from(arrays), progress
+
+
+def _named_tables(controller) -> list:
+    """(name, Q table) of every module and of the composite, when built."""
+    named = [(m.spec.name, m.q) for m in controller.modules]
+    return named + ([("composite", controller.composite)] if controller.composite else [])
 
 
 def _check_same_models(models: dict, policy, source) -> None:
