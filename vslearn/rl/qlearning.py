@@ -4,10 +4,10 @@
 
 The learning rate decays per state-action pair with its number of updates,
 alpha = max(alpha_min, alpha0 / (1 + visits / alpha_tau)); the default (alpha0 = 1,
-alpha_tau = 1, alpha_min = 0.05) makes Q(x, u) the running average of its first 20 targets
-and then an average over about the last 20. On the aliased states of the task this was much
-steadier than a rate that starts lower (alpha0 = 0.5, alpha_tau = 20), and the floor of 0.05
-beat 0.01 (which keeps stale targets of the early policy): docs/learning.md. Exploration is epsilon-greedy with epsilon decaying linearly over a
+alpha_tau = 1, alpha_min = 0.01) makes Q(x, u) the running average of its targets. On the
+aliased states of the task this was much steadier than a rate that starts lower (alpha0 =
+0.5, alpha_tau = 20); a floor of 0.05 is measured in docs/learning.md (better shoot module,
+policies that transfer worse). Exploration is epsilon-greedy with epsilon decaying linearly over a
 phase, or semi-uniform as in the paper's section 6.2 (a random action with a fixed
 probability, 20 % there, the greedy one otherwise).
 
@@ -42,7 +42,7 @@ class Schedule:
 
     gamma: float = 0.95
     alpha0: float = 1.0
-    alpha_min: float = 0.05
+    alpha_min: float = 0.01
     alpha_tau: float = 1.0  # with alpha0 = 1: alpha = 1 / (1 + visits), a sample average
     alpha_log: float = 1.0  # step of a replay sweep (its targets are already averaged)
     exploration: str = "epsilon-greedy"
