@@ -13,8 +13,8 @@ rolling ball is seen where it is now, not 0.1 s ago; the action's effect is what
 :meth:`StateEstimator.mu` gives the contract's mu(t) itself.
 
 "Target lost": the state is ``None`` when the target is not in the current frame (not
-visible, or a feature not finite); the discretiser maps it to the target's one extra "lost"
-code. With ``fill=True`` (the default) a target that has just (re)appeared has a state at
+visible, or a feature not finite); the discretiser maps it to the target's "lost" codes
+(with the side it was last seen on, below). With ``fill=True`` (the default) a target that has just (re)appeared has a state at
 once: the lag slots older than the current run of visible frames (a gap, or before the
 episode start) hold the oldest frame of the run (zero-order hold backwards), and inputs
 before the episode start are the data mean (u~ = 0). With ``fill=False`` the state is
