@@ -47,7 +47,7 @@ def train(
         help="with --init-policy: its Q counts as at most this many samples per state-action",
     ),
     prior_min_count: int = typer.Option(
-        10,
+        5,
         "--prior-min-count",
         help="--env log with --init-policy: state-actions with fewer logged transitions keep "
         "the initial Q",

@@ -43,7 +43,7 @@ def transfer(
         "(default: its visit counts)",
     ),
     prior_min_count: int = typer.Option(
-        10,
+        5,
         "--prior-min-count",
         help="state-actions with fewer new transitions keep the simulation Q (--relearn-env log)",
     ),

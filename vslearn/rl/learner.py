@@ -49,7 +49,7 @@ class TrainConfig:
     init_policy: str | None = None  # the policy folder the Q tables were initialised from
     init_mode: str = "map"  # map its Q onto new models, or continue the policy itself
     prior_cap: float | None = None  # the initial Q counts as at most this many samples
-    prior_min_count: int = 10  # --env log on a warm start: pairs with fewer rows keep the prior
+    prior_min_count: int = 5  # --env log on a warm start: pairs with fewer rows keep the prior
     composite_scenarios: list[str] = field(default_factory=lambda: [COMPOSITE_SCENARIO])
     world: str = "sim"
     schedule: Schedule = field(default_factory=Schedule)

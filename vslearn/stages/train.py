@@ -280,7 +280,7 @@ def train(
     init_policy: str | Path | None = None,
     init_mode: str = "map",
     prior_cap: float | None = None,
-    prior_min_count: int = 10,
+    prior_min_count: int = 5,
     composite_scenarios: list[str] | None = None,
     stop_after: int | None = None,
     env_factory=None,

@@ -65,7 +65,7 @@ class TransferConfig:
     relearn_env: str = "log"
     relearn_episodes: int | None = None
     prior_cap: float | None = None
-    prior_min_count: int = 10
+    prior_min_count: int = 5
     lmax: int | None = None  # None: the simulation models' search range
     nmax: int | None = None
 
