@@ -9,7 +9,7 @@ so a module with targets of b**d + L codes each has prod(b**d + L) states.
 
 "Lost" is one code (``lost_codes=1``) or three (``lost_codes=3``, the default of ``train``):
 not seen yet in this episode, and lost after last being seen on the low or the high side of
-the image column (:func:`vslearn.rl.estimator.side_of`). A robot that lost the ball to its
+the image column (:class:`vslearn.rl.estimator.StateEstimator`). A robot that lost the ball to its
 left should turn left; one shared "lost" code cannot tell it so. The side comes in the states
 dict under :func:`side_key` of the target (an int per step, an (N,) array per batch).
 

@@ -14,8 +14,8 @@ rolling ball is seen where it is now, not 0.1 s ago; the action's effect is what
 
 "Target lost": the state is ``None`` when the target is not in the current frame (not
 visible, or a feature not finite); the discretiser maps it to the target's "lost" codes
-(with the side it was last seen on, below). With ``fill=True`` (the default) a target that has just (re)appeared has a state at
-once: the lag slots older than the current run of visible frames (a gap, or before the
+(with the side it was last seen on, below). With ``fill=True`` (the default) a target that
+has just (re)appeared has a state at once: the lag slots older than the current run of visible frames (a gap, or before the
 episode start) hold the oldest frame of the run (zero-order hold backwards), and inputs
 before the episode start are the data mean (u~ = 0). With ``fill=False`` the state is
 defined only after l consecutive visible frames (strict: no made-up history). The default
@@ -23,7 +23,7 @@ is measured in docs/learning.md: with l = 4 the strict rule leaves the passer's 
 "lost" in most steps of random play.
 
 Each estimator also remembers on which side of the image column the target was last seen
-(:func:`side_of`: 0 not yet this episode, 1 low cx, 2 high cx); :func:`observe` puts it in the
+(0 not yet this episode, 1 cx below its data mean, 2 above); :func:`observe` puts it in the
 states dict beside the state, under ``side_key(key)``, for the discretiser's lost codes.
 """
 
@@ -154,6 +154,7 @@ class StateEstimator:
         self._Py = P[:, lag * m :].reshape(model.n, lag, q)  # block j multiplies y~(t-1-j)
         self._offset = P @ model.past_mean
         self._column = column_output(model)
+        self._side_at = None if self._column is None else model.output_mean[self._column]
         self.reset()
 
     def reset(self) -> None:
@@ -180,7 +181,7 @@ class StateEstimator:
         self._ok[0] = present
         self._y[0] = (y_arr - self.model.output_mean) / self.model.output_scale if present else 0.0
         if present and self._column is not None:
-            self.side = int(side_of(self.model, y_arr[self._column]))
+            self.side = LOW if y_arr[self._column] < self._side_at else HIGH
         return self.state()
 
     @property
@@ -230,12 +231,6 @@ def column_output(model: CvaModel) -> int | None:
     return next((i for i, c in enumerate(model.outputs) if c.endswith("_cx")), None)
 
 
-def side_of(model: CvaModel, cx) -> np.ndarray:
-    """LOW when the image column is below the data mean of the column, else HIGH."""
-    col = column_output(model)
-    return np.where(np.asarray(cx) < model.output_mean[col], LOW, HIGH)
-
-
 def current_states(estimators: dict[str, StateEstimator]) -> dict:
     """The states dict of a set of estimators: key -> s(t) or None, side_key(key) -> side."""
     out: dict = {}
@@ -273,7 +268,8 @@ def batch_sides(
     last = np.maximum.accumulate(np.where(present, rows, -1))
     src = np.maximum(last, 0)
     seen = (last >= 0) & (run[src] == run)
-    side = side_of(model, np.where(present[src], Y[src, col], 0.0))
+    # LOW when the image column is below its data mean, as in StateEstimator.update
+    side = np.where(np.where(present[src], Y[src, col], 0.0) < model.output_mean[col], LOW, HIGH)
     return np.where(seen, side, UNSEEN).astype(np.int64)
 
 

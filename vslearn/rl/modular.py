@@ -294,6 +294,11 @@ class ModularController:
                 batch[key] = v if v is not None and v.shape[1] >= d else np.full((1, d), np.nan)
         return int(self.classify_batch(batch)[0])
 
+    def tables(self) -> list:
+        """(name, Q table) of every module and of the composite, when built."""
+        named = [(m.spec.name, m.q) for m in self.modules]
+        return named + ([("composite", self.composite)] if self.composite is not None else [])
+
     def module_indices(self, states: dict) -> list[int]:
         return [m.index(states) for m in self.modules]
 

@@ -229,15 +229,9 @@ def continue_from(policy):
     """The policy's own controller, each Q table its own prior (weighted by its visits), so
     new data refine it in proportion to the evidence (:func:`set_prior`)."""
     controller = policy.controller
-    for table in q_tables(controller):
+    for _, table in controller.tables():
         set_prior(table, table.q.copy(), table.visits.copy())
     return controller
-
-
-def q_tables(controller) -> list:
-    """The module Q tables and the composite's (when built) of a controller."""
-    tables = [m.q for m in controller.modules]
-    return tables + ([controller.composite] if controller.composite is not None else [])
 
 
 def cap_prior(tables, cap: float | None) -> None:

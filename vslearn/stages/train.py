@@ -160,7 +160,7 @@ def _save_checkpoint(
     for phase, (q, visits) in progress.best_q.items():
         arrays[f"bestq__{phase}"] = q
         arrays[f"bestvisits__{phase}"] = visits
-    for name, table in _named_tables(controller):
+    for name, table in controller.tables():
         if getattr(table, "prior_n", None) is not None:  # a warm start's prior
             arrays[f"priorq__{name}"], arrays[f"priorn__{name}"] = table.prior_q, table.prior_n
     save_npz_atomic(folder / "state.npz", **arrays)
@@ -212,16 +212,10 @@ def _load_checkpoint(folder: Path, config: TrainConfig, role: str):
     )
     for phase in progress.best:
         progress.best_q[phase] = (arrays[f"bestq__{phase}"], arrays[f"bestvisits__{phase}"])
-    for name, table in _named_tables(controller):
+    for name, table in controller.tables():
         if f"priorq__{name}" in arrays:
             table.prior_q, table.prior_n = arrays[f"priorq__{name}"], arrays[f"priorn__{name}"]
     return controller, _samples_from(arrays), progress
-
-
-def _named_tables(controller) -> list:
-    """(name, Q table) of every module and of the composite, when built."""
-    named = [(m.spec.name, m.q) for m in controller.modules]
-    return named + ([("composite", controller.composite)] if controller.composite else [])
 
 
 def _check_same_models(models: dict, policy, source) -> None:
@@ -403,19 +397,19 @@ def train(
             )
             samples = sample_states(envobj, role, models, config)
         if init_mode == "continue":
-            from vslearn.rl.warm_start import cap_prior, continue_from, q_tables
+            from vslearn.rl.warm_start import cap_prior, continue_from
 
             controller = continue_from(sim_policy)
-            cap_prior(q_tables(controller), config.prior_cap)
+            cap_prior([t for _, t in controller.tables()], config.prior_cap)
             log(f"train: continuing {init_policy} (its models, bins, kernels and Q)")
         else:
             controller = build_modules(role, samples, config)
         if sim_policy is not None and init_mode == "map":
-            from vslearn.rl.warm_start import cap_prior, q_tables, warm_start
+            from vslearn.rl.warm_start import cap_prior, warm_start
 
             for note in warm_start(controller, sim_policy, models, *rows_for_warm_start):
                 log(f"train: warm start: {note}")
-            cap_prior(q_tables(controller), config.prior_cap)
+            cap_prior([t for _, t in controller.tables()], config.prior_cap)
         progress = Progress()
         if ckpt.exists():
             shutil.rmtree(ckpt)

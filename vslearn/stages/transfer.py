@@ -103,16 +103,21 @@ def _check(cfg: TransferConfig) -> None:
         load_profile(cfg.world)
 
 
+def _model_docs(folder: Path):
+    """The model files' contents in a folder (other JSON files are passed over)."""
+    for path in sorted(folder.glob("*.json")):
+        data = read_json(path)
+        if isinstance(data, dict) and str(data.get("format", "")).startswith("vslearn.cva/"):
+            yield data
+
+
 def search_range(models: str | Path) -> tuple[int, int]:
     """The largest l and n that the simulation models' l/AIC search tried.
 
     Re-identifying over the same range makes "the order grew" a statement about the data,
     not about a wider search."""
     lmax = nmax = 0
-    for path in sorted(Path(models).glob("*.json")):
-        data = read_json(path)
-        if not isinstance(data, dict) or not str(data.get("format", "")).startswith("vslearn.cva/"):
-            continue
+    for data in _model_docs(Path(models)):
         tried = data.get("search") or [{"l": data.get("l", 0), "n": data.get("n", 0)}]
         lmax = max([lmax] + [int(e.get("l", 0)) for e in tried])
         nmax = max([nmax] + [int(e.get("n", 0)) for e in tried])
@@ -162,12 +167,7 @@ def table1(sim_models: Path, real_models: Path) -> list[dict]:
     """Estimated l, n, log|R|, AIC per observer and target, sim and real."""
     rows = []
     for world, folder in (("sim", sim_models), ("real", real_models)):
-        for path in sorted(folder.glob("*.json")):
-            data = read_json(path)
-            if not isinstance(data, dict) or not str(data.get("format", "")).startswith(
-                "vslearn.cva/"
-            ):
-                continue
+        for data in _model_docs(folder):
             rows.append(
                 {
                     "world": world,
