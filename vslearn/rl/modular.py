@@ -38,7 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from vslearn.errors import VslearnError
-from vslearn.rl.discretise import Discretiser
+from vslearn.rl.discretise import Discretiser, side_key
 from vslearn.rl.qlearning import QTable
 
 RELEARN = -1
@@ -148,6 +148,7 @@ class Kernel:
     coverage: float
     count: int
     blocks: tuple[int, ...] = ()
+    gate: float = 0.0  # near only where the module's Q spread at the state is at least this
 
     @property
     def tau(self) -> float:
@@ -196,6 +197,7 @@ def choose_kernel(
     fraction: float = 0.2,
     coverage: float = 0.9,
     min_spread: float = 0.1,
+    gate: float = 0.0,
 ) -> Kernel:
     """Kernel states: sampled states where the module's Q spread over actions is largest.
 
@@ -211,12 +213,12 @@ def choose_kernel(
     blocks = tuple(module.dims)
     if len(X) < dim + 2:  # too few states to place a kernel: the module is never "near"
         return Kernel(np.zeros(dim), np.eye(dim), coverage, 0, blocks)
+    scale = max((abs(v) for _, v in module.spec.rewards), default=0.0)
     idx = module.index_batch(
         {k: np.atleast_2d(v)[ok] for k, v in samples.items() if k in module.keys}
     )
     q = module.q.q[idx]
     spread = q.max(axis=1) - q.min(axis=1)
-    scale = max((abs(v) for _, v in module.spec.rewards), default=0.0)
     floor = float(min_spread) * scale
     cut = float(np.quantile(spread, 1.0 - fraction))
     if np.sum(spread >= max(cut, floor)) >= dim + 2:
@@ -228,7 +230,9 @@ def choose_kernel(
     cov = np.atleast_2d(np.cov(kernel, rowvar=False)) if len(kernel) > 1 else np.eye(dim)
     # ridge: a thousandth of each component's overall variance, so a flat kernel stays invertible
     ridge = 1e-3 * np.maximum(np.var(X, axis=0), 1e-12)
-    return Kernel(mean, cov + np.diag(ridge), coverage, int(len(kernel)), blocks)
+    return Kernel(
+        mean, cov + np.diag(ridge), coverage, int(len(kernel)), blocks, float(gate) * scale
+    )
 
 
 class ModularController:
@@ -279,6 +283,10 @@ class ModularController:
             axis=1,
         )
         near = ratio <= 1.0
+        for i, (m, k) in enumerate(zip(self.modules, self.kernels, strict=True)):
+            if k.gate > 0:  # near only where this module's choice of action matters here
+                q = m.q.q[m.index_batch(states)]
+                near[:, i] &= (q.max(axis=1) - q.min(axis=1)) >= k.gate
         n_near = near.sum(axis=1)
         area = np.zeros(len(ratio), dtype=np.int64)  # none near: the task module (first)
         area[n_near == 1] = np.argmax(near[n_near == 1], axis=1)
@@ -292,6 +300,8 @@ class ModularController:
                 v = states.get(key)
                 v = None if v is None else np.asarray(v, dtype=np.float64)[None, :]
                 batch[key] = v if v is not None and v.shape[1] >= d else np.full((1, d), np.nan)
+                if side_key(key) in states:
+                    batch[side_key(key)] = np.array([states[side_key(key)]], dtype=np.int64)
         return int(self.classify_batch(batch)[0])
 
     def tables(self) -> list:

@@ -65,6 +65,7 @@ def controller_meta(controller: ModularController) -> dict:
                 "coverage": controller.kernels[i].coverage,
                 "count": controller.kernels[i].count,
                 "blocks": list(controller.kernels[i].blocks),
+                "gate": controller.kernels[i].gate,
             }
         )
         modules.append(entry)
@@ -111,6 +112,7 @@ def build_controller(
                         float(entry["kernel"]["coverage"]),
                         int(entry["kernel"]["count"]),
                         tuple(int(b) for b in entry["kernel"]["blocks"]),
+                        float(entry["kernel"].get("gate", 0.0)),  # absent before the gate
                     )
                 )
         composite = None

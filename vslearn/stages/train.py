@@ -43,7 +43,7 @@ DEFAULT_EPISODES = {
 }
 #: default bins per state component (distance, image column), measured in docs/learning.md:
 #: the passer aims the ball at a robot and gains from a finer column, the shooter does not.
-DEFAULT_BINS = {"passer": [2, 5], "shooter": 3}
+DEFAULT_BINS = {"passer": [2, 5], "shooter": [2, 5]}
 CHECKPOINT_DIR = "checkpoint"
 #: how --init-policy initialises: map its Q onto new models, or continue the policy itself
 INIT_MODES = ("map", "continue")
