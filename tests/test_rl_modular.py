@@ -110,6 +110,36 @@ def test_kernel_needs_a_material_q_spread():
     )
 
 
+def test_a_module_is_near_only_where_its_choice_matters_there():
+    """The area gate: inside its kernel a module still gives way where its Q spread at the
+    current state is below the gate; the one-step and the batch classification agree."""
+    ctl = _shooter_controller()
+    avoid = ctl.modules[1]  # passer code 0 (< 0), 1 (>= 0), 2..4 lost
+    avoid.q.q[0] = [-0.3, 0, 0, 0, 0, 0, 0]  # the choice matters where passer < 0
+    avoid.q.q[1] = [-0.01, 0, 0, 0, 0, 0, 0]  # and barely where passer >= 0
+    rng = np.random.default_rng(3)
+    samples = {"shooter/passer": rng.normal(0, 0.3, size=(400, 1))}
+    ungated = choose_kernel(avoid, samples, fraction=1.0, min_spread=0.0)
+    gated = choose_kernel(avoid, samples, fraction=1.0, min_spread=0.0, gate=0.3)
+    assert ungated.gate == 0.0 and np.isclose(gated.gate, 0.09)  # 0.3 x |-0.3|
+    none = Kernel(np.zeros(2), np.eye(2), C2, 0, (1, 1))
+    lost = {"shooter/ball": None, "shooter/goal": None}
+    passer = np.array([[-0.1], [0.1], [np.nan]])
+    for kernel, expected in ((ungated, [1, 1, 0]), (gated, [1, 0, 0])):
+        ctl.kernels = [none, kernel]
+        one = [
+            ctl.classify({**lost, "shooter/passer": None if np.isnan(p[0]) else p}) for p in passer
+        ]
+        batch = ctl.classify_batch(
+            {
+                "shooter/ball": np.full((3, 1), np.nan),
+                "shooter/goal": np.full((3, 1), np.nan),
+                "shooter/passer": passer,
+            }
+        )
+        assert one == expected and batch.tolist() == expected
+
+
 def test_composite_learns_only_in_the_relearning_area():
     from vslearn.rl.envs import LoggedTransitions
     from vslearn.rl.learner import Progress, TrainConfig, train_log

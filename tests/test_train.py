@@ -66,10 +66,10 @@ def test_cli_log_env_writes_the_policy_folder(cli, tmp_path, models):
     assert doc["discretisation"]["shoot"][0] == {
         "model": "shooter/ball",
         "dims": 2,
-        "bins": 3,
+        "bins": [2, 5],
         "lost_codes": 3,
     }
-    assert doc["composite"]["n_states"] == 12 * 12 * 12  # (3 x 3 bins + 3 lost codes) per target
+    assert doc["composite"]["n_states"] == 13 * 13 * 13  # (2 x 5 bins + 3 lost codes) per target
     for name in ("curves.parquet", "curves.png", "policy.npz", "models/shooter_ball.json"):
         assert (out / name).is_file(), name
     assert not (out / "checkpoint").exists()

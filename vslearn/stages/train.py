@@ -42,7 +42,7 @@ DEFAULT_EPISODES = {
     "log": {"passer": 300, "shooter": 300},
 }
 #: default bins per state component (distance, image column), measured in docs/learning.md:
-#: the passer aims the ball at a robot and gains from a finer column, the shooter does not.
+#: both robots aim the ball (at the shooter, at the goal) and gain from a finer column.
 DEFAULT_BINS = {"passer": [2, 5], "shooter": [2, 5]}
 CHECKPOINT_DIR = "checkpoint"
 #: how --init-policy initialises: map its Q onto new models, or continue the policy itself
