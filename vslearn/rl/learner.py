@@ -152,7 +152,7 @@ def run_episode(
     seen: set[str] = set()
     if composite:
         idx = controller.module_indices(states)
-        area = controller.classify(states)
+        area = controller.classify(states, idx)
         key = (area, int(controller.composite_index(idx)))
     else:
         key = module.index(states)
@@ -179,7 +179,7 @@ def run_episode(
             steps += 1
             if composite:
                 idx2 = controller.module_indices(res.states)
-                area2 = controller.classify(res.states)
+                area2 = controller.classify(res.states, idx2)
                 key2 = (area2, int(controller.composite_index(idx2)))
             else:
                 key2 = module.index(res.states)

@@ -270,8 +270,11 @@ class ModularController:
             out = out * r + s
         return out
 
-    def classify_batch(self, states: dict[str, np.ndarray]) -> np.ndarray:
-        """(N,) areas: RELEARN (-1) or the index of the module whose behaviour applies."""
+    def classify_batch(self, states: dict[str, np.ndarray], module_idx=None) -> np.ndarray:
+        """(N,) areas: RELEARN (-1) or the index of the module whose behaviour applies.
+
+        ``module_idx``: the modules' (N,) state indices when the caller has them already.
+        """
         N = len(next(iter(states.values())))
         if not self.modular or self.kernels is None:
             return np.zeros(N, dtype=np.int64)
@@ -285,7 +288,7 @@ class ModularController:
         near = ratio <= 1.0
         for i, (m, k) in enumerate(zip(self.modules, self.kernels, strict=True)):
             if k.gate > 0:  # near only where this module's choice of action matters here
-                q = m.q.q[m.index_batch(states)]
+                q = m.q.q[m.index_batch(states) if module_idx is None else module_idx[i]]
                 near[:, i] &= (q.max(axis=1) - q.min(axis=1)) >= k.gate
         n_near = near.sum(axis=1)
         area = np.zeros(len(ratio), dtype=np.int64)  # none near: the task module (first)
@@ -293,7 +296,8 @@ class ModularController:
         area[n_near >= 2] = RELEARN
         return area.astype(np.int64)
 
-    def classify(self, states: dict) -> int:
+    def classify(self, states: dict, idx: list[int] | None = None) -> int:
+        """The area of one step's states (``idx``: its module indices, when known)."""
         batch = {}
         for m in self.modules:
             for key, d in zip(m.keys, m.dims, strict=True):
@@ -302,7 +306,8 @@ class ModularController:
                 batch[key] = v if v is not None and v.shape[1] >= d else np.full((1, d), np.nan)
                 if side_key(key) in states:
                     batch[side_key(key)] = np.array([states[side_key(key)]], dtype=np.int64)
-        return int(self.classify_batch(batch)[0])
+        module_idx = None if idx is None else [np.array([i]) for i in idx]
+        return int(self.classify_batch(batch, module_idx)[0])
 
     def tables(self) -> list:
         """(name, Q table) of every module and of the composite, when built."""
@@ -317,7 +322,7 @@ class ModularController:
     ) -> tuple[int, int, list[int]]:
         """(action, area, module indices); explores with ``epsilon`` only in the re-learning area."""
         idx = self.module_indices(states)
-        area = self.classify(states)
+        area = self.classify(states, idx)
         if area == RELEARN:
             c = int(self.composite_index(idx))
             a = self.composite.act(c, rng, epsilon) if rng is not None else self.composite.greedy(c)
