@@ -64,7 +64,7 @@ def train(
         None,
         "--bins",
         help="bins per state component, or a comma list per component, at data quantiles "
-        "(default: passer 2,5; shooter 3)",
+        "(default: 2,5 for both roles)",
     ),
     lost_codes: int = typer.Option(
         None,
