@@ -50,6 +50,8 @@ def test_cli_log_env_writes_the_policy_folder(cli, tmp_path, models):
         data,
         "--episodes",
         "30",
+        "--area-min-spread",
+        "0.5",
         "--json",
     )
     assert code == 0, err
@@ -70,6 +72,8 @@ def test_cli_log_env_writes_the_policy_folder(cli, tmp_path, models):
         "lost_codes": 3,
     }
     assert doc["composite"]["n_states"] == 13 * 13 * 13  # (2 x 5 bins + 3 lost codes) per target
+    gates = [m["kernel"]["gate"] for m in doc["modules"]]  # 0.5 x goal 1, x collision -0.3
+    assert np.allclose(gates, [0.5, 0.15]) and doc["config"]["area_min_spread"] == 0.5
     for name in ("curves.parquet", "curves.png", "policy.npz", "models/shooter_ball.json"):
         assert (out / name).is_file(), name
     assert not (out / "checkpoint").exists()
@@ -182,6 +186,10 @@ def test_bad_input_is_one_line_and_exit_2(cli, tmp_path, models):
     (only_ball / "passer_ball.json").write_text((models / "passer_ball.json").read_text())
     code, _, err = cli("train", "--models", only_ball, "--role", "passer", "--out", out)
     assert code == 2 and "no model for passer/shooter" in err
+    code, _, err = cli(
+        "train", "--models", models, "--role", "shooter", "--out", out, "--area-min-spread", "-1"
+    )
+    assert code == 2 and "--area-min-spread must be >= 0" in err
     assert not out.exists()
     with pytest.raises(BadInput, match="expected passer"):
         data = write_feature_table(tmp_path / "s.parquet", "shooter")

@@ -52,6 +52,12 @@ def train(
         help="--env log with --init-policy: state-actions with fewer logged transitions keep "
         "the initial Q",
     ),
+    area_min_spread: float = typer.Option(
+        0.3,
+        "--area-min-spread",
+        help="shooter: a module takes over only where its Q spread at the state is at least "
+        "this times its largest |reward| (0: the kernel distance alone decides)",
+    ),
     seed: int = SeedOpt,
     resume: bool = typer.Option(False, "--resume", help="continue from the checkpoint in --out"),
     checkpoint_every: int = typer.Option(
@@ -113,6 +119,7 @@ def train(
         init_mode=init_mode,
         prior_cap=prior_cap,
         prior_min_count=prior_min_count,
+        area_min_spread=area_min_spread,
     )
     if json_out:
         emit_json(summary)

@@ -275,6 +275,7 @@ def train(
     init_mode: str = "map",
     prior_cap: float | None = None,
     prior_min_count: int = 5,
+    area_min_spread: float = 0.3,
     composite_scenarios: list[str] | None = None,
     stop_after: int | None = None,
     env_factory=None,
@@ -302,6 +303,8 @@ def train(
         raise VslearnError(f"--prior-min-count must be >= 1, got {prior_min_count}")
     if prior_cap is not None and prior_cap < 0:
         raise VslearnError(f"--prior-cap must be >= 0, got {prior_cap}")
+    if not area_min_spread >= 0:
+        raise VslearnError(f"--area-min-spread must be >= 0, got {area_min_spread}")
     if init_mode == "continue" and init_policy is None:
         raise VslearnError("--init-mode continue needs --init-policy")
     if lost_codes is not None and lost_codes not in LOST_CODES:
@@ -340,6 +343,7 @@ def train(
         init_mode=str(init_mode),
         prior_cap=None if prior_cap is None else float(prior_cap),
         prior_min_count=int(prior_min_count),
+        area_min_spread=float(area_min_spread),
         composite_scenarios=list(composite_scenarios or [COMPOSITE_SCENARIO]),
         schedule=schedule or Schedule(),
     )
