@@ -10,6 +10,7 @@ from test_rl_helpers import chase_factory, write_feature_table, write_role_model
 
 from vslearn.errors import BadInput, VslearnError
 from vslearn.logs.artifacts import load_npz
+from vslearn.rl.learner import TrainConfig
 from vslearn.rl.policy import load_policy
 from vslearn.stages.train import train
 
@@ -72,6 +73,8 @@ def test_cli_log_env_writes_the_policy_folder(cli, tmp_path, models):
         "lost_codes": 3,
     }
     assert doc["composite"]["n_states"] == 13 * 13 * 13  # (2 x 5 bins + 3 lost codes) per target
+    # the library's TrainConfig defaults to the same bins as the CLI (it once had 3)
+    assert TrainConfig(role="shooter").bins == TrainConfig(role="passer").bins == [2, 5]
     gates = [m["kernel"]["gate"] for m in doc["modules"]]  # 0.5 x goal 1, x collision -0.3
     assert np.allclose(gates, [0.5, 0.15]) and doc["config"]["area_min_spread"] == 0.5
     for name in ("curves.parquet", "curves.png", "policy.npz", "models/shooter_ball.json"):

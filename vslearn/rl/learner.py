@@ -25,6 +25,9 @@ PHASE_SHARE = {
     "shooter": (("shoot", 0.6), ("avoid", 0.1), ("composite", 0.3)),
 }
 MAX_EPISODE_STEPS = 10_000
+#: default bins per state component (distance, image column), measured in docs/learning.md:
+#: both robots aim the ball (at the shooter, at the goal) and gain from a finer column.
+DEFAULT_BINS = {"passer": [2, 5], "shooter": [2, 5]}
 
 
 @dataclass
@@ -36,7 +39,8 @@ class TrainConfig:
     episodes: int = 1000  # online: episodes over all phases; log: replay sweeps per phase
     seed: int = 0
     dims: int = 2
-    bins: int | list[int] = 3  # per component: one count, or a list (the last repeats)
+    bins: int | list[int] | None = None  # per component, or a list (the last repeats);
+    # None: the role's DEFAULT_BINS, so the library and the CLI default alike
     bin_method: str = "quantile"
     lost_codes: int = 3  # per target: 3 = unseen / lost low side / lost high side; 1 = one code
     warmup_episodes: int = 20  # random-action episodes per scenario to place the bins (sim)
@@ -54,6 +58,10 @@ class TrainConfig:
     composite_scenarios: list[str] = field(default_factory=lambda: [COMPOSITE_SCENARIO])
     world: str = "sim"
     schedule: Schedule = field(default_factory=Schedule)
+
+    def __post_init__(self) -> None:
+        if self.bins is None:
+            self.bins = list(DEFAULT_BINS.get(self.role, [3]))
 
     def phases(self) -> list[tuple[str, int]]:
         if self.role not in PHASE_SHARE:

@@ -19,6 +19,7 @@ from vslearn.rl.discretise import LOST_CODES, Discretiser, TargetBins, fit_edges
 from vslearn.rl.envs import ENVS
 from vslearn.rl.estimator import load_models
 from vslearn.rl.learner import (
+    DEFAULT_BINS,
     Progress,
     TrainConfig,
     episode_rng,
@@ -41,9 +42,6 @@ DEFAULT_EPISODES = {
     "model": {"passer": 3000, "shooter": 4000},
     "log": {"passer": 300, "shooter": 300},
 }
-#: default bins per state component (distance, image column), measured in docs/learning.md:
-#: both robots aim the ball (at the shooter, at the goal) and gain from a finer column.
-DEFAULT_BINS = {"passer": [2, 5], "shooter": [2, 5]}
 CHECKPOINT_DIR = "checkpoint"
 #: how --init-policy initialises: map its Q onto new models, or continue the policy itself
 INIT_MODES = ("map", "continue")
