@@ -128,7 +128,7 @@ def sim_acting_rows(sim_controller, sim_states: dict):
     """Per logged row, the simulation controller's Q row and visits it would act on."""
     idx = [m.index_batch(sim_states) for m in sim_controller.modules]
     area = (
-        sim_controller.classify_batch(sim_states)
+        sim_controller.classify_batch(sim_states, idx)
         if sim_controller.composite is not None
         else np.zeros(len(idx[0]), dtype=np.int64)
     )

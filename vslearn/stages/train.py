@@ -19,7 +19,6 @@ from vslearn.rl.discretise import LOST_CODES, Discretiser, TargetBins, fit_edges
 from vslearn.rl.envs import ENVS
 from vslearn.rl.estimator import load_models
 from vslearn.rl.learner import (
-    DEFAULT_BINS,
     Progress,
     TrainConfig,
     episode_rng,
@@ -331,7 +330,7 @@ def train(
         episodes=int(episodes or DEFAULT_EPISODES[env][role]),
         seed=int(seed),
         dims=int(dims),
-        bins=parse_bins(DEFAULT_BINS.get(role, 3) if bins is None else bins),
+        bins=None if bins is None else parse_bins(bins),  # None: TrainConfig's role default
         lost_codes=int(3 if lost_codes is None else lost_codes),
         world=str(world),
         warmup_episodes=int(warmup_episodes),
