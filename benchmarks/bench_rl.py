@@ -217,8 +217,10 @@ def shoot_module(models_dir: Path, seeds, episodes: int, trials: int, **settings
     rest = {k: v for k, v in settings.items() if k not in sched_names}
     out = []
     for seed in seeds:
-        config = TrainConfig(role="shooter", seed=seed, schedule=schedule, **rest)
-        config.phases = lambda n=episodes: [("shoot", n)]  # this phase only
+        config = TrainConfig(
+            role="shooter", seed=seed, schedule=schedule, **{"restarts": 1, **rest}
+        )
+        config.phases = lambda n=episodes * config.runs("shoot"): [("shoot", n)]  # this phase only
         env = make_env("sim", "shooter", models, config)
         samples = sample_states(env, "shooter", models, config)
         controller = build_modules("shooter", samples, config)
@@ -261,10 +263,11 @@ def main(argv=None) -> int:
     sm.add_argument("--lost-codes", type=int, default=None)
     sm.add_argument("--hold-max", type=int, default=None)
     sm.add_argument("--dims", type=int, default=None)
+    sm.add_argument("--restarts", type=int, default=None, help="runs of the phase (default 1)")
     sm.add_argument("--bins", type=str, default=None, help="a count or a comma list per component")
     args = ap.parse_args(argv)
     if args.cmd == "shoot-module":
-        names = ("alpha_min", "eval_episodes", "lost_codes", "hold_max", "dims", "bins")
+        names = ("alpha_min", "eval_episodes", "lost_codes", "hold_max", "dims", "bins", "restarts")
         settings = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
         if "bins" in settings:
             from vslearn.stages.train import parse_bins

@@ -35,6 +35,7 @@ def test_sim_training_and_trials(tmp_path):
         seed=5,
         eval_points=2,
         eval_episodes=3,
+        restarts=1,
     )
     assert s["complete"] and s["steps"] > 0
     import pyarrow.parquet as pq

@@ -103,7 +103,9 @@ def test_training_is_deterministic_per_seed(tmp_path, models):
     assert not np.array_equal(qa["q__shoot"], qc["q__shoot"])
 
 
-@pytest.mark.parametrize("role,stop", [("passer", 37), ("shooter", 55), ("shooter", 101)])
+@pytest.mark.parametrize(
+    "role,stop", [("passer", 37), ("passer", 160), ("shooter", 55), ("shooter", 101)]
+)
 def test_resumed_run_ends_with_the_same_policy(tmp_path, models, role, stop):
     kw = dict(
         episodes=150,
@@ -287,7 +289,9 @@ def test_warm_started_online_run_counts_its_starting_q_as_a_snapshot(tmp_path, m
         "greedy_evaluations"
     ]
     assert evals[0]["phase_episode"] == 0  # the warm start itself, before any update
-    assert [e["phase_episode"] for e in evals[1:]] == list(range(3, 31, 3))
+    # three restarts (the default) of 30 episodes, 10 evaluations each, all from the warm start
+    assert [e["phase_episode"] for e in evals[1:]] == list(range(3, 91, 3))
+    assert [e["run"] for e in evals[1:]] == [0] * 10 + [1] * 10 + [2] * 10
     best = max(e["success_rate"] for e in evals)
     kept = json.loads((tmp_path / "warm" / "policy.json").read_text())["training"]["phases"][
         "pass"
@@ -339,3 +343,40 @@ def test_logged_outcome_is_credited_to_the_action_that_led_to_it(tmp_path):
     last = int(np.flatnonzero(data.step == rows[-1]["step"])[0])
     assert not data.usable[last]
     assert data.rewards[int(np.flatnonzero(data.step == rows[goal_row]["step"])[0])] == 0.0
+
+
+def test_restarts_begin_again_from_the_start_q_and_keep_the_best_of_all_runs(models):
+    """Each restart is an independent run of the phase: its Q starts from zero again (a run
+    that went on from the last one would hold the updates of both), its exploration schedule
+    starts again, and the kept Q is the best greedy snapshot over every run."""
+    from test_rl_helpers import ChaseEnv
+
+    from vslearn.rl.estimator import load_models
+    from vslearn.rl.learner import Progress, train_online
+    from vslearn.stages.train import build_modules, role_models, sample_states
+
+    config = TrainConfig(role="passer", episodes=40, seed=3, restarts=3, eval_points=1)
+    config.warmup_episodes, config.eval_episodes = 4, 6
+    loaded = role_models(load_models(models), "passer", models)
+    env = ChaseEnv("passer", loaded, config)
+    samples = sample_states(env, "passer", loaded, config)
+    controller = build_modules("passer", samples, config)
+    progress = train_online(env, controller, samples, config, Progress())
+    assert config.phases() == [("pass", 120)] and len(progress.rows) == 120
+    per_run = [sum(r["updates"] for r in progress.rows[i * 40 : (i + 1) * 40]) for i in range(3)]
+    evals = progress.evals
+    assert [e["run"] for e in evals] == [0, 1, 2]
+    scores = [e["success_rate"] for e in evals]
+    kept_run = max(i for i, s in enumerate(scores) if s == max(scores))  # ties: the later one
+    assert progress.best["pass"]["score"] == max(scores)
+    assert controller.modules[0].q.visits.sum() == per_run[kept_run] < sum(per_run)
+    eps = [r["epsilon"] for r in progress.rows]
+    assert eps[0] == eps[40] == eps[80] > eps[39]
+
+
+def test_restarts_must_be_positive(cli, tmp_path, models):
+    code, _, err = cli(
+        "train", "--models", models, "--role", "passer", "--out", tmp_path / "p", "--restarts", "0"
+    )
+    assert code == 2 and "--restarts must be >= 1" in err and "Traceback" not in err
+    assert not (tmp_path / "p").exists()

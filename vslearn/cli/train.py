@@ -58,6 +58,12 @@ def train(
         help="shooter: a module takes over only where its Q spread at the state is at least "
         "this times its largest |reward| (0: the kernel distance alone decides)",
     ),
+    restarts: int = typer.Option(
+        3,
+        "--restarts",
+        help="online: learn each module this many times from its start and keep the best "
+        "greedy snapshot of all the runs (the module phases cost this many times the episodes)",
+    ),
     seed: int = SeedOpt,
     resume: bool = typer.Option(False, "--resume", help="continue from the checkpoint in --out"),
     checkpoint_every: int = typer.Option(
@@ -120,6 +126,7 @@ def train(
         prior_cap=prior_cap,
         prior_min_count=prior_min_count,
         area_min_spread=area_min_spread,
+        restarts=restarts,
     )
     if json_out:
         emit_json(summary)

@@ -49,8 +49,10 @@ class TrainConfig:
     kernel_min_spread: float = 0.1  # kernel states: Q spread >= this x the largest |reward|
     area_min_spread: float = 0.3  # near only where the module's Q spread there is >= this x
     horizon: int = 40  # model env rollout length
-    eval_points: int = 10  # greedy evaluations per online phase (0: keep the last Q)
+    eval_points: int = 10  # greedy evaluations per run of an online phase (0: keep the last Q)
     eval_episodes: int = 50  # episodes per greedy evaluation
+    restarts: int = 3  # online module phases run this many times from their start Q; the best
+    # greedy snapshot of all the runs is kept (runs of one setting differ far more than that)
     init_policy: str | None = None  # the policy folder the Q tables were initialised from
     init_mode: str = "map"  # map its Q onto new models, or continue the policy itself
     prior_cap: float | None = None  # the initial Q counts as at most this many samples
@@ -62,6 +64,12 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.bins is None:
             self.bins = list(DEFAULT_BINS.get(self.role, [3]))
+        if int(self.restarts) < 1:
+            raise VslearnError(f"--restarts must be >= 1, got {self.restarts}")
+
+    def runs(self, phase: str) -> int:
+        """Independent runs of a phase: ``restarts`` for an online module, else one."""
+        return 1 if self.env == "log" or phase == "composite" else int(self.restarts)
 
     def phases(self) -> list[tuple[str, int]]:
         if self.role not in PHASE_SHARE:
@@ -71,7 +79,7 @@ class TrainConfig:
         shares = PHASE_SHARE[self.role]
         counts = [max(1, int(round(self.episodes * s))) for _, s in shares]
         counts[-1] = max(1, self.episodes - sum(counts[:-1]))
-        return [(name, c) for (name, _), c in zip(shares, counts, strict=True)]
+        return [(name, c * self.runs(name)) for (name, _), c in zip(shares, counts, strict=True)]
 
     def to_json(self) -> dict:
         data = asdict(self)
@@ -82,6 +90,7 @@ class TrainConfig:
     def from_json(cls, data: dict) -> TrainConfig:
         names = {f.name for f in fields(cls)}
         kw = {k: v for k, v in data.items() if k in names and k != "schedule"}
+        kw.setdefault("restarts", 1)  # written before restarts existed: one run per phase
         return cls(schedule=Schedule.from_json(data.get("schedule", {})), **kw)
 
 
@@ -98,6 +107,7 @@ class Progress:
     evals: list[dict] = field(default_factory=list)  # greedy evaluations during training
     best: dict = field(default_factory=dict)  # phase -> {"score", "episode"}
     best_q: dict = field(default_factory=dict)  # phase -> (q, visits) of the best snapshot
+    start_q: dict = field(default_factory=dict)  # phase -> (q, visits) every restart begins at
 
 
 def episode_rng(seed: int, phase_index: int, episode: int) -> np.random.Generator:
@@ -281,8 +291,13 @@ def train_online(
             t0 = time.perf_counter()
             _greedy_evaluation(env, controller, phase, pi, -1, config, progress)
             progress.wall_time_s += time.perf_counter() - t0
+        runs = config.runs(phase)
+        span = n_ep // runs  # episodes per run
         for e in range(start, n_ep):
             t0 = time.perf_counter()
+            run, e_run = divmod(e, span)
+            if runs > 1 and e_run == 0:
+                _begin_run(controller, phase, run, progress)
             rng = episode_rng(config.seed, pi, e)
             row = run_episode(
                 env,
@@ -290,7 +305,7 @@ def train_online(
                 phase,
                 config,
                 rng,
-                config.schedule.epsilon(e / max(n_ep - 1, 1)),
+                config.schedule.epsilon(e_run / max(span - 1, 1)),
                 scenario=_episode_scenario(config, phase, e),
             )
             row["phase_episode"] = e
@@ -299,8 +314,8 @@ def train_online(
             progress.steps += row["steps"]
             progress.updates += row["updates"]
             progress.phase_index, progress.episode_index = pi, e + 1
-            if _eval_due(config, e, n_ep):
-                _greedy_evaluation(env, controller, phase, pi, e, config, progress)
+            if _eval_due(config, e_run, span):
+                _greedy_evaluation(env, controller, phase, pi, e, config, progress, run)
             progress.wall_time_s += time.perf_counter() - t0
             advance(1)
             done_here += 1
@@ -313,6 +328,16 @@ def train_online(
             table.q[:], table.visits[:] = progress.best_q[phase]
         progress.phase_index, progress.episode_index = pi + 1, 0
     return progress
+
+
+def _begin_run(controller: ModularController, phase: str, run: int, progress: Progress) -> None:
+    """Restarts: the first run records the phase's start Q (zeros, or a warm start's), every
+    later run begins from it again, so each is an independent run of the same phase."""
+    table = _phase_table(controller, phase)
+    if run == 0:
+        progress.start_q[phase] = (table.q.copy(), table.visits.copy())
+    else:
+        table.q[:], table.visits[:] = progress.start_q[phase]
 
 
 def _episode_scenario(config: TrainConfig, phase: str, e: int) -> str | None:
@@ -337,13 +362,21 @@ def _phase_table(controller: ModularController, phase: str):
 
 
 def _greedy_evaluation(
-    env, controller, phase: str, pi: int, e: int, config: TrainConfig, progress: Progress
+    env,
+    controller,
+    phase: str,
+    pi: int,
+    e: int,
+    config: TrainConfig,
+    progress: Progress,
+    run: int = 0,
 ) -> None:
     """Play the phase's fixed evaluation episodes greedily; keep the Q with the best success.
 
     Tabular Q on aliased (partially observed) states does not settle: successive greedy
     policies differ in success by much more than their sampling error, so the learner keeps
-    the best of its ``eval_points`` snapshots (ties: the later one) instead of the last.
+    the best of its ``eval_points`` snapshots (ties: the later one) instead of the last. The
+    episodes are the same for every restart of the phase, so their scores compare.
     """
     wins, steps = 0, 0
     for j in range(config.eval_episodes):
@@ -362,7 +395,13 @@ def _greedy_evaluation(
     score = wins / config.eval_episodes
     progress.steps += steps
     progress.evals.append(
-        {"phase": phase, "phase_episode": e + 1, "success_rate": score, "steps": steps}
+        {
+            "phase": phase,
+            "phase_episode": e + 1,
+            "run": run,
+            "success_rate": score,
+            "steps": steps,
+        }
     )
     best = progress.best.get(phase)
     if best is None or score >= best["score"]:

@@ -157,6 +157,9 @@ def _save_checkpoint(
     for phase, (q, visits) in progress.best_q.items():
         arrays[f"bestq__{phase}"] = q
         arrays[f"bestvisits__{phase}"] = visits
+    for phase, (q, visits) in progress.start_q.items():
+        arrays[f"startq__{phase}"] = q
+        arrays[f"startvisits__{phase}"] = visits
     for name, table in controller.tables():
         if getattr(table, "prior_n", None) is not None:  # a warm start's prior
             arrays[f"priorq__{name}"], arrays[f"priorn__{name}"] = table.prior_q, table.prior_n
@@ -176,6 +179,7 @@ def _save_checkpoint(
                 "wall_time_s": progress.wall_time_s,
                 "evals": progress.evals,
                 "best": progress.best,
+                "started": sorted(progress.start_q),
             },
             "rows": progress.rows,
         },
@@ -209,6 +213,8 @@ def _load_checkpoint(folder: Path, config: TrainConfig, role: str):
     )
     for phase in progress.best:
         progress.best_q[phase] = (arrays[f"bestq__{phase}"], arrays[f"bestvisits__{phase}"])
+    for phase in p.get("started", []):
+        progress.start_q[phase] = (arrays[f"startq__{phase}"], arrays[f"startvisits__{phase}"])
     for name, table in controller.tables():
         if f"priorq__{name}" in arrays:
             table.prior_q, table.prior_n = arrays[f"priorq__{name}"], arrays[f"priorn__{name}"]
@@ -273,6 +279,7 @@ def train(
     prior_cap: float | None = None,
     prior_min_count: int = 5,
     area_min_spread: float = 0.3,
+    restarts: int = 3,
     composite_scenarios: list[str] | None = None,
     stop_after: int | None = None,
     env_factory=None,
@@ -341,6 +348,7 @@ def train(
         prior_cap=None if prior_cap is None else float(prior_cap),
         prior_min_count=int(prior_min_count),
         area_min_spread=float(area_min_spread),
+        restarts=int(restarts),
         composite_scenarios=list(composite_scenarios or [COMPOSITE_SCENARIO]),
         schedule=schedule or Schedule(),
     )
@@ -490,6 +498,7 @@ def train(
         }
     training = {
         "episodes": {name: n for name, n in phases},
+        "restarts": {name: config.runs(name) for name, _ in phases},
         "steps": progress.steps,
         "q_updates": progress.updates,
         "wall_time_s": round(progress.wall_time_s, 3),
