@@ -292,11 +292,12 @@ def test_warm_started_online_run_counts_its_starting_q_as_a_snapshot(tmp_path, m
     # three restarts (the default) of 30 episodes, 10 evaluations each, all from the warm start
     assert [e["phase_episode"] for e in evals[1:]] == list(range(3, 91, 3))
     assert [e["run"] for e in evals[1:]] == [0] * 10 + [1] * 10 + [2] * 10
-    best = max(e["success_rate"] for e in evals)
     kept = json.loads((tmp_path / "warm" / "policy.json").read_text())["training"]["phases"][
         "pass"
     ]["kept_snapshot"]
-    assert kept["score"] == best
+    # the kept run's best evaluation; the warm start itself competes in the first run
+    of_run = [e["success_rate"] for e in evals if e["run"] == kept["run"]]
+    assert kept["score"] == max(of_run)
     cold = json.loads((tmp_path / "sim" / "policy.json").read_text())["training"]
     assert cold["greedy_evaluations"][0]["phase_episode"] > 0  # a cold start has no such entry
 
@@ -345,10 +346,11 @@ def test_logged_outcome_is_credited_to_the_action_that_led_to_it(tmp_path):
     assert data.rewards[int(np.flatnonzero(data.step == rows[goal_row]["step"])[0])] == 0.0
 
 
-def test_restarts_begin_again_from_the_start_q_and_keep_the_best_of_all_runs(models):
+def test_restarts_begin_again_from_the_start_q_and_keep_the_best_run(models):
     """Each restart is an independent run of the phase: its Q starts from zero again (a run
-    that went on from the last one would hold the updates of both), its exploration schedule
-    starts again, and the kept Q is the best greedy snapshot over every run."""
+    that went on from the last one would hold the updates of both) and so does its exploration
+    schedule; each run's best snapshot then plays the selection episodes and the best run is
+    kept (ties: the earlier)."""
     from test_rl_helpers import ChaseEnv
 
     from vslearn.rl.estimator import load_models
@@ -356,7 +358,7 @@ def test_restarts_begin_again_from_the_start_q_and_keep_the_best_of_all_runs(mod
     from vslearn.stages.train import build_modules, role_models, sample_states
 
     config = TrainConfig(role="passer", episodes=40, seed=3, restarts=3, eval_points=1)
-    config.warmup_episodes, config.eval_episodes = 4, 6
+    config.warmup_episodes, config.eval_episodes, config.select_episodes = 4, 6, 10
     loaded = role_models(load_models(models), "passer", models)
     env = ChaseEnv("passer", loaded, config)
     samples = sample_states(env, "passer", loaded, config)
@@ -364,12 +366,15 @@ def test_restarts_begin_again_from_the_start_q_and_keep_the_best_of_all_runs(mod
     progress = train_online(env, controller, samples, config, Progress())
     assert config.phases() == [("pass", 120)] and len(progress.rows) == 120
     per_run = [sum(r["updates"] for r in progress.rows[i * 40 : (i + 1) * 40]) for i in range(3)]
-    evals = progress.evals
-    assert [e["run"] for e in evals] == [0, 1, 2]
-    scores = [e["success_rate"] for e in evals]
-    kept_run = max(i for i, s in enumerate(scores) if s == max(scores))  # ties: the later one
-    assert progress.best["pass"]["score"] == max(scores)
-    assert controller.modules[0].q.visits.sum() == per_run[kept_run] < sum(per_run)
+    assert [e["run"] for e in progress.evals] == [0, 1, 2]
+    assert [s["run"] for s in progress.selections] == [0, 1, 2]
+    selection = [s["success_rate"] for s in progress.selections]
+    kept = progress.best["pass"]
+    assert kept["run"] == selection.index(max(selection)) and kept["selection_score"] == max(
+        selection
+    )
+    assert kept["score"] == progress.evals[kept["run"]]["success_rate"]
+    assert controller.modules[0].q.visits.sum() == per_run[kept["run"]] < sum(per_run)
     eps = [r["epsilon"] for r in progress.rows]
     assert eps[0] == eps[40] == eps[80] > eps[39]
 

@@ -51,8 +51,9 @@ class TrainConfig:
     horizon: int = 40  # model env rollout length
     eval_points: int = 10  # greedy evaluations per run of an online phase (0: keep the last Q)
     eval_episodes: int = 50  # episodes per greedy evaluation
-    restarts: int = 3  # online module phases run this many times from their start Q; the best
-    # greedy snapshot of all the runs is kept (runs of one setting differ far more than that)
+    restarts: int = 3  # online module phases run this many times from their start Q; each
+    # run's best snapshot then plays select_episodes fresh episodes and the best run is kept
+    select_episodes: int = 200
     init_policy: str | None = None  # the policy folder the Q tables were initialised from
     init_mode: str = "map"  # map its Q onto new models, or continue the policy itself
     prior_cap: float | None = None  # the initial Q counts as at most this many samples
@@ -108,6 +109,7 @@ class Progress:
     best: dict = field(default_factory=dict)  # phase -> {"score", "episode"}
     best_q: dict = field(default_factory=dict)  # phase -> (q, visits) of the best snapshot
     start_q: dict = field(default_factory=dict)  # phase -> (q, visits) every restart begins at
+    selections: list[dict] = field(default_factory=list)  # restarts: each run's selection score
 
 
 def episode_rng(seed: int, phase_index: int, episode: int) -> np.random.Generator:
@@ -285,14 +287,15 @@ def train_online(
             if on_composite is not None:
                 on_composite(controller)
         start = progress.episode_index if pi == progress.phase_index else 0
-        if start == 0 and config.init_policy is not None and config.eval_points > 0:
-            # a warm-started Q is a candidate too: the kept snapshot never does worse than the
-            # starting policy on the evaluation episodes
-            t0 = time.perf_counter()
-            _greedy_evaluation(env, controller, phase, pi, -1, config, progress)
-            progress.wall_time_s += time.perf_counter() - t0
         runs = config.runs(phase)
         span = n_ep // runs  # episodes per run
+        if start == 0 and config.init_policy is not None and config.eval_points > 0:
+            # a warm-started Q is a candidate too (of the first run, with restarts): the kept
+            # snapshot never does worse than the starting policy on the evaluation episodes
+            t0 = time.perf_counter()
+            first = 0 if runs > 1 else None
+            _greedy_evaluation(env, controller, phase, pi, -1, config, progress, first)
+            progress.wall_time_s += time.perf_counter() - t0
         for e in range(start, n_ep):
             t0 = time.perf_counter()
             run, e_run = divmod(e, span)
@@ -315,19 +318,70 @@ def train_online(
             progress.updates += row["updates"]
             progress.phase_index, progress.episode_index = pi, e + 1
             if _eval_due(config, e_run, span):
-                _greedy_evaluation(env, controller, phase, pi, e, config, progress, run)
+                _greedy_evaluation(
+                    env, controller, phase, pi, e, config, progress, run if runs > 1 else None
+                )
             progress.wall_time_s += time.perf_counter() - t0
             advance(1)
             done_here += 1
             if checkpoint is not None and every and (row["episode"] + 1) % every == 0:
                 checkpoint(progress)
+            if runs > 1 and e_run == span - 1 and _run_key(phase, run) not in progress.best_q:
+                table = _phase_table(controller, phase)  # no evaluations: the run's last Q
+                progress.best_q[_run_key(phase, run)] = (table.q.copy(), table.visits.copy())
             if stop_after is not None and done_here >= stop_after:
                 return progress
+        if runs > 1:
+            t0 = time.perf_counter()
+            _select_run(env, controller, phase, pi, runs, config, progress)
+            progress.wall_time_s += time.perf_counter() - t0
         if phase in progress.best_q:  # keep the best greedy snapshot of the phase
             table = _phase_table(controller, phase)
             table.q[:], table.visits[:] = progress.best_q[phase]
         progress.phase_index, progress.episode_index = pi + 1, 0
     return progress
+
+
+def _run_key(phase: str, run: int | None) -> str:
+    return phase if run is None else f"{phase}@{run}"
+
+
+def _select_run(env, controller, phase, pi, runs, config: TrainConfig, progress) -> None:
+    """Restarts: each run's kept snapshot plays ``select_episodes`` greedy episodes that no
+    evaluation used; the best run (ties: the earlier) becomes the phase's snapshot. The
+    in-run evaluations (50 episodes) pick a run's best snapshot but are too few to rank runs:
+    measured, a run whose best evaluation was 0.62 scored 0.33 on 200 test trials, another
+    with 0.58 scored 0.59."""
+    table = _phase_table(controller, phase)
+    best = None
+    for run in range(runs):
+        q, visits = progress.best_q[_run_key(phase, run)]
+        table.q[:], table.visits[:] = q, visits
+        wins, steps = 0, 0
+        for j in range(config.select_episodes):
+            row = run_episode(
+                env,
+                controller,
+                phase,
+                config,
+                episode_rng(config.seed, pi, 2 * 10**9 + j),
+                0.0,
+                learn=False,
+            )
+            wins += bool(row["success"])
+            steps += row["steps"]
+        score = wins / max(config.select_episodes, 1)
+        progress.steps += steps
+        progress.selections.append({"phase": phase, "run": run, "success_rate": score})
+        if best is None or score > best[0]:
+            best = (score, run)
+    score, run = best
+    progress.best[phase] = {
+        **progress.best.get(_run_key(phase, run), {}),
+        "run": run,
+        "selection_score": score,
+    }
+    progress.best_q[phase] = progress.best_q[_run_key(phase, run)]
 
 
 def _begin_run(controller: ModularController, phase: str, run: int, progress: Progress) -> None:
@@ -369,7 +423,7 @@ def _greedy_evaluation(
     e: int,
     config: TrainConfig,
     progress: Progress,
-    run: int = 0,
+    run: int | None = None,
 ) -> None:
     """Play the phase's fixed evaluation episodes greedily; keep the Q with the best success.
 
@@ -398,16 +452,17 @@ def _greedy_evaluation(
         {
             "phase": phase,
             "phase_episode": e + 1,
-            "run": run,
+            "run": run or 0,
             "success_rate": score,
             "steps": steps,
         }
     )
-    best = progress.best.get(phase)
+    key = _run_key(phase, run)  # with restarts, the best snapshot of each run
+    best = progress.best.get(key)
     if best is None or score >= best["score"]:
         table = _phase_table(controller, phase)
-        progress.best[phase] = {"score": score, "episode": e + 1}
-        progress.best_q[phase] = (table.q.copy(), table.visits.copy())
+        progress.best[key] = {"score": score, "episode": e + 1}
+        progress.best_q[key] = (table.q.copy(), table.visits.copy())
 
 
 def held_segments(

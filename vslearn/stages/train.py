@@ -180,6 +180,8 @@ def _save_checkpoint(
                 "evals": progress.evals,
                 "best": progress.best,
                 "started": sorted(progress.start_q),
+                "selections": progress.selections,
+                "snapshots": sorted(progress.best_q),
             },
             "rows": progress.rows,
         },
@@ -211,7 +213,8 @@ def _load_checkpoint(folder: Path, config: TrainConfig, role: str):
         list(p.get("evals", [])),
         dict(p.get("best", {})),
     )
-    for phase in progress.best:
+    progress.selections = list(p.get("selections", []))
+    for phase in p.get("snapshots", progress.best):
         progress.best_q[phase] = (arrays[f"bestq__{phase}"], arrays[f"bestvisits__{phase}"])
     for phase in p.get("started", []):
         progress.start_q[phase] = (arrays[f"startq__{phase}"], arrays[f"startvisits__{phase}"])
@@ -280,6 +283,7 @@ def train(
     prior_min_count: int = 5,
     area_min_spread: float = 0.3,
     restarts: int = 3,
+    select_episodes: int = 200,
     composite_scenarios: list[str] | None = None,
     stop_after: int | None = None,
     env_factory=None,
@@ -349,6 +353,7 @@ def train(
         prior_min_count=int(prior_min_count),
         area_min_spread=float(area_min_spread),
         restarts=int(restarts),
+        select_episodes=int(select_episodes),
         composite_scenarios=list(composite_scenarios or [COMPOSITE_SCENARIO]),
         schedule=schedule or Schedule(),
     )
@@ -504,6 +509,7 @@ def train(
         "wall_time_s": round(progress.wall_time_s, 3),
         "phases": per_phase,
         "greedy_evaluations": progress.evals,
+        "restart_selection": progress.selections,
         "partner": None if partner is None else str(passer),
         "data": None if data is None else str(data),
     }
