@@ -385,3 +385,22 @@ def test_restarts_must_be_positive(cli, tmp_path, models):
     )
     assert code == 2 and "--restarts must be >= 1" in err and "Traceback" not in err
     assert not (tmp_path / "p").exists()
+
+
+def test_restarts_without_evaluations_rank_each_runs_last_q_and_resume(tmp_path, models):
+    kw = dict(
+        episodes=20,
+        env_factory=chase_factory,
+        warmup_episodes=3,
+        seed=4,
+        eval_points=0,
+        restarts=2,
+        select_episodes=8,
+        checkpoint_every=5,
+    )
+    full = train(models, "passer", tmp_path / "full", **kw)
+    assert [s["run"] for s in full["restart_selection"]] == [0, 1]
+    assert full["phases"]["pass"]["kept_snapshot"]["run"] in (0, 1)
+    train(models, "passer", tmp_path / "cut", stop_after=23, **kw)  # inside the second run
+    train(models, "passer", tmp_path / "cut", resume=True, **kw)
+    _same_policy(tmp_path / "full", tmp_path / "cut")

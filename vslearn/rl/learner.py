@@ -67,6 +67,8 @@ class TrainConfig:
             self.bins = list(DEFAULT_BINS.get(self.role, [3]))
         if int(self.restarts) < 1:
             raise VslearnError(f"--restarts must be >= 1, got {self.restarts}")
+        if int(self.select_episodes) < 1:
+            raise VslearnError(f"select_episodes must be >= 1, got {self.select_episodes}")
 
     def runs(self, phase: str) -> int:
         """Independent runs of a phase: ``restarts`` for an online module, else one."""
@@ -324,11 +326,11 @@ def train_online(
             progress.wall_time_s += time.perf_counter() - t0
             advance(1)
             done_here += 1
-            if checkpoint is not None and every and (row["episode"] + 1) % every == 0:
-                checkpoint(progress)
             if runs > 1 and e_run == span - 1 and _run_key(phase, run) not in progress.best_q:
                 table = _phase_table(controller, phase)  # no evaluations: the run's last Q
                 progress.best_q[_run_key(phase, run)] = (table.q.copy(), table.visits.copy())
+            if checkpoint is not None and every and (row["episode"] + 1) % every == 0:
+                checkpoint(progress)
             if stop_after is not None and done_here >= stop_after:
                 return progress
         if runs > 1:
