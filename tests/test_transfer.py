@@ -134,3 +134,57 @@ def test_transfer_rejects_bad_folders(cli, sim_results, tmp_path):
     )
     assert code == 2 and "no policy.json" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "t").exists()
+
+
+def test_transfer_selection_keeps_a_relearned_policy_only_if_its_pair_does_as_well(
+    cli, sim_results, tmp_path
+):
+    out = tmp_path / "transfer"
+    args = ["--world", "real", "--trials", "8", "--eval-trials", "3", "--relearn-episodes", "2"]
+    code, stdout, err = cli(
+        "transfer",
+        "--models",
+        sim_results / "models",
+        "--passer",
+        sim_results / "passer",
+        "--shooter",
+        sim_results / "shooter",
+        "--out",
+        out,
+        *args,
+        "--select-trials",
+        "4",
+        "--workers",
+        "1",
+        "--json",
+    )
+    assert code == 0, err
+    sel = json.loads(stdout)["selection"]
+    assert sel["trials"] == 4
+    for name in ("simulation", "relearned"):
+        done = json.loads((out / "select" / name / "summary.json").read_text())
+        assert done["trials"] == 4
+        assert sel["scores"][name] == {
+            "pass_success": done["pass_success"],
+            "shoot_success": done["shoot_success"],
+        }
+    played = json.loads((out / "evaluate" / "summary.json").read_text())["agents"]
+    for role, key in (("passer", "pass_success"), ("shooter", "shoot_success")):
+        relearned = sel["scores"]["relearned"][key] >= sel["scores"]["simulation"][key]
+        assert sel["kept"][role] == ("relearned" if relearned else "simulation")
+        kept = out / role if relearned else sim_results / role
+        assert str(kept) in json.dumps(played[role])
+    code, _, err = cli(
+        "transfer",
+        "--models",
+        sim_results / "models",
+        "--passer",
+        sim_results / "passer",
+        "--shooter",
+        sim_results / "shooter",
+        "--out",
+        tmp_path / "bad",
+        "--select-trials",
+        "-1",
+    )
+    assert code == 2 and "--select-trials must be >= 0" in err

@@ -24,6 +24,13 @@ def transfer(
         100, "--trials", help="data-collection trials (80 % greedy, 20 % random)"
     ),
     eval_trials: int = typer.Option(50, "--eval-trials", help="greedy trials after re-learning"),
+    select_trials: int = typer.Option(
+        0,
+        "--select-trials",
+        help="not in the paper: before the evaluation the simulation and the re-learned pair "
+        "each play this many greedy trials, and a robot keeps its re-learned policy only if "
+        "that pair does as well at its task (0: deploy the re-learned policies)",
+    ),
     epsilon: float = typer.Option(
         0.2, "--epsilon", help="share of random actions while collecting"
     ),
@@ -76,6 +83,7 @@ def transfer(
         world=world,
         trials=trials,
         eval_trials=eval_trials,
+        select_trials=select_trials,
         epsilon=epsilon,
         seed=seed,
         scenario=scenario,

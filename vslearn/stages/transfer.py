@@ -9,6 +9,8 @@
    through the logged rows); a robot whose orders did not grow keeps its simulation models,
    bins and Q and goes on learning from the new data (``train --init-mode continue``).
 4. ``eval_trials`` greedy trials of the re-learned policies in the target world ("after").
+   With ``select_trials`` > 0 (not in the paper) a robot whose re-learned pair did worse at
+   its task than the simulation pair in that many trials plays its simulation policy instead.
 
 The target may also be a folder of logs recorded on a real robot: then steps 1 and 4 have no
 world to play in; the logs are the data, and Table 2 is not produced.
@@ -59,6 +61,8 @@ class TransferConfig:
     world: str = "real"
     trials: int = 100
     eval_trials: int = 50
+    select_trials: int = 0  # > 0: the simulation and the re-learned pair each play this many
+    # greedy trials; per robot the re-learned policy is kept only if its pair does as well
     epsilon: float = 0.2
     seed: int = 0
     scenario: str = "pass_shoot"
@@ -85,6 +89,8 @@ def _check(cfg: TransferConfig) -> None:
             raise BadInput(getattr(cfg, role), "not a policy folder (no policy.json)")
     if cfg.trials < 1 or cfg.eval_trials < 1:
         raise VslearnError("--trials and --eval-trials must be at least 1")
+    if cfg.select_trials < 0:
+        raise VslearnError("--select-trials must be >= 0")
     if not 0 <= cfg.epsilon <= 1:
         raise VslearnError("--epsilon must be in [0, 1]")
     if any(v is not None and v < 1 for v in (cfg.lmax, cfg.nmax)):
@@ -301,6 +307,11 @@ def transfer(
         )
     rows1 = table1(Path(cfg.models), models_real)
     swap = model_swap(models_real, features)
+    if real_world and cfg.select_trials > 0:
+        log(f"transfer: choosing per robot, {cfg.select_trials} greedy trials of each pair")
+        policies, summary["selection"] = select_policies(
+            cfg, policies, out / "select", executor, scheduler, workers
+        )
     if real_world:
         log("transfer: 4/4 evaluating the re-learned policies")
         after = evaluate(
@@ -319,6 +330,50 @@ def transfer(
     write_tables(out, rows1, summary, swap)
     write_json_atomic(out / "summary.json", summary)
     return summary
+
+
+def _after_label(summary: dict) -> str:
+    kept = summary.get("selection", {}).get("kept")
+    if not kept or all(v == "relearned" for v in kept.values()):
+        return "the re-learned policies"
+    return ", ".join(f"the {v} {role}" for role, v in kept.items()) + " (chosen, see selection)"
+
+
+#: the success each robot is judged by when the pairs are compared
+ROLE_SUCCESS = {"passer": "pass_success", "shooter": "shoot_success"}
+
+
+def select_policies(cfg: TransferConfig, relearned: dict, out: Path, executor, scheduler, workers):
+    """Guard against a re-learned policy that plays worse than the one it came from: the
+    simulation pair and the re-learned pair each play ``select_trials`` greedy trials in the
+    target world (seeds no other trials use); a robot keeps its re-learned policy only if the
+    re-learned pair does at least as well at that robot's task (passes, goals). Not in the
+    paper, which deploys the re-learned policies as they are; it costs 2 x select_trials
+    trials in the target world."""
+    from vslearn.stages.evaluate import evaluate
+
+    pairs = {"simulation": {r: Path(getattr(cfg, r)) for r in ROLE_SUCCESS}, "relearned": relearned}
+    scores = {}
+    for name, pair in pairs.items():
+        res = evaluate(
+            out / name,
+            passer=str(pair["passer"]),
+            shooter=str(pair["shooter"]),
+            world=cfg.world,
+            trials=cfg.select_trials,
+            seed=cfg.seed + 2,
+            scenario=cfg.scenario,
+            executor=executor,
+            scheduler=scheduler,
+            workers=workers,
+        )
+        scores[name] = {k: int(res[k]) for k in ROLE_SUCCESS.values()}
+    kept, choice = {}, {}
+    for role, key in ROLE_SUCCESS.items():
+        better = scores["relearned"][key] >= scores["simulation"][key]
+        choice[role] = "relearned" if better else "simulation"
+        kept[role] = pairs[choice[role]][role]
+    return kept, {"trials": cfg.select_trials, "scores": scores, "kept": choice}
 
 
 def table2(summary: dict) -> list[dict]:
@@ -390,7 +445,7 @@ def write_tables(out: Path, rows1: list[dict], summary: dict, swap: list[dict]) 
             "",
             f"Before: the {summary['before']['trials']} data-collection trials "
             f"({1 - summary['before']['epsilon']:.0%} greedy, {summary['before']['epsilon']:.0%} random); "
-            f"after: {summary['after']['trials']} greedy trials of the re-learned policies.",
+            f"after: {summary['after']['trials']} greedy trials of " + _after_label(summary) + ".",
             "",
             md_table(t2),
             "",
