@@ -34,17 +34,28 @@ def sim_results(tmp_path_factory):
     return root
 
 
-def test_transfer_schedule_on_a_tiny_budget(cli, sim_results, tmp_path):
-    out = tmp_path / "transfer"
-    code, stdout, err = cli(
+def run_transfer(cli, sim_results, out, *args):
+    """``vslearn transfer`` of the simulation results into ``out``."""
+    models, passer, shooter = (sim_results / n for n in ("models", "passer", "shooter"))
+    return cli(
         "transfer",
         "--models",
-        sim_results / "models",
+        models,
         "--passer",
-        sim_results / "passer",
+        passer,
         "--shooter",
-        sim_results / "shooter",
+        shooter,
         "--out",
+        out,
+        *args,
+    )
+
+
+def test_transfer_schedule_on_a_tiny_budget(cli, sim_results, tmp_path):
+    out = tmp_path / "transfer"
+    code, stdout, err = run_transfer(
+        cli,
+        sim_results,
         out,
         "--world",
         "real",
@@ -141,15 +152,9 @@ def test_transfer_selection_keeps_a_relearned_policy_only_if_its_pair_does_as_we
 ):
     out = tmp_path / "transfer"
     args = ["--world", "real", "--trials", "8", "--eval-trials", "3", "--relearn-episodes", "2"]
-    code, stdout, err = cli(
-        "transfer",
-        "--models",
-        sim_results / "models",
-        "--passer",
-        sim_results / "passer",
-        "--shooter",
-        sim_results / "shooter",
-        "--out",
+    code, stdout, err = run_transfer(
+        cli,
+        sim_results,
         out,
         *args,
         "--select-trials",
@@ -174,15 +179,9 @@ def test_transfer_selection_keeps_a_relearned_policy_only_if_its_pair_does_as_we
         assert sel["kept"][role] == ("relearned" if relearned else "simulation")
         kept = out / role if relearned else sim_results / role
         assert str(kept) in json.dumps(played[role])
-    code, _, err = cli(
-        "transfer",
-        "--models",
-        sim_results / "models",
-        "--passer",
-        sim_results / "passer",
-        "--shooter",
-        sim_results / "shooter",
-        "--out",
+    code, _, err = run_transfer(
+        cli,
+        sim_results,
         tmp_path / "bad",
         "--select-trials",
         "-1",

@@ -344,6 +344,26 @@ def train_online(
     return progress
 
 
+def _play_greedy(env, controller, phase, pi, config, episodes: int, block: int):
+    """(successes, steps) of ``episodes`` greedy episodes without learning; ``block`` picks
+    the seeds (1: the in-run evaluations, 2: the restarts' selection), never a training one."""
+    wins, steps = 0, 0
+    for j in range(episodes):
+        row = run_episode(
+            env,
+            controller,
+            phase,
+            config,
+            episode_rng(config.seed, pi, block * 10**9 + j),
+            0.0,
+            learn=False,
+            scenario=_episode_scenario(config, phase, j),
+        )
+        wins += bool(row["success"])
+        steps += row["steps"]
+    return wins, steps
+
+
 def _run_key(phase: str, run: int | None) -> str:
     return phase if run is None else f"{phase}@{run}"
 
@@ -359,20 +379,8 @@ def _select_run(env, controller, phase, pi, runs, config: TrainConfig, progress)
     for run in range(runs):
         q, visits = progress.best_q[_run_key(phase, run)]
         table.q[:], table.visits[:] = q, visits
-        wins, steps = 0, 0
-        for j in range(config.select_episodes):
-            row = run_episode(
-                env,
-                controller,
-                phase,
-                config,
-                episode_rng(config.seed, pi, 2 * 10**9 + j),
-                0.0,
-                learn=False,
-            )
-            wins += bool(row["success"])
-            steps += row["steps"]
-        score = wins / max(config.select_episodes, 1)
+        wins, steps = _play_greedy(env, controller, phase, pi, config, config.select_episodes, 2)
+        score = wins / config.select_episodes
         progress.steps += steps
         progress.selections.append({"phase": phase, "run": run, "success_rate": score})
         if best is None or score > best[0]:
@@ -434,20 +442,7 @@ def _greedy_evaluation(
     the best of its ``eval_points`` snapshots (ties: the later one) instead of the last. The
     episodes are the same for every restart of the phase, so their scores compare.
     """
-    wins, steps = 0, 0
-    for j in range(config.eval_episodes):
-        row = run_episode(
-            env,
-            controller,
-            phase,
-            config,
-            episode_rng(config.seed, pi, 10**9 + j),
-            0.0,
-            learn=False,
-            scenario=_episode_scenario(config, phase, j),
-        )
-        wins += bool(row["success"])
-        steps += row["steps"]
+    wins, steps = _play_greedy(env, controller, phase, pi, config, config.eval_episodes, 1)
     score = wins / config.eval_episodes
     progress.steps += steps
     progress.evals.append(

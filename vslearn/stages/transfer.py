@@ -233,7 +233,7 @@ def transfer(
     workers: int | None = None,
 ) -> dict:
     """Run the whole schedule into ``cfg.out``; returns the summary (also summary.json)."""
-    from vslearn.stages.evaluate import SUMMARY_KEYS, evaluate
+    from vslearn.stages.evaluate import SUMMARY_KEYS
     from vslearn.stages.extract import extract
     from vslearn.stages.identify import SearchOptions, identify
     from vslearn.stages.train import train
@@ -314,18 +314,8 @@ def transfer(
         )
     if real_world:
         log("transfer: 4/4 evaluating the re-learned policies")
-        after = evaluate(
-            out / "evaluate",
-            passer=str(policies["passer"]),
-            shooter=str(policies["shooter"]),
-            world=cfg.world,
-            trials=cfg.eval_trials,
-            seed=cfg.seed + 1,
-            scenario=cfg.scenario,
-            executor=executor,
-            scheduler=scheduler,
-            workers=workers,
-        )
+        engine = (executor, scheduler, workers)
+        after = play_pair(cfg, out / "evaluate", policies, cfg.eval_trials, cfg.seed + 1, *engine)
         summary["after"] = {k: after[k] for k in SUMMARY_KEYS}
     write_tables(out, rows1, summary, swap)
     write_json_atomic(out / "summary.json", summary)
@@ -343,30 +333,36 @@ def _after_label(summary: dict) -> str:
 ROLE_SUCCESS = {"passer": "pass_success", "shooter": "shoot_success"}
 
 
-def select_policies(cfg: TransferConfig, relearned: dict, out: Path, executor, scheduler, workers):
+def play_pair(cfg: TransferConfig, out: Path, pair: dict, trials: int, seed: int, *engine):
+    """Greedy trials of a (passer, shooter) pair of policy folders in the target world."""
+    from vslearn.stages.evaluate import evaluate
+
+    executor, scheduler, workers = engine
+    return evaluate(
+        out,
+        passer=str(pair["passer"]),
+        shooter=str(pair["shooter"]),
+        world=cfg.world,
+        trials=trials,
+        seed=seed,
+        scenario=cfg.scenario,
+        executor=executor,
+        scheduler=scheduler,
+        workers=workers,
+    )
+
+
+def select_policies(cfg: TransferConfig, relearned: dict, out: Path, *engine):
     """Guard against a re-learned policy that plays worse than the one it came from: the
     simulation pair and the re-learned pair each play ``select_trials`` greedy trials in the
     target world (seeds no other trials use); a robot keeps its re-learned policy only if the
     re-learned pair does at least as well at that robot's task (passes, goals). Not in the
     paper, which deploys the re-learned policies as they are; it costs 2 x select_trials
     trials in the target world."""
-    from vslearn.stages.evaluate import evaluate
-
     pairs = {"simulation": {r: Path(getattr(cfg, r)) for r in ROLE_SUCCESS}, "relearned": relearned}
     scores = {}
     for name, pair in pairs.items():
-        res = evaluate(
-            out / name,
-            passer=str(pair["passer"]),
-            shooter=str(pair["shooter"]),
-            world=cfg.world,
-            trials=cfg.select_trials,
-            seed=cfg.seed + 2,
-            scenario=cfg.scenario,
-            executor=executor,
-            scheduler=scheduler,
-            workers=workers,
-        )
+        res = play_pair(cfg, out / name, pair, cfg.select_trials, cfg.seed + 2, *engine)
         scores[name] = {k: int(res[k]) for k in ROLE_SUCCESS.values()}
     kept, choice = {}, {}
     for role, key in ROLE_SUCCESS.items():
