@@ -59,6 +59,7 @@ def test_sim_training_and_trials(tmp_path):
         seed=5,
         eval_points=1,
         eval_episodes=2,
+        restarts=1,
         passer=tmp_path / "passer",
     )
     doc = json.loads((tmp_path / "shooter" / "policy.json").read_text())

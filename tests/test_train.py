@@ -154,6 +154,7 @@ def test_log_env_resume_and_model_env(tmp_path, models):
         episodes=60,
         seed=2,
         eval_episodes=5,
+        select_episodes=5,
     )
     assert s["complete"] and s["steps"] > 0
     s2 = train(
@@ -165,6 +166,7 @@ def test_log_env_resume_and_model_env(tmp_path, models):
         episodes=60,
         seed=2,
         eval_episodes=5,
+        select_episodes=5,
     )
     _same_policy(tmp_path / "dyna", tmp_path / "dyna2")
     assert s2["steps"] == s["steps"]
