@@ -313,7 +313,7 @@ def transfer(
             cfg, policies, out / "select", executor, scheduler, workers
         )
     if real_world:
-        log("transfer: 4/4 evaluating the re-learned policies")
+        log(f"transfer: 4/4 evaluating {_after_label(summary)}")
         engine = (executor, scheduler, workers)
         after = play_pair(cfg, out / "evaluate", policies, cfg.eval_trials, cfg.seed + 1, *engine)
         summary["after"] = {k: after[k] for k in SUMMARY_KEYS}
