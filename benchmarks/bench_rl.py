@@ -198,10 +198,13 @@ def retrain_shooter(study_dir: Path, out: Path, seed: int, trials: int = 200) ->
     return report
 
 
-def shoot_module(models_dir: Path, seeds, episodes: int, trials: int, **settings) -> list[dict]:
-    """The shoot module alone (the shooter's hard skill): its phase only, per seed, then
-    ``trials`` greedy shoot trials of it without the modular split (trial seeds 10**6 + i, never
-    used in training). ``settings`` go to TrainConfig or its Schedule."""
+def module_alone(
+    models_dir: Path, seeds, episodes: int, trials: int, module: str = "shoot", **settings
+) -> list[dict]:
+    """One module alone (``shoot``: the shooter's hard skill; ``pass``: the passer's only
+    one): its phase only, per seed, then ``trials`` greedy trials of it in its scenario
+    without the modular split (trial seeds 10**6 + i, never used in training). ``settings``
+    go to TrainConfig or its Schedule."""
     from dataclasses import fields
 
     from vslearn.rl.estimator import load_models
@@ -211,25 +214,25 @@ def shoot_module(models_dir: Path, seeds, episodes: int, trials: int, **settings
     from vslearn.rl.qlearning import Schedule
     from vslearn.stages.train import build_modules, make_env, role_models, sample_states
 
-    models = role_models(load_models(models_dir), "shooter", models_dir)
+    role = {"shoot": "shooter", "pass": "passer"}[module]
+    models = role_models(load_models(models_dir), role, models_dir)
     sched_names = {f.name for f in fields(Schedule)}
     schedule = Schedule(**{k: v for k, v in settings.items() if k in sched_names})
     rest = {k: v for k, v in settings.items() if k not in sched_names}
     out = []
     for seed in seeds:
-        config = TrainConfig(
-            role="shooter", seed=seed, schedule=schedule, **{"restarts": 1, **rest}
-        )
-        config.phases = lambda n=episodes * config.runs("shoot"): [("shoot", n)]  # this phase only
-        env = make_env("sim", "shooter", models, config)
-        samples = sample_states(env, "shooter", models, config)
-        controller = build_modules("shooter", samples, config)
+        config = TrainConfig(role=role, seed=seed, schedule=schedule, **{"restarts": 1, **rest})
+        config.phases = lambda n=episodes * config.runs(module): [(module, n)]  # this phase only
+        env = make_env("sim", role, models, config)
+        samples = sample_states(env, role, models, config)
+        controller = build_modules(role, samples, config)
         t0 = time.perf_counter()
         train_online(env, controller, samples, config, Progress())
         wall = time.perf_counter() - t0
-        policy = Policy("shooter", models, controller, {"seed": seed})
-        ev = run_trials("shoot", trials, 10**6, shooter=policy, keep_rows=False)
-        out.append({"seed": seed, "goals": ev["shoot_success"], "trials": trials, "wall_s": wall})
+        policy = Policy(role, models, controller, {"seed": seed})
+        ev = run_trials(module, trials, 10**6, keep_rows=False, **{role: policy})
+        wins = ev["shoot_success" if module == "shoot" else "pass_success"]
+        out.append({"seed": seed, "successes": wins, "trials": trials, "wall_s": wall})
     return out
 
 
@@ -253,7 +256,8 @@ def main(argv=None) -> int:
     rs.add_argument("--out", type=Path, required=True)
     rs.add_argument("--seed", type=int, default=0)
     rs.add_argument("--trials", type=int, default=200)
-    sm = sub.add_parser("shoot-module", help="the shoot module alone, several seeds")
+    sm = sub.add_parser("module", aliases=["shoot-module"], help="one module alone, several seeds")
+    sm.add_argument("--module", choices=("shoot", "pass"), default="shoot")
     sm.add_argument("--models", type=Path, required=True)
     sm.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     sm.add_argument("--episodes", type=int, default=2400)
@@ -264,20 +268,35 @@ def main(argv=None) -> int:
     sm.add_argument("--hold-max", type=int, default=None)
     sm.add_argument("--dims", type=int, default=None)
     sm.add_argument("--restarts", type=int, default=None, help="runs of the phase (default 1)")
+    sm.add_argument("--shaping", type=float, default=None, help="potential-based shaping weight")
     sm.add_argument("--bins", type=str, default=None, help="a count or a comma list per component")
     args = ap.parse_args(argv)
-    if args.cmd == "shoot-module":
-        names = ("alpha_min", "eval_episodes", "lost_codes", "hold_max", "dims", "bins", "restarts")
+    if args.cmd in ("module", "shoot-module"):
+        names = (
+            "alpha_min",
+            "eval_episodes",
+            "lost_codes",
+            "hold_max",
+            "dims",
+            "bins",
+            "restarts",
+            "shaping",
+        )
         settings = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
         if "bins" in settings:
             from vslearn.stages.train import parse_bins
 
             settings["bins"] = parse_bins(settings["bins"])
-        rows = shoot_module(args.models, args.seeds, args.episodes, args.trials, **settings)
+        rows = module_alone(
+            args.models, args.seeds, args.episodes, args.trials, args.module, **settings
+        )
         for r in rows:
-            print(f"seed {r['seed']}: goals {r['goals']}/{r['trials']}  train {r['wall_s']:.0f} s")
-        total = sum(r["goals"] for r in rows)
-        print(f"{settings or 'defaults'}: {total}/{sum(r['trials'] for r in rows)} goals")
+            print(
+                f"seed {r['seed']}: successes {r['successes']}/{r['trials']}"
+                f"  train {r['wall_s']:.0f} s"
+            )
+        total = sum(r["successes"] for r in rows)
+        print(f"{args.module} {settings or 'defaults'}: {total}/{sum(r['trials'] for r in rows)}")
         return 0
     if args.cmd == "shooter":
         r = retrain_shooter(args.study, args.out, args.seed, args.trials)

@@ -98,6 +98,13 @@ def train(
         help="initial (epsilon-greedy) or fixed (semi-uniform) exploration probability",
     ),
     gamma: float = typer.Option(0.95, "--gamma", help="discount factor"),
+    shaping: float = typer.Option(
+        None,
+        "--shaping",
+        help="weight of the potential-based reward shaping from the image features "
+        "(the ball in line with the goal or the shooter, and near); 0 = the paper's rewards "
+        "only; default 0.3, or the --init-policy's own",
+    ),
     json_out: bool = JsonOpt,
 ) -> None:
     """Learn a robot's behaviour by modular Q-learning on the states of its CVA models."""
@@ -121,6 +128,7 @@ def train(
         lost_codes=lost_codes,
         world=world,
         schedule=schedule,
+        shaping=shaping,
         init_policy=init_policy,
         init_mode=init_mode,
         prior_cap=prior_cap,

@@ -98,6 +98,10 @@ class SimEnv:
             self._active.reset()
         return self._states(self._obs[self.role], None)
 
+    def outputs(self) -> dict[str, np.ndarray | None]:
+        """The newest model outputs per key (None: not in view), for reward shaping."""
+        return {k: est.output() for k, est in self.estimators.items()}
+
     def step(self, action: int) -> StepResult:
         other = self._active.act(self._obs[self.other]) if self._active is not None else 0
         step = self.world.step({self.role: int(action), self.other: int(other)})
@@ -131,6 +135,7 @@ class LoggedTransitions:
     episode: np.ndarray
     step: np.ndarray
     extra: dict = field(default_factory=dict)
+    models: dict[str, CvaModel] = field(default_factory=dict)  # key -> the model of Y[key]
 
     @property
     def n(self) -> int:
@@ -212,6 +217,7 @@ def logged_transitions(path, role: str, models: dict[str, CvaModel]) -> LoggedTr
         episode,
         step,
         {"has_next": has_next},
+        mine,
     )
 
 
@@ -297,6 +303,8 @@ class ModelEnv:
         if lo_hi is None or np.any(y < lo_hi[0]) or np.any(y > lo_hi[1]):
             return None
         return y
+
+    outputs = SimEnv.outputs
 
     def step(self, action: int) -> StepResult:
         s_idx = self.disc.index_one(self._states)

@@ -190,6 +190,12 @@ class StateEstimator:
             return not bool(self._ok[0])
         return not bool(np.all(self._ok[: self.model.l]))
 
+    def output(self) -> np.ndarray | None:
+        """y(t), the newest outputs in their own units; None when not in the frame."""
+        if not bool(self._ok[0]):
+            return None
+        return self.model.output_mean + self.model.output_scale * self._y[0]
+
     def state(self) -> np.ndarray | None:
         """s(t): the decision state (module docstring); None when the target is lost."""
         if self.lost:

@@ -18,6 +18,7 @@ import numpy as np
 from vslearn.errors import VslearnError
 from vslearn.rl.modular import COMPOSITE_SCENARIO, RELEARN, ModularController, choose_kernel
 from vslearn.rl.qlearning import Schedule, batch_update, td_targets
+from vslearn.rl.shaping import module_potential
 
 #: share of the episode budget per phase.
 PHASE_SHARE = {
@@ -169,6 +170,8 @@ def run_episode(
     module = None if composite else next(m for m in controller.modules if m.spec.name == phase)
     scenario = scenario or _phase_scenario(controller, phase)
     states = env.reset(scenario, int(rng.integers(2**31 - 1)))
+    shaper = _potential(env, controller, phase, sched) if learn else None
+    phi = shaper(env.outputs()) if shaper is not None else 0.0
     trajectory = []
     ret, steps, relearn, updates = 0.0, 0, 0, 0
     seen: set[str] = set()
@@ -194,9 +197,13 @@ def run_episode(
             res = env.step(a)
             seen.update(res.events)
             r = res.reward if composite else module.spec.reward(res.events)
+            ret += r
+            if shaper is not None:  # F = gamma Phi(o') - Phi(o), Phi = 0 at a terminal state
+                phi2 = 0.0 if res.done and not res.truncated else shaper(env.outputs())
+                r += gamma * phi2 - phi
+                phi = phi2
             g += disc * r
             disc *= gamma
-            ret += r
             k += 1
             steps += 1
             if composite:
@@ -260,6 +267,14 @@ def run_episode(
         "relearn_fraction": relearn / max(steps, 1),
         "updates": updates,
     }
+
+
+def _potential(env, controller: ModularController, phase: str, sched):
+    """The shaping potential of a phase (the composite: its task module's), or None."""
+    if sched.shaping <= 0:
+        return None
+    name = controller.modules[0].spec.name if phase == "composite" else phase
+    return module_potential(controller.modules[0].role, name, env.models, sched.shaping)
 
 
 def train_online(
@@ -502,6 +517,20 @@ def _segment_batch(key, S, S2_rows, data, rewards, select, sched):
     )
 
 
+def _logged_shaping(data, module, sched) -> np.ndarray:
+    """Per logged row, F = gamma Phi(row t+1) - Phi(row t) (0 after a terminal step)."""
+    if sched.shaping <= 0 or not data.models:
+        return np.zeros(data.n)
+    shaper = module_potential(module.role, module.spec.name, data.models, sched.shaping)
+    if shaper is None:
+        return np.zeros(data.n)
+    phi = shaper.batch(data.Y)
+    nxt = np.minimum(np.arange(data.n) + 1, data.n - 1)
+    has_next = data.extra.get("has_next", data.usable)
+    phi2 = np.where(has_next & ~data.terminal, phi[nxt], 0.0)
+    return np.where(has_next, sched.gamma * phi2 - phi, 0.0)
+
+
 def train_log(
     data,
     controller: ModularController,
@@ -533,9 +562,9 @@ def train_log(
             idx2 = [m.index_batch(data.next_states) for m in controller.modules]
             comp = np.asarray(controller.composite_index(idx))
             key = comp * (len(controller.modules) + 1) + (area + 1)
-            S, A, G, D, last = _segment_batch(
-                key, comp, None, data, data.rewards, area == RELEARN, sched
-            )
+            shaped = data.rewards + _logged_shaping(data, controller.modules[0], sched)
+            S, A, G, D, last = _segment_batch(key, comp, None, data, shaped, area == RELEARN, sched)
+            G_task = _segment_batch(key, comp, None, data, data.rewards, area == RELEARN, sched)[2]
             T = data.terminal[last]
             a2 = area2[last]
             S2c = np.asarray(controller.composite_index(idx2))[last]
@@ -546,11 +575,12 @@ def train_log(
             for e, v in module.spec.rewards:
                 if e in data.events:
                     rewards += v * data.events[e].astype(np.float64)
+            shaped = rewards + _logged_shaping(data, module, sched)
             S_all = module.index_batch(data.states)
             S2_all = module.index_batch(data.next_states)
-            S, A, G, D, last = _segment_batch(
-                S_all, S_all, None, data, rewards, np.ones(data.n, dtype=bool), sched
-            )
+            every_row = np.ones(data.n, dtype=bool)
+            S, A, G, D, last = _segment_batch(S_all, S_all, None, data, shaped, every_row, sched)
+            G_task = _segment_batch(S_all, S_all, None, data, rewards, every_row, sched)[2]
             S2 = S2_all[last]
             T = data.terminal[last]
         start = progress.episode_index if pi == progress.phase_index else 0
@@ -574,7 +604,7 @@ def train_log(
                     "phase": phase,
                     "phase_episode": k,
                     "episode": sum(c for _, c in phases[:pi]) + k,
-                    "return": float(G.sum()),
+                    "return": float(G_task.sum()),  # the task's own, not the shaped
                     "success": False,
                     "steps": int(len(S)),
                     "epsilon": 0.0,

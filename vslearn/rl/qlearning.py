@@ -51,6 +51,7 @@ class Schedule:
     replay_backward: bool = True  # replay each finished episode backwards (sparse rewards)
     lam: float = 0.95  # lambda of the backward replay's returns (Peng's Q(lambda)); 0 = eq. (7)
     hold_max: int = 10  # an action is held until the discrete state changes, at most this long
+    shaping: float = 0.0  # weight of the potential-based shaping (vslearn.rl.shaping); 0 = off
 
     def __post_init__(self) -> None:
         if self.exploration not in EXPLORATION:
@@ -65,6 +66,8 @@ class Schedule:
             raise VslearnError(f"alpha_log must be in (0, 1], got {self.alpha_log}")
         if not (0.0 < self.alpha_min <= self.alpha0 <= 1.0):
             raise VslearnError("need 0 < alpha_min <= alpha0 <= 1")
+        if not self.shaping >= 0.0:
+            raise VslearnError(f"shaping must be >= 0, got {self.shaping}")
 
     def alpha(self, visits: np.ndarray | int) -> np.ndarray | float:
         return np.maximum(self.alpha_min, self.alpha0 / (1.0 + np.asarray(visits) / self.alpha_tau))

@@ -6,6 +6,7 @@ with the passer's policy fixed (``--passer DIR``), the shooter learns to shoot t
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shutil
 from pathlib import Path
@@ -274,6 +275,7 @@ def train(
     lost_codes: int | None = None,
     world: str = "sim",
     schedule: Schedule | None = None,
+    shaping: float | None = None,
     warmup_episodes: int = 20,
     eval_points: int = 10,
     eval_episodes: int = 50,
@@ -294,6 +296,8 @@ def train(
     Q through :func:`vslearn.rl.warm_start.warm_start` (its bins and dims are the defaults);
     with ``init_mode="continue"`` the policy itself goes on learning: its models (``models_dir``
     must hold the same ones), bins, kernels and Q, its visit counts the prior's weight;
+    ``shaping`` overrides the schedule's shaping weight; None keeps it, or on a warm start
+    takes the ``init_policy``'s own (its Q holds that shaping);
     ``stop_after`` stops after that many episodes as if interrupted (the checkpoint is kept);
     ``env_factory(role, models, config)`` replaces the sim world (tests, other simulators).
     """
@@ -335,6 +339,11 @@ def train(
             lost_codes = first.lost_codes
         if init_mode == "continue":
             _check_same_models(models, sim_policy, models_dir)
+        if shaping is None:
+            shaping = sim_policy.meta.get("config", {}).get("schedule", {}).get("shaping", 0.0)
+    schedule = schedule or Schedule()
+    if shaping is not None:
+        schedule = dataclasses.replace(schedule, shaping=float(shaping))
     config = TrainConfig(
         role=role,
         env=env,
@@ -355,7 +364,7 @@ def train(
         restarts=int(restarts),
         select_episodes=int(select_episodes),
         composite_scenarios=list(composite_scenarios or [COMPOSITE_SCENARIO]),
-        schedule=schedule or Schedule(),
+        schedule=schedule,
     )
     if checkpoint_every is None:
         checkpoint_every = max(1, config.episodes // 10)
