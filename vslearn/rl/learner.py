@@ -270,8 +270,9 @@ def run_episode(
 
 
 def _potential(env, controller: ModularController, phase: str, sched):
-    """The shaping potential of a phase (the composite: its task module's), or None."""
-    if sched.shaping <= 0:
+    """The shaping potential of a phase (the composite: its task module's), or None (no
+    shaping, or an env without camera outputs)."""
+    if sched.shaping <= 0 or not hasattr(env, "outputs"):
         return None
     name = controller.modules[0].spec.name if phase == "composite" else phase
     return module_potential(controller.modules[0].role, name, env.models, sched.shaping)

@@ -51,7 +51,7 @@ class Schedule:
     replay_backward: bool = True  # replay each finished episode backwards (sparse rewards)
     lam: float = 0.95  # lambda of the backward replay's returns (Peng's Q(lambda)); 0 = eq. (7)
     hold_max: int = 10  # an action is held until the discrete state changes, at most this long
-    shaping: float = 0.0  # weight of the potential-based shaping (vslearn.rl.shaping); 0 = off
+    shaping: float = 0.3  # weight of the potential-based shaping (vslearn.rl.shaping); 0 = off
 
     def __post_init__(self) -> None:
         if self.exploration not in EXPLORATION:
@@ -85,7 +85,9 @@ class Schedule:
     @classmethod
     def from_json(cls, data: dict) -> Schedule:
         names = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in data.items() if k in names})
+        kw = {k: v for k, v in data.items() if k in names}
+        kw.setdefault("shaping", 0.0)  # written before shaping existed: the paper's rewards
+        return cls(**kw)
 
 
 class QTable:

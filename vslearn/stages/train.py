@@ -299,7 +299,8 @@ def train(
     ``shaping`` overrides the schedule's shaping weight; None keeps it, or on a warm start
     takes the ``init_policy``'s own (its Q holds that shaping);
     ``stop_after`` stops after that many episodes as if interrupted (the checkpoint is kept);
-    ``env_factory(role, models, config)`` replaces the sim world (tests, other simulators).
+    ``env_factory(role, models, config)`` replaces the sim world (tests, other simulators);
+    one without ``outputs()`` (the camera features per model) learns without shaping.
     """
     if role not in ROLE_MODULES:
         raise VslearnError(f"--role must be passer or shooter, got {role!r}")
@@ -382,14 +383,6 @@ def train(
     elif role == "shooter" and env == "sim":
         log("train: no --passer given: the passer stands still in the full play")
 
-    ckpt = out / CHECKPOINT_DIR
-    loaded = None
-    if resume and (ckpt / "state.json").is_file():
-        loaded = _load_checkpoint(ckpt, config, role)
-        log(f"train: resuming from {ckpt} at episode {len(loaded[2].rows)}")
-    elif resume:
-        log(f"train: nothing to resume in {ckpt}; starting")
-
     dataset = None
     if env in ("log", "model"):
         from vslearn.rl.envs import logged_transitions
@@ -403,6 +396,17 @@ def train(
         )
     else:
         envobj = None
+    if envobj is not None and not hasattr(envobj, "outputs") and config.schedule.shaping > 0:
+        # an env_factory's world without camera outputs cannot be shaped: say so in policy.json
+        config.schedule = dataclasses.replace(config.schedule, shaping=0.0)
+
+    ckpt = out / CHECKPOINT_DIR
+    loaded = None
+    if resume and (ckpt / "state.json").is_file():
+        loaded = _load_checkpoint(ckpt, config, role)
+        log(f"train: resuming from {ckpt} at episode {len(loaded[2].rows)}")
+    elif resume:
+        log(f"train: nothing to resume in {ckpt}; starting")
 
     rows_for_warm_start = ()
     if sim_policy is not None and dataset is not None and init_mode == "map":
