@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -142,3 +144,19 @@ def test_log_env_with_shaping_is_recorded_and_deterministic(tmp_path):
 
     doc = json.loads((tmp_path / "a" / "policy.json").read_text())
     assert doc["config"]["schedule"]["shaping"] == 0.4
+
+
+def test_models_without_the_features_are_one_clear_line(cli, tmp_path):
+    models = write_role_models(tmp_path / "models", "passer", l=1)
+    path = models / "passer_ball.json"
+    doc = json.loads(path.read_text())
+    doc["outputs"] = [c.replace("ball_cx", "ball_visible") for c in doc["outputs"]]
+    path.write_text(json.dumps(doc))
+    data = write_feature_table(tmp_path / "f.parquet", "passer", episodes=4)
+    args = ["train", "--models", models, "--role", "passer", "--env", "log", "--data", data]
+    code, _, err = cli(*args, "--out", tmp_path / "p", "--episodes", "2")
+    assert code == 2 and len(err.strip().splitlines()) == 1
+    assert "passer_ball.json" in err and "--shaping 0" in err
+    assert not (tmp_path / "p").exists()
+    code, _, err = cli(*args, "--out", tmp_path / "q", "--episodes", "2", "--shaping", "0")
+    assert code == 0, err

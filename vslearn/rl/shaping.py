@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from vslearn.errors import BadInput
 from vslearn.rl.estimator import CvaModel
 
 #: module -> (the target to come near, the target to line it up with)
@@ -35,8 +36,14 @@ SHAPING_TARGETS: dict[str, tuple[str, str]] = {
 }
 
 
-def _column(model: CvaModel, suffix: str) -> int:
-    return next(i for i, c in enumerate(model.outputs) if c.endswith(suffix))
+def _column(model: CvaModel, *suffixes: str) -> int:
+    """The first output ending in one of ``suffixes`` (tried in order)."""
+    for suffix in suffixes:
+        for i, c in enumerate(model.outputs):
+            if c.endswith(suffix):
+                return i
+    wanted = " or ".join(f"*{s}" for s in suffixes)
+    raise BadInput(model.path, f"shaping needs a {wanted} output (or train with --shaping 0)")
 
 
 class Potential:
@@ -47,7 +54,7 @@ class Potential:
         self.weight = float(weight)
         self.near_key, self.align_key = f"{role}/{near}", f"{role}/{align}"
         a, b = models[self.near_key], models[self.align_key]
-        self._r = _radius_column(a)
+        self._r = _column(a, "_r", "_area")  # its size in the image: radius, else area
         self._r_mean, self._r_scale = a.output_mean[self._r], a.output_scale[self._r]
         self._cx_a, self._cx_b = _column(a, "_cx"), _column(b, "_cx")
         self._cx_scale = a.output_scale[self._cx_a]
@@ -74,14 +81,6 @@ class Potential:
             for k, q in self._width.items()
         }
         return float(self.batch(rows)[0])
-
-
-def _radius_column(model: CvaModel) -> int:
-    """The target's size in the image: its radius (ball), else its area."""
-    for suffix in ("_r", "_area"):
-        if any(c.endswith(suffix) for c in model.outputs):
-            return _column(model, suffix)
-    raise ValueError(f"model {model.key} has no size output (*_r or *_area)")
 
 
 def module_potential(
