@@ -160,3 +160,19 @@ def test_models_without_the_features_are_one_clear_line(cli, tmp_path):
     assert not (tmp_path / "p").exists()
     code, _, err = cli(*args, "--out", tmp_path / "q", "--episodes", "2", "--shaping", "0")
     assert code == 0, err
+
+
+def test_a_warm_start_keeps_the_shaping_its_q_was_learned_with(tmp_path):
+    models = write_role_models(tmp_path / "models", "passer", l=1)
+    data = write_feature_table(tmp_path / "f.parquet", "passer", episodes=10)
+    kw = dict(env="log", data=data, episodes=5)
+    train(models, "passer", tmp_path / "sim", shaping=0.5, **kw)
+    train(models, "passer", tmp_path / "warm", init_policy=tmp_path / "sim", **kw)
+    train(models, "passer", tmp_path / "own", init_policy=tmp_path / "sim", shaping=0.0, **kw)
+    weight = {
+        n: json.loads((tmp_path / n / "policy.json").read_text())["config"]["schedule"]["shaping"]
+        for n in ("sim", "warm", "own")
+    }
+    assert weight == {"sim": 0.5, "warm": 0.5, "own": 0.0}
+    # a configuration written before shaping existed was learned on the paper's rewards
+    assert Schedule.from_json({"gamma": 0.9}).shaping == 0.0 and Schedule().shaping == 0.3
