@@ -24,6 +24,8 @@ A module without a shaping pair (``avoid``) is not shaped. Measured in docs/lear
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from vslearn.errors import BadInput
@@ -55,10 +57,9 @@ class Potential:
         self.near_key, self.align_key = f"{role}/{near}", f"{role}/{align}"
         a, b = models[self.near_key], models[self.align_key]
         self._r = _column(a, "_r", "_area")  # its size in the image: radius, else area
-        self._r_mean, self._r_scale = a.output_mean[self._r], a.output_scale[self._r]
+        self._r_mean, self._r_scale = float(a.output_mean[self._r]), float(a.output_scale[self._r])
         self._cx_a, self._cx_b = _column(a, "_cx"), _column(b, "_cx")
-        self._cx_scale = a.output_scale[self._cx_a]
-        self._width = {self.near_key: a.q, self.align_key: b.q}
+        self._cx_scale = float(a.output_scale[self._cx_a])
 
     def batch(self, outputs: dict[str, np.ndarray]) -> np.ndarray:
         """Phi per row of (N, q) model outputs (a row with a non-finite value: not in view)."""
@@ -75,12 +76,14 @@ class Potential:
         return self.weight * aligned * 0.5 * (1.0 + near)
 
     def __call__(self, outputs: dict[str, np.ndarray | None]) -> float:
-        """Phi of one frame (outputs None: the target is not in view)."""
-        rows = {
-            k: np.full(q, np.nan) if outputs.get(k) is None else np.asarray(outputs[k])
-            for k, q in self._width.items()
-        }
-        return float(self.batch(rows)[0])
+        """Phi of one frame (outputs None: the target is not in view); ``batch`` in scalars,
+        as the learner calls it every step."""
+        ya, yb = outputs.get(self.near_key), outputs.get(self.align_key)
+        if ya is None or yb is None or not (np.all(np.isfinite(ya)) and np.all(np.isfinite(yb))):
+            return 0.0
+        near = 0.5 * (1.0 + math.tanh((float(ya[self._r]) - self._r_mean) / self._r_scale))
+        gap = (float(ya[self._cx_a]) - float(yb[self._cx_b])) / self._cx_scale
+        return self.weight * math.exp(-gap * gap) * 0.5 * (1.0 + near)
 
 
 def module_potential(
