@@ -65,9 +65,9 @@ def test_sim_training_and_trials(tmp_path):
     doc = json.loads((tmp_path / "shooter" / "policy.json").read_text())
     assert doc["training"]["partner"] == str(tmp_path / "passer")
     assert doc["modules"][0]["kernel"]["count"] > 0 and doc["composite"] is not None
-    # the area gate (0.3 x the largest |reward|: goal 1, collision -0.3) survives the folder
+    # the area gate (0.5 x the largest |reward|: goal 1, collision -0.3) survives the folder
     gates = [k.gate for k in load_policy(tmp_path / "shooter").controller.kernels]
-    assert np.allclose(gates, [0.3, 0.09]) and np.isclose(doc["modules"][1]["kernel"]["gate"], 0.09)
+    assert np.allclose(gates, [0.5, 0.15]) and np.isclose(doc["modules"][1]["kernel"]["gate"], 0.15)
     both = run_trials("pass_shoot", 2, seed=1, passer=policy, shooter=tmp_path / "shooter")
     assert both["trials"] == 2
 

@@ -53,7 +53,7 @@ def train(
         "the initial Q",
     ),
     area_min_spread: float = typer.Option(
-        0.3,
+        0.5,
         "--area-min-spread",
         help="shooter: a module takes over only where its Q spread at the state is at least "
         "this times its largest |reward| (0: the kernel distance alone decides)",

@@ -48,7 +48,7 @@ class TrainConfig:
     kernel_fraction: float = 0.2
     kernel_coverage: float = 0.9
     kernel_min_spread: float = 0.1  # kernel states: Q spread >= this x the largest |reward|
-    area_min_spread: float = 0.3  # near only where the module's Q spread there is >= this x
+    area_min_spread: float = 0.5  # near only where the module's Q spread there is >= this x
     horizon: int = 40  # model env rollout length
     eval_points: int = 10  # greedy evaluations per run of an online phase (0: keep the last Q)
     eval_episodes: int = 50  # episodes per greedy evaluation

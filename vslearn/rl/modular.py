@@ -21,7 +21,7 @@ applies as it is, and the *re-learning* area X_rl, where modules compete:
 - Module i is *near* when d_i <= tau_i, with tau_i^2 the chi-square ``coverage`` (90 %) quantile
   for as many degrees of freedom as components used (most of a Gaussian cloud falls inside),
   and its Q row at the state itself spreads by at least the kernel's ``gate`` (the train
-  config's ``area_min_spread``, 0.3, times its largest |reward|): a Gaussian around the kernel
+  config's ``area_min_spread``, 0.5, times its largest |reward|): a Gaussian around the kernel
   states is broad, and without the gate ``avoid`` took over where its choice barely matters.
 - x is in X_rl when two or more modules are near (their behaviours compete), in X_i when only
   module i is near, and otherwise in X_0, the task module's (``shoot``: no other behaviour

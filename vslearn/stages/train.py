@@ -283,7 +283,7 @@ def train(
     init_mode: str = "map",
     prior_cap: float | None = None,
     prior_min_count: int = 5,
-    area_min_spread: float = 0.3,
+    area_min_spread: float = 0.5,
     restarts: int = 3,
     select_episodes: int = 200,
     composite_scenarios: list[str] | None = None,
