@@ -176,3 +176,13 @@ def test_a_warm_start_keeps_the_shaping_its_q_was_learned_with(tmp_path):
     assert weight == {"sim": 0.5, "warm": 0.5, "own": 0.0}
     # a configuration written before shaping existed was learned on the paper's rewards
     assert Schedule.from_json({"gamma": 0.9}).shaping == 0.0 and Schedule().shaping == 0.3
+
+
+def test_negative_shaping_is_one_line_and_exit_2(cli, tmp_path):
+    models = write_role_models(tmp_path / "models", "passer", l=1)
+    out = tmp_path / "p"
+    code, _, err = cli(
+        "train", "--models", models, "--role", "passer", "--out", out, "--shaping", "-1"
+    )
+    assert code == 2 and "shaping must be >= 0" in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()
