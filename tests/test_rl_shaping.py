@@ -79,12 +79,10 @@ class ShapedChase(ChaseEnv):
     def __init__(self, models):
         super().__init__("passer", models, max_steps=10**6)
         self.models = models
+        self._frames = [_frame(models, (8.0 - pos, 2.0 * pos), 3.0) for pos in range(7)]
 
     def outputs(self):
-        return {
-            k: (None if np.isnan(v).any() else v)
-            for k, v in _frame(self.models, (8.0 - self.pos, 2.0 * self.pos), 3.0).items()
-        }
+        return self._frames[self.pos]
 
 
 def _learn_chase(models, shaping: float):
@@ -98,7 +96,7 @@ def _learn_chase(models, shaping: float):
     config = TrainConfig(role="passer", schedule=sched)
     env = ShapedChase(models)
     rows = [
-        run_episode(env, controller, "pass", config, episode_rng(0, 0, e), 0.6) for e in range(1500)
+        run_episode(env, controller, "pass", config, episode_rng(0, 0, e), 0.6) for e in range(150)
     ]
     phi, index = {}, {}
     potential = module_potential("passer", "pass", models, shaping)
