@@ -60,10 +60,12 @@ def test_sim_training_and_trials(tmp_path):
         eval_points=1,
         eval_episodes=2,
         restarts=1,
+        split_episodes=0,  # the split is kept as learned (the guard is tested on its own)
         passer=tmp_path / "passer",
     )
     doc = json.loads((tmp_path / "shooter" / "policy.json").read_text())
     assert doc["training"]["partner"] == str(tmp_path / "passer")
+    assert doc["training"]["split_guard"] is None
     assert doc["modules"][0]["kernel"]["count"] > 0 and doc["composite"] is not None
     # the area gate (0.5 x the largest |reward|: goal 1, collision -0.3) survives the folder
     gates = [k.gate for k in load_policy(tmp_path / "shooter").controller.kernels]

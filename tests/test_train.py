@@ -406,3 +406,52 @@ def test_restarts_without_evaluations_rank_each_runs_last_q_and_resume(tmp_path,
     train(models, "passer", tmp_path / "cut", stop_after=23, **kw)  # inside the second run
     train(models, "passer", tmp_path / "cut", resume=True, **kw)
     _same_policy(tmp_path / "full", tmp_path / "cut")
+
+
+def test_the_split_guard_keeps_the_split_only_if_it_does_not_cost_the_task(tmp_path, models):
+    """The whole shooter and its shoot module alone play the same fresh episodes; the split
+    is dropped (the kernels go) exactly when the module alone succeeds more often."""
+    from test_rl_helpers import ChaseEnv
+
+    from vslearn.rl import learner
+    from vslearn.rl.estimator import load_models
+    from vslearn.rl.learner import Progress, train_online
+    from vslearn.stages.train import build_modules, role_models, sample_states
+
+    loaded = role_models(load_models(models), "shooter", models)
+    outcomes = {}
+    for split_episodes in (0, 12):
+        config = TrainConfig(role="shooter", episodes=30, seed=4, restarts=1, eval_points=1)
+        config.warmup_episodes, config.eval_episodes = 3, 4
+        config.split_episodes = split_episodes
+        env = ChaseEnv("shooter", loaded, config)
+        samples = sample_states(env, "shooter", loaded, config)
+        controller = build_modules("shooter", samples, config)
+        progress = train_online(env, controller, samples, config, Progress())
+        outcomes[split_episodes] = (progress.split, controller.kernels)
+    assert outcomes[0][0] == {} and outcomes[0][1] is not None
+    split, kernels = outcomes[12]
+    assert split["episodes"] == 12 and split["scenario"] == "shoot"
+    assert split["kept"] == (
+        "split" if split["with_split"] >= split["module_alone"] else "module alone"
+    )
+    assert (kernels is None) == (split["kept"] == "module alone")
+    # the rule itself, on a split that loses: the module alone scores, the split never does
+    calls = []
+
+    def fake_episode(env, controller, phase, config, rng, eps, learn=True, scenario=None):
+        calls.append((phase, scenario, learn))
+        return {"success": phase == "shoot", "steps": 1}
+
+    config = TrainConfig(role="shooter", split_episodes=5)
+    controller.kernels = outcomes[0][1]
+    progress = Progress()
+    original = learner.run_episode
+    learner.run_episode = fake_episode
+    try:
+        learner._split_guard(None, controller, config, progress)
+    finally:
+        learner.run_episode = original
+    assert progress.split["with_split"] == 0 and progress.split["module_alone"] == 5
+    assert controller.kernels is None and progress.split["kept"] == "module alone"
+    assert set(calls) == {("composite", "shoot", False), ("shoot", "shoot", False)}

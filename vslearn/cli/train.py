@@ -64,6 +64,12 @@ def train(
         help="online: learn each module this many times from its start and keep the best "
         "greedy snapshot of all the runs (the module phases cost this many times the episodes)",
     ),
+    split_episodes: int = typer.Option(
+        200,
+        "--split-episodes",
+        help="shooter: keep the modular split only if it scores at least its shoot module "
+        "alone over this many fresh shoot episodes (0: always keep it)",
+    ),
     seed: int = SeedOpt,
     resume: bool = typer.Option(False, "--resume", help="continue from the checkpoint in --out"),
     checkpoint_every: int = typer.Option(
@@ -135,6 +141,7 @@ def train(
         prior_min_count=prior_min_count,
         area_min_spread=area_min_spread,
         restarts=restarts,
+        split_episodes=split_episodes,
     )
     if json_out:
         emit_json(summary)

@@ -55,6 +55,8 @@ class TrainConfig:
     restarts: int = 3  # online module phases run this many times from their start Q; each
     # run's best snapshot then plays select_episodes fresh episodes and the best run is kept
     select_episodes: int = 200
+    split_episodes: int = 200  # a modular robot keeps its split only if, over this many fresh
+    # episodes of its task scenario, it does at least as well as its task module alone (0: off)
     init_policy: str | None = None  # the policy folder the Q tables were initialised from
     init_mode: str = "map"  # map its Q onto new models, or continue the policy itself
     prior_cap: float | None = None  # the initial Q counts as at most this many samples
@@ -70,6 +72,8 @@ class TrainConfig:
             raise VslearnError(f"--restarts must be >= 1, got {self.restarts}")
         if int(self.select_episodes) < 1:
             raise VslearnError(f"select_episodes must be >= 1, got {self.select_episodes}")
+        if int(self.split_episodes) < 0:
+            raise VslearnError(f"--split-episodes must be >= 0, got {self.split_episodes}")
 
     def runs(self, phase: str) -> int:
         """Independent runs of a phase: ``restarts`` for an online module, else one."""
@@ -95,6 +99,7 @@ class TrainConfig:
         names = {f.name for f in fields(cls)}
         kw = {k: v for k, v in data.items() if k in names and k != "schedule"}
         kw.setdefault("restarts", 1)  # written before restarts existed: one run per phase
+        kw.setdefault("split_episodes", 0)  # and before the split guard
         return cls(schedule=Schedule.from_json(data.get("schedule", {})), **kw)
 
 
@@ -113,6 +118,7 @@ class Progress:
     best_q: dict = field(default_factory=dict)  # phase -> (q, visits) of the best snapshot
     start_q: dict = field(default_factory=dict)  # phase -> (q, visits) every restart begins at
     selections: list[dict] = field(default_factory=list)  # restarts: each run's selection score
+    split: dict = field(default_factory=dict)  # the split guard's counts and choice
 
 
 def episode_rng(seed: int, phase_index: int, episode: int) -> np.random.Generator:
@@ -357,7 +363,49 @@ def train_online(
             table = _phase_table(controller, phase)
             table.q[:], table.visits[:] = progress.best_q[phase]
         progress.phase_index, progress.episode_index = pi + 1, 0
+    if controller.modular and controller.kernels is not None and config.split_episodes > 0:
+        t0 = time.perf_counter()
+        _split_guard(env, controller, config, progress)
+        progress.wall_time_s += time.perf_counter() - t0
     return progress
+
+
+def _split_guard(env, controller: ModularController, config: TrainConfig, progress) -> None:
+    """Keep the modular split only where it does not cost the task: the whole robot and its
+    task module alone play the same ``split_episodes`` greedy episodes of the task module's
+    scenario (seeds no training or evaluation used); if the module alone succeeds more often,
+    the kernels are dropped and the robot acts by its task module everywhere. Measured: the
+    shooter's ``avoid`` module, whose Q row is nearly flat but for "stop", stood the robot
+    still with the ball out of view in 20-42 % of its steps on two of six seeds."""
+    task = controller.modules[0].spec
+    pi = len(config.phases())
+    counts = {}
+    for name, phase in (("with_split", "composite"), ("module_alone", task.name)):
+        wins, steps = 0, 0
+        for j in range(config.split_episodes):
+            row = run_episode(
+                env,
+                controller,
+                phase,
+                config,
+                episode_rng(config.seed, pi, 3 * 10**9 + j),
+                0.0,
+                learn=False,
+                scenario=task.scenario,
+            )
+            wins += bool(row["success"])
+            steps += row["steps"]
+        progress.steps += steps
+        counts[name] = wins
+    keep = counts["with_split"] >= counts["module_alone"]
+    progress.split = {
+        "scenario": task.scenario,
+        "episodes": config.split_episodes,
+        **counts,
+        "kept": "split" if keep else "module alone",
+    }
+    if not keep:
+        controller.kernels = None
 
 
 def _play_greedy(env, controller, phase, pi, config, episodes: int, block: int):

@@ -286,6 +286,7 @@ def train(
     area_min_spread: float = 0.5,
     restarts: int = 3,
     select_episodes: int = 200,
+    split_episodes: int = 200,
     composite_scenarios: list[str] | None = None,
     stop_after: int | None = None,
     env_factory=None,
@@ -364,6 +365,7 @@ def train(
         area_min_spread=float(area_min_spread),
         restarts=int(restarts),
         select_episodes=int(select_episodes),
+        split_episodes=int(split_episodes),
         composite_scenarios=list(composite_scenarios or [COMPOSITE_SCENARIO]),
         schedule=schedule,
     )
@@ -523,6 +525,7 @@ def train(
         "phases": per_phase,
         "greedy_evaluations": progress.evals,
         "restart_selection": progress.selections,
+        "split_guard": progress.split or None,
         "partner": None if partner is None else str(passer),
         "data": None if data is None else str(data),
     }
