@@ -374,27 +374,22 @@ def _split_guard(env, controller: ModularController, config: TrainConfig, progre
     """Keep the modular split only where it does not cost the task: the whole robot and its
     task module alone play the same ``split_episodes`` greedy episodes of the task module's
     scenario (seeds no training or evaluation used); if the module alone succeeds more often,
-    the kernels are dropped and the robot acts by its task module everywhere. Measured: the
-    shooter's ``avoid`` module, whose Q row is nearly flat but for "stop", stood the robot
-    still with the ball out of view in 20-42 % of its steps on two of six seeds."""
+    the kernels are dropped and the robot acts by its task module everywhere. Measured: with
+    ball and goal out of view the shooter's ``avoid`` module (its row favouring one "safe"
+    action) took 20-42 % of the steps on two of six seeds and halved their goals."""
     task = controller.modules[0].spec
-    pi = len(config.phases())
     counts = {}
     for name, phase in (("with_split", "composite"), ("module_alone", task.name)):
-        wins, steps = 0, 0
-        for j in range(config.split_episodes):
-            row = run_episode(
-                env,
-                controller,
-                phase,
-                config,
-                episode_rng(config.seed, pi, 3 * 10**9 + j),
-                0.0,
-                learn=False,
-                scenario=task.scenario,
-            )
-            wins += bool(row["success"])
-            steps += row["steps"]
+        wins, steps = _play_greedy(
+            env,
+            controller,
+            phase,
+            len(config.phases()),
+            config,
+            config.split_episodes,
+            3,
+            scenario=task.scenario,
+        )
         progress.steps += steps
         counts[name] = wins
     keep = counts["with_split"] >= counts["module_alone"]
@@ -408,9 +403,10 @@ def _split_guard(env, controller: ModularController, config: TrainConfig, progre
         controller.kernels = None
 
 
-def _play_greedy(env, controller, phase, pi, config, episodes: int, block: int):
+def _play_greedy(env, controller, phase, pi, config, episodes: int, block: int, scenario=None):
     """(successes, steps) of ``episodes`` greedy episodes without learning; ``block`` picks
-    the seeds (1: the in-run evaluations, 2: the restarts' selection), never a training one."""
+    the seeds (1: the in-run evaluations, 2: the restarts' selection, 3: the split guard),
+    never a training one; ``scenario`` overrides the phase's own."""
     wins, steps = 0, 0
     for j in range(episodes):
         row = run_episode(
@@ -421,7 +417,7 @@ def _play_greedy(env, controller, phase, pi, config, episodes: int, block: int):
             episode_rng(config.seed, pi, block * 10**9 + j),
             0.0,
             learn=False,
-            scenario=_episode_scenario(config, phase, j),
+            scenario=scenario or _episode_scenario(config, phase, j),
         )
         wins += bool(row["success"])
         steps += row["steps"]
