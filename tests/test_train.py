@@ -455,3 +455,26 @@ def test_the_split_guard_keeps_the_split_only_if_it_does_not_cost_the_task(tmp_p
     assert progress.split["with_split"] == 0 and progress.split["module_alone"] == 5
     assert controller.kernels is None and progress.split["kept"] == "module alone"
     assert set(calls) == {("composite", "shoot", False), ("shoot", "shoot", False)}
+
+
+def test_cli_reports_the_split_guard(cli, tmp_path, models):
+    data = write_feature_table(tmp_path / "f.parquet", "shooter", episodes=12)
+    args = ["--models", models, "--role", "shooter", "--env", "model", "--data", data]
+    code, out, err = cli(
+        "train",
+        *args,
+        "--out",
+        tmp_path / "p",
+        "--episodes",
+        "12",
+        "--restarts",
+        "1",
+        "--split-episodes",
+        "3",
+    )
+    assert code == 0, err
+    doc = json.loads((tmp_path / "p" / "policy.json").read_text())
+    split = doc["training"]["split_guard"]
+    assert split["episodes"] == 3 and f"split guard: {split['kept']} kept" in out
+    code, _, err = cli("train", *args, "--out", tmp_path / "q", "--split-episodes", "-1")
+    assert code == 2 and "--split-episodes must be >= 0" in err and not (tmp_path / "q").exists()

@@ -164,3 +164,9 @@ def train(
                 else ""
             )
         )
+    split = summary.get("split_guard")
+    if split:
+        typer.echo(
+            f"  split guard: {split['kept']} kept ({split['episodes']} {split['scenario']} "
+            f"episodes: split {split['with_split']}, module alone {split['module_alone']})"
+        )
