@@ -546,9 +546,14 @@ def held_segments(
     return seg, pos % max(1, int(hold_max)), first, last
 
 
+def _has_next(data) -> np.ndarray:
+    """Rows whose next row is the next step of the same episode."""
+    return data.extra.get("has_next", data.usable & ~data.terminal)
+
+
 def _segment_batch(key, S, S2_rows, data, rewards, select, sched):
     """Held-action transitions from logged rows: (S, A, G, discount, last rows) for ``select``."""
-    has_next = data.extra.get("has_next", data.usable & ~data.terminal)
+    has_next = _has_next(data)
     seg, pos, first, last = held_segments(key, data.actions, has_next, data.done, sched.hold_max)
     g = np.bincount(seg, weights=rewards * sched.gamma**pos, minlength=len(first))
     length = last - first + 1
@@ -571,7 +576,7 @@ def _logged_shaping(data, module, sched) -> np.ndarray:
         return np.zeros(data.n)
     phi = shaper.batch(data.Y)
     nxt = np.minimum(np.arange(data.n) + 1, data.n - 1)
-    has_next = data.extra.get("has_next", data.usable)
+    has_next = _has_next(data)
     phi2 = np.where(has_next & ~data.terminal, phi[nxt], 0.0)
     return np.where(has_next, sched.gamma * phi2 - phi, 0.0)
 

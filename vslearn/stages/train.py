@@ -342,7 +342,8 @@ def train(
         if init_mode == "continue":
             _check_same_models(models, sim_policy, models_dir)
         if shaping is None:
-            shaping = sim_policy.meta.get("config", {}).get("schedule", {}).get("shaping", 0.0)
+            saved = sim_policy.meta.get("config", {}).get("schedule", {})
+            shaping = Schedule.from_json(saved).shaping  # older policies: unshaped
     schedule = schedule or Schedule()
     if shaping is not None:
         schedule = dataclasses.replace(schedule, shaping=float(shaping))
