@@ -95,10 +95,35 @@ def test_transfer_schedule_on_a_tiny_budget(cli, sim_results, tmp_path):
     # no --lmax/--nmax: the re-identification searches the simulation models' range
     assert summary["search"] == {"lmax": 2, "nmax": 3, "simulation": [2, 3]}
     assert all(1 <= r["l"] <= 2 and r["n"] <= 3 for r in t1 if r["world"] == "real")
-    t2 = {r["task"]: r for r in pq.read_table(out / "table2.parquet").to_pylist()}
-    assert t2["pass"]["before"] == summary["before"]["pass_success"]
-    assert t2["shoot"]["after"] == summary["after"]["shoot_success"]
-    assert (t2["shoot"]["paper_before"], t2["shoot"]["paper_after"]) == (57, 32)
+    t2 = {(r["task"], r["measure"]): r for r in pq.read_table(out / "table2.parquet").to_pylist()}
+    assert set(t2) == {(t, m) for t in ("pass", "shoot") for m in ("play", "own task")}
+    assert t2["pass", "play"]["before"] == summary["before"]["pass_success"]
+    assert t2["shoot", "play"]["after"] == summary["after"]["shoot_success"]
+    assert (t2["shoot", "play"]["paper_before"], t2["shoot", "play"]["paper_after"]) == (57, 32)
+    # each robot alone at its task (default: as many trials as --eval-trials), its rows
+    # counted from the trials it played, before with the simulation policy
+    from vslearn.rl.evaluation import run_trials
+
+    for task, scenario, role, key in (
+        ("shoot", "shoot", "shooter", "shoot_success"),
+        ("pass", "pass", "passer", "pass_success"),
+    ):
+        own = summary["tasks"][task]
+        assert own["scenario"] == scenario and own["trials"] == 4
+        row = t2[task, "own task"]
+        assert (row["before"], row["after"], row["after_trials"]) == (
+            own["before"],
+            own["after"],
+            4,
+        )
+        for name in ("before", "after"):
+            played = pq.read_table(out / "tasks" / task / name / "results.parquet").to_pylist()
+            assert {r["scenario"] for r in played} == {scenario} and len(played) == 4
+            assert sum(r["scored" if task == "shoot" else "passed"] for r in played) == own[name]
+        again = run_trials(
+            scenario, 4, seed=4 + 3, world="real", keep_rows=False, **{role: sim_results / role}
+        )
+        assert again[key] == own["before"]
     evaluated = pq.read_table(out / "evaluate" / "results.parquet")
     assert (
         evaluated.num_rows == 4
@@ -187,3 +212,5 @@ def test_transfer_selection_keeps_a_relearned_policy_only_if_its_pair_does_as_we
         "-1",
     )
     assert code == 2 and "--select-trials must be >= 0" in err
+    code, _, err = run_transfer(cli, sim_results, tmp_path / "bad2", "--task-trials", "-1")
+    assert code == 2 and "--task-trials must be >= 0" in err

@@ -31,6 +31,13 @@ def transfer(
         "each play this many greedy trials, and a robot keeps its re-learned policy only if "
         "that pair does as well at its task (0: deploy the re-learned policies)",
     ),
+    task_trials: int | None = typer.Option(
+        None,
+        "--task-trials",
+        help="not in the paper: greedy trials of each robot alone at its task (shooter in "
+        "shoot, passer in pass), with its simulation and its deployed policy "
+        "(default: --eval-trials; 0: skip)",
+    ),
     epsilon: float = typer.Option(
         0.2, "--epsilon", help="share of random actions while collecting"
     ),
@@ -84,6 +91,7 @@ def transfer(
         trials=trials,
         eval_trials=eval_trials,
         select_trials=select_trials,
+        task_trials=task_trials,
         epsilon=epsilon,
         seed=seed,
         scenario=scenario,

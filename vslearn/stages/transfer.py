@@ -11,6 +11,12 @@
 4. ``eval_trials`` greedy trials of the re-learned policies in the target world ("after").
    With ``select_trials`` > 0 (not in the paper) a robot whose re-learned pair did worse at
    its task than the simulation pair in that many trials plays its simulation policy instead.
+5. Each robot's own task (not in the paper's schedule): ``task_trials`` greedy trials of the
+   shooter in the ``shoot`` scenario and of the passer in the ``pass`` scenario, the other
+   robot standing still, with the simulation policy and with the deployed one. The paper
+   counts more shots than passes (57/100 against 30/100), so its shooting rate cannot be
+   goals of the whole play, each of which needs a pass first; these rows are the per-task
+   rates, measured the way the robots were trained.
 
 The target may also be a folder of logs recorded on a real robot: then steps 1 and 4 have no
 world to play in; the logs are the data, and Table 2 is not produced.
@@ -72,6 +78,8 @@ class TransferConfig:
     prior_min_count: int = 5
     lmax: int | None = None  # None: the simulation models' search range
     nmax: int | None = None
+    task_trials: int | None = None  # each robot alone at its task, before and after; None:
+    # as many as eval_trials, 0: not played
 
 
 def _is_log_folder(world: str) -> bool:
@@ -91,6 +99,8 @@ def _check(cfg: TransferConfig) -> None:
         raise VslearnError("--trials and --eval-trials must be at least 1")
     if cfg.select_trials < 0:
         raise VslearnError("--select-trials must be >= 0")
+    if cfg.task_trials is not None and cfg.task_trials < 0:
+        raise VslearnError("--task-trials must be >= 0")
     if not 0 <= cfg.epsilon <= 1:
         raise VslearnError("--epsilon must be in [0, 1]")
     if any(v is not None and v < 1 for v in (cfg.lmax, cfg.nmax)):
@@ -317,6 +327,10 @@ def transfer(
         engine = (executor, scheduler, workers)
         after = play_pair(cfg, out / "evaluate", policies, cfg.eval_trials, cfg.seed + 1, *engine)
         summary["after"] = {k: after[k] for k in SUMMARY_KEYS}
+        n_task = cfg.eval_trials if cfg.task_trials is None else cfg.task_trials
+        if n_task > 0:
+            log(f"transfer: each robot at its own task, {n_task} greedy trials before and after")
+            summary["tasks"] = task_rates(cfg, out / "tasks", policies, n_task, *engine)
     write_tables(out, rows1, summary, swap)
     write_json_atomic(out / "summary.json", summary)
     return summary
@@ -352,6 +366,41 @@ def play_pair(cfg: TransferConfig, out: Path, pair: dict, trials: int, seed: int
     )
 
 
+#: each robot's own task: (task, scenario, role, success key); the other robot stands still
+OWN_TASKS = (
+    ("shoot", "shoot", "shooter", "shoot_success"),
+    ("pass", "pass", "passer", "pass_success"),
+)
+
+
+def task_rates(cfg: TransferConfig, out: Path, deployed: dict, trials: int, *engine) -> dict:
+    """Each robot alone at its task in the target world: ``trials`` greedy trials of its
+    scenario with the simulation policy ("before") and with the deployed one ("after"), the
+    other robot standing still (as in training); the same trial seeds for both."""
+    from vslearn.stages.evaluate import evaluate
+
+    executor, scheduler, workers = engine
+    rates = {}
+    for task, scenario, role, key in OWN_TASKS:
+        counts = {}
+        for name, policy in (("before", getattr(cfg, role)), ("after", deployed[role])):
+            res = evaluate(
+                out / task / name,
+                world=cfg.world,
+                trials=trials,
+                seed=cfg.seed + 3,
+                scenario=scenario,
+                baseline="stationary",
+                executor=executor,
+                scheduler=scheduler,
+                workers=workers,
+                **{role: str(policy)},
+            )
+            counts[name] = int(res[key])
+        rates[task] = {"scenario": scenario, "trials": trials, **counts}
+    return rates
+
+
 def select_policies(cfg: TransferConfig, relearned: dict, out: Path, *engine):
     """Guard against a re-learned policy that plays worse than the one it came from: the
     simulation pair and the re-learned pair each play ``select_trials`` greedy trials in the
@@ -373,23 +422,46 @@ def select_policies(cfg: TransferConfig, relearned: dict, out: Path, *engine):
 
 
 def table2(summary: dict) -> list[dict]:
+    """Rows per task and measure: ``play`` (the paper's schedule: the data-collection trials
+    before, the greedy trials after, in the collection scenario) and, when played, ``own
+    task`` (each robot alone in its task's scenario, simulation policy against deployed)."""
     rows = []
-    for task, key in (("shoot", "shoot_success"), ("pass", "pass_success")):
+    b, a = summary["before"], summary["after"]
+    scenario = summary["config"]["scenario"]
+    for task, _, _, key in OWN_TASKS:
         (pb, pbn), (pa_, pan) = PAPER_TABLE2[task]
-        b, a = summary.get("before"), summary.get("after")
+        paper = {
+            "paper_before": pb,
+            "paper_before_trials": pbn,
+            "paper_after": pa_,
+            "paper_after_trials": pan,
+        }
         rows.append(
             {
                 "task": task,
-                "before": int(b[key]) if b else None,
-                "before_trials": int(b["trials"]) if b else None,
-                "after": int(a[key]) if a else None,
-                "after_trials": int(a["trials"]) if a else None,
-                "paper_before": pb,
-                "paper_before_trials": pbn,
-                "paper_after": pa_,
-                "paper_after_trials": pan,
+                "measure": "play",
+                "scenario": scenario,
+                "before": int(b[key]),
+                "before_trials": int(b["trials"]),
+                "after": int(a[key]),
+                "after_trials": int(a["trials"]),
+                **paper,
             }
         )
+        own = summary.get("tasks", {}).get(task)
+        if own:
+            rows.append(
+                {
+                    "task": task,
+                    "measure": "own task",
+                    "scenario": own["scenario"],
+                    "before": own["before"],
+                    "before_trials": own["trials"],
+                    "after": own["after"],
+                    "after_trials": own["trials"],
+                    **paper,
+                }
+            )
     return rows
 
 
@@ -428,6 +500,7 @@ def write_tables(out: Path, rows1: list[dict], summary: dict, swap: list[dict]) 
         t2 = [
             {
                 "task": r["task"],
+                "measured in": r["scenario"] + (" (alone)" if r["measure"] == "own task" else ""),
                 "before learning": rate(r["before"], r["before_trials"]),
                 "after learning": rate(r["after"], r["after_trials"]),
                 "paper before": rate(r["paper_before"], r["paper_before_trials"]),
@@ -441,7 +514,16 @@ def write_tables(out: Path, rows1: list[dict], summary: dict, swap: list[dict]) 
             "",
             f"Before: the {summary['before']['trials']} data-collection trials "
             f"({1 - summary['before']['epsilon']:.0%} greedy, {summary['before']['epsilon']:.0%} random); "
-            f"after: {summary['after']['trials']} greedy trials of " + _after_label(summary) + ".",
+            f"after: {summary['after']['trials']} greedy trials of "
+            + _after_label(summary)
+            + "."
+            + (
+                " Rows measured alone: each robot in its own task's scenario with the other "
+                "standing still, greedy, before with its simulation policy, after with the "
+                "deployed one (not in the paper)."
+                if summary.get("tasks")
+                else ""
+            ),
             "",
             md_table(t2),
             "",
