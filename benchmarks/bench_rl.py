@@ -230,7 +230,9 @@ def module_alone(
         train_online(env, controller, samples, config, Progress())
         wall = time.perf_counter() - t0
         policy = Policy(role, models, controller, {"seed": seed})
-        ev = run_trials(module, trials, 10**6, keep_rows=False, **{role: policy})
+        ev = run_trials(
+            module, trials, 10**6, keep_rows=False, world=config.world, **{role: policy}
+        )
         wins = ev["shoot_success" if module == "shoot" else "pass_success"]
         out.append({"seed": seed, "successes": wins, "trials": trials, "wall_s": wall})
     return out
@@ -266,6 +268,8 @@ def main(argv=None) -> int:
     sm.add_argument("--eval-episodes", type=int, default=None)
     sm.add_argument("--lost-codes", type=int, default=None)
     sm.add_argument("--hold-max", type=int, default=None)
+    sm.add_argument("--gamma", type=float, default=None)
+    sm.add_argument("--world", type=str, default=None, help="train and play in this world")
     sm.add_argument("--dims", type=int, default=None)
     sm.add_argument("--restarts", type=int, default=None, help="runs of the phase (default 1)")
     sm.add_argument("--shaping", type=float, default=None, help="potential-based shaping weight")
@@ -277,6 +281,8 @@ def main(argv=None) -> int:
             "eval_episodes",
             "lost_codes",
             "hold_max",
+            "gamma",
+            "world",
             "dims",
             "bins",
             "restarts",
