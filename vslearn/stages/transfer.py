@@ -325,7 +325,7 @@ def transfer(
     if real_world:
         log(f"transfer: 4/4 evaluating {_after_label(summary)}")
         engine = (executor, scheduler, workers)
-        after = play_pair(cfg, out / "evaluate", policies, cfg.eval_trials, cfg.seed + 1, *engine)
+        after = play_robots(cfg, out / "evaluate", policies, cfg.eval_trials, cfg.seed + 1, *engine)
         summary["after"] = {k: after[k] for k in SUMMARY_KEYS}
         n_task = cfg.eval_trials if cfg.task_trials is None else cfg.task_trials
         if n_task > 0:
@@ -347,22 +347,31 @@ def _after_label(summary: dict) -> str:
 ROLE_SUCCESS = {"passer": "pass_success", "shooter": "shoot_success"}
 
 
-def play_pair(cfg: TransferConfig, out: Path, pair: dict, trials: int, seed: int, *engine):
-    """Greedy trials of a (passer, shooter) pair of policy folders in the target world."""
+def play_robots(
+    cfg: TransferConfig,
+    out: Path,
+    pair: dict,
+    trials: int,
+    seed: int,
+    *engine,
+    scenario: str | None = None,
+):
+    """Greedy trials of the given policy folders (role -> folder) in the target world, in
+    ``scenario`` (default: the transfer's); a role not given stands still."""
     from vslearn.stages.evaluate import evaluate
 
     executor, scheduler, workers = engine
     return evaluate(
         out,
-        passer=str(pair["passer"]),
-        shooter=str(pair["shooter"]),
         world=cfg.world,
         trials=trials,
         seed=seed,
-        scenario=cfg.scenario,
+        scenario=scenario or cfg.scenario,
+        baseline="stationary",
         executor=executor,
         scheduler=scheduler,
         workers=workers,
+        **{role: str(folder) for role, folder in pair.items()},
     )
 
 
@@ -377,24 +386,18 @@ def task_rates(cfg: TransferConfig, out: Path, deployed: dict, trials: int, *eng
     """Each robot alone at its task in the target world: ``trials`` greedy trials of its
     scenario with the simulation policy ("before") and with the deployed one ("after"), the
     other robot standing still (as in training); the same trial seeds for both."""
-    from vslearn.stages.evaluate import evaluate
-
-    executor, scheduler, workers = engine
     rates = {}
     for task, scenario, role, key in OWN_TASKS:
         counts = {}
         for name, policy in (("before", getattr(cfg, role)), ("after", deployed[role])):
-            res = evaluate(
+            res = play_robots(
+                cfg,
                 out / task / name,
-                world=cfg.world,
-                trials=trials,
-                seed=cfg.seed + 3,
+                {role: policy},
+                trials,
+                cfg.seed + 3,
+                *engine,
                 scenario=scenario,
-                baseline="stationary",
-                executor=executor,
-                scheduler=scheduler,
-                workers=workers,
-                **{role: str(policy)},
             )
             counts[name] = int(res[key])
         rates[task] = {"scenario": scenario, "trials": trials, **counts}
@@ -411,7 +414,7 @@ def select_policies(cfg: TransferConfig, relearned: dict, out: Path, *engine):
     pairs = {"simulation": {r: Path(getattr(cfg, r)) for r in ROLE_SUCCESS}, "relearned": relearned}
     scores = {}
     for name, pair in pairs.items():
-        res = play_pair(cfg, out / name, pair, cfg.select_trials, cfg.seed + 2, *engine)
+        res = play_robots(cfg, out / name, pair, cfg.select_trials, cfg.seed + 2, *engine)
         scores[name] = {k: int(res[k]) for k in ROLE_SUCCESS.values()}
     kept, choice = {}, {}
     for role, key in ROLE_SUCCESS.items():
