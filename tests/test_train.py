@@ -478,3 +478,30 @@ def test_cli_reports_the_split_guard(cli, tmp_path, models):
     assert split["episodes"] == 3 and f"split guard: {split['kept']} kept" in out
     code, _, err = cli("train", *args, "--out", tmp_path / "q", "--split-episodes", "-1")
     assert code == 2 and "--split-episodes must be >= 0" in err and not (tmp_path / "q").exists()
+
+
+def test_log_env_curve_return_is_per_logged_episode(tmp_path, models):
+    """Bug: the ``--env log`` curves summed the return over the whole log (51.55 on a real
+    transfer, as "final_mean_return"): a log twice as long read twice as good."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from vslearn.logs.tables import write_table_atomic
+
+    once = write_feature_table(tmp_path / "once.parquet", "shooter")
+    table = pq.read_table(once)
+    copy = table.set_column(
+        table.schema.get_field_index("log"), "log", pa.array(["copy.mcap"] * table.num_rows)
+    )
+    twice = write_table_atomic(pa.concat_tables([table, copy]), tmp_path / "twice.parquet")
+    returns = {}
+    for name, data in (("once", once), ("twice", twice)):
+        out = tmp_path / name
+        train(models, "shooter", out, env="log", data=data, episodes=3, shaping=0.0)
+        meta = json.loads((out / "policy.json").read_text())
+        returns[name] = meta["training"]["phases"]["shoot"]["final_mean_return"]
+    rows = table.to_pylist()
+    episodes = len({r["episode"] for r in rows if r["observer"] == "shooter"})
+    goals_per_episode = sum(r["reward"] for r in rows if r["observer"] == "shooter") / episodes
+    assert returns["once"] == pytest.approx(returns["twice"])
+    assert 0 < returns["once"] <= goals_per_episode + 1e-12

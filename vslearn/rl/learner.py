@@ -598,6 +598,7 @@ def train_log(
     done_here = 0
     samples = {m.spec.scenario: data.states for m in controller.modules}
     n_use = max(int(data.usable.sum()), 1)
+    n_episodes = max(len(np.unique(data.episode)), 1)
     for pi, (phase, n_sweeps) in enumerate(phases):
         if pi < progress.phase_index:
             continue
@@ -654,7 +655,9 @@ def train_log(
                     "phase": phase,
                     "phase_episode": k,
                     "episode": sum(c for _, c in phases[:pi]) + k,
-                    "return": float(G_task.sum()),  # the task's own, not the shaped
+                    # per logged episode, the task's own (not the shaped): the same every
+                    # sweep, since the data do not change
+                    "return": float(G_task.sum()) / n_episodes,
                     "success": False,
                     "steps": int(len(S)),
                     "epsilon": 0.0,
