@@ -343,14 +343,19 @@ def _after_label(summary: dict) -> str:
     return ", ".join(f"the {v} {role}" for role, v in kept.items()) + " (chosen, see selection)"
 
 
+#: each robot's own task: (task, scenario, role, success key); the other robot stands still
+OWN_TASKS = (
+    ("shoot", "shoot", "shooter", "shoot_success"),
+    ("pass", "pass", "passer", "pass_success"),
+)
 #: the success each robot is judged by when the pairs are compared
-ROLE_SUCCESS = {"passer": "pass_success", "shooter": "shoot_success"}
+ROLE_SUCCESS = {role: key for _, _, role, key in OWN_TASKS}
 
 
 def play_robots(
     cfg: TransferConfig,
     out: Path,
-    pair: dict,
+    robots: dict,
     trials: int,
     seed: int,
     *engine,
@@ -371,15 +376,8 @@ def play_robots(
         executor=executor,
         scheduler=scheduler,
         workers=workers,
-        **{role: str(folder) for role, folder in pair.items()},
+        **{role: str(folder) for role, folder in robots.items()},
     )
-
-
-#: each robot's own task: (task, scenario, role, success key); the other robot stands still
-OWN_TASKS = (
-    ("shoot", "shoot", "shooter", "shoot_success"),
-    ("pass", "pass", "passer", "pass_success"),
-)
 
 
 def task_rates(cfg: TransferConfig, out: Path, deployed: dict, trials: int, *engine) -> dict:
