@@ -274,6 +274,7 @@ def main(argv=None) -> int:
     sm.add_argument("--restarts", type=int, default=None, help="runs of the phase (default 1)")
     sm.add_argument("--shaping", type=float, default=None, help="potential-based shaping weight")
     sm.add_argument("--bins", type=str, default=None, help="a count or a comma list per component")
+    sm.add_argument("--tilings", type=int, default=None, help="tile coding: shifted bin copies")
     args = ap.parse_args(argv)
     if args.cmd in ("module", "shoot-module"):
         names = (
@@ -287,6 +288,7 @@ def main(argv=None) -> int:
             "bins",
             "restarts",
             "shaping",
+            "tilings",
         )
         settings = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
         if "bins" in settings:

@@ -90,6 +90,12 @@ def train(
         help="codes for a lost target: 3 (unseen, lost on the low / high image side; "
         "the default) or 1",
     ),
+    tilings: int = typer.Option(
+        None,
+        "--tilings",
+        help="tile coding: T copies of the bins, each shifted by a fraction of a bin; "
+        "Q is their mean (default 1: plain tabular Q; with --init-policy: its own)",
+    ),
     world: str = typer.Option(
         "sim", "--world", help="world profile for --env sim: sim, real or FILE.toml"
     ),
@@ -132,6 +138,7 @@ def train(
         dims=dims,
         bins=bins,
         lost_codes=lost_codes,
+        tilings=tilings,
         world=world,
         schedule=schedule,
         shaping=shaping,

@@ -16,10 +16,20 @@ dict under :func:`side_key` of the target (an int per step, an (N,) array per ba
 Edges come from data quantiles by default (every bin holds about the same share of the
 visited states, so no bin is wasted on rare extremes); ``method="uniform"`` spaces them evenly
 between the 1st and 99th percentiles.
+
+**Tilings** (tile coding, Sutton and Barto 2018, 9.5.4): ``tilings`` T > 1 discretisers of the
+same layout whose edges are shifted by a fraction of a bin, in the quantile levels (or the
+uniform grid): component c of tiling t by ((t * k_c) mod T) / T of a bin, taken into
+[-1/2, 1/2), with k_c the c-th odd number coprime to T (1, 3, 5, 7, ... for T a power of 2):
+the asymmetric displacements that keep the tilings from moving in step along a diagonal, and
+each component takes every shift once. Tiling 0 is the plain bins; the count of bins is the same in every tiling. A state then falls in one bin of every tiling; a tile-coded Q table
+(:class:`vslearn.rl.qlearning.QTable` with ``tilings``) averages them, so it resolves T times
+finer than one tiling while every update still generalises over a whole bin.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -100,10 +110,26 @@ def bins_list(bins, dims: int) -> list[int]:
     return (b + [b[-1]] * dims)[:dims]
 
 
-def fit_edges(samples: np.ndarray, dims: int, bins, method: str = "quantile") -> np.ndarray:
+def tile_shifts(tilings: int, tiling: int, dims: int, first: int = 0) -> np.ndarray:
+    """The shift of each of ``dims`` components (numbered from ``first`` across a module's
+    targets) in ``tiling`` of ``tilings``, as a fraction of a bin in [-1/2, 1/2): centred, so
+    the edges of all tilings together spread evenly from half a bin above the lowest edge's
+    level to half a bin below the highest (only the outer half bins stay coarse)."""
+    T = max(int(tilings), 1)
+    strides = [k for k in range(1, 2 * (first + dims) * T + 2, 2) if math.gcd(k, T) == 1]
+    stride = np.array(strides[first : first + dims], dtype=np.int64)
+    f = ((int(tiling) * stride) % T) / T
+    return np.where(f >= 0.5, f - 1.0, f)
+
+
+def fit_edges(
+    samples: np.ndarray, dims: int, bins, method: str = "quantile", shift=0.0
+) -> np.ndarray:
     """Inner edges (dims, max bins - 1) of the first ``dims`` components from finite rows.
 
     ``bins`` is a count for every component or a list of counts (the last one repeats).
+    ``shift`` (per component, a fraction of a bin in [-1/2, 1/2)) moves every inner edge by
+    that much of a bin (tilings); the count of bins stays, the outer bins widen or narrow.
     """
     if method not in METHODS:
         raise VslearnError(f"unknown binning method {method!r} (use {', '.join(METHODS)})")
@@ -116,15 +142,17 @@ def fit_edges(samples: np.ndarray, dims: int, bins, method: str = "quantile") ->
     x = x[np.all(np.isfinite(x), axis=1)]
     if dims and len(x) < max(per_dim):
         raise VslearnError(f"only {len(x)} visible samples to place {max(per_dim)} bins")
+    shift = np.broadcast_to(np.asarray(shift, dtype=np.float64), (dims,))
     edges = np.full((dims, width), np.inf)
     for d, b in enumerate(per_dim):
         if b < 2:
             continue
+        step = shift[d] / b  # 0 for tiling 0: exactly the plain bins
         if method == "quantile":
-            edges[d, : b - 1] = np.quantile(x[:, d], np.linspace(0.0, 1.0, b + 1)[1:-1])
+            edges[d, : b - 1] = np.quantile(x[:, d], np.linspace(0.0, 1.0, b + 1)[1:-1] + step)
         else:
             lo, hi = np.percentile(x[:, d], [1, 99])
-            edges[d, : b - 1] = np.linspace(lo, hi, b + 1)[1:-1]
+            edges[d, : b - 1] = np.linspace(lo, hi, b + 1)[1:-1] + (hi - lo) * step
     return edges
 
 

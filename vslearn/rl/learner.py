@@ -43,6 +43,7 @@ class TrainConfig:
     bins: int | list[int] | None = None  # per component, or a list (the last repeats);
     # None: the role's DEFAULT_BINS, so the library and the CLI default alike
     bin_method: str = "quantile"
+    tilings: int = 1  # tile coding: this many shifted copies of the bins, Q their mean
     lost_codes: int = 3  # per target: 3 = unseen / lost low side / lost high side; 1 = one code
     warmup_episodes: int = 20  # random-action episodes per scenario to place the bins (sim)
     kernel_fraction: float = 0.2
@@ -74,6 +75,8 @@ class TrainConfig:
             raise VslearnError(f"select_episodes must be >= 1, got {self.select_episodes}")
         if int(self.split_episodes) < 0:
             raise VslearnError(f"--split-episodes must be >= 0, got {self.split_episodes}")
+        if int(self.tilings) < 1:
+            raise VslearnError(f"--tilings must be >= 1, got {self.tilings}")
 
     def runs(self, phase: str) -> int:
         """Independent runs of a phase: ``restarts`` for an online module, else one."""
@@ -184,7 +187,7 @@ def run_episode(
     if composite:
         idx = controller.module_indices(states)
         area = controller.classify(states, idx)
-        key = (area, int(controller.composite_index(idx)))
+        key = (area, controller.composite_index(idx))
     else:
         key = module.index(states)
     done = False
@@ -215,7 +218,7 @@ def run_episode(
             if composite:
                 idx2 = controller.module_indices(res.states)
                 area2 = controller.classify(res.states, idx2)
-                key2 = (area2, int(controller.composite_index(idx2)))
+                key2 = (area2, controller.composite_index(idx2))
             else:
                 key2 = module.index(res.states)
             if res.done or key2 != key or k >= hold_max or steps >= MAX_EPISODE_STEPS:
@@ -546,6 +549,14 @@ def held_segments(
     return seg, pos % max(1, int(hold_max)), first, last
 
 
+def _row_key(codes: np.ndarray) -> np.ndarray:
+    """One int per row that changes when the discrete state does: the state index, or with
+    tilings ((N, T) codes) the row's rank among the distinct code tuples."""
+    if codes.ndim == 1:
+        return codes
+    return np.unique(codes, axis=0, return_inverse=True)[1].reshape(-1)
+
+
 def _has_next(data) -> np.ndarray:
     """Rows whose next row is the next step of the same episode."""
     return data.extra.get("has_next", data.usable & ~data.terminal)
@@ -612,7 +623,7 @@ def train_log(
             idx = [m.index_batch(data.states) for m in controller.modules]
             idx2 = [m.index_batch(data.next_states) for m in controller.modules]
             comp = np.asarray(controller.composite_index(idx))
-            key = comp * (len(controller.modules) + 1) + (area + 1)
+            key = _row_key(comp) * (len(controller.modules) + 1) + (area + 1)
             shaped = data.rewards + _logged_shaping(data, controller.modules[0], sched)
             S, A, G, D, last = _segment_batch(key, comp, None, data, shaped, area == RELEARN, sched)
             G_task = _segment_batch(key, comp, None, data, data.rewards, area == RELEARN, sched)[2]
@@ -630,8 +641,9 @@ def train_log(
             S_all = module.index_batch(data.states)
             S2_all = module.index_batch(data.next_states)
             every_row = np.ones(data.n, dtype=bool)
-            S, A, G, D, last = _segment_batch(S_all, S_all, None, data, shaped, every_row, sched)
-            G_task = _segment_batch(S_all, S_all, None, data, rewards, every_row, sched)[2]
+            key = _row_key(S_all)
+            S, A, G, D, last = _segment_batch(key, S_all, None, data, shaped, every_row, sched)
+            G_task = _segment_batch(key, S_all, None, data, rewards, every_row, sched)[2]
             S2 = S2_all[last]
             T = data.terminal[last]
         start = progress.episode_index if pi == progress.phase_index else 0

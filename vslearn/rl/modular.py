@@ -102,26 +102,56 @@ COMPOSITE_SCENARIO = "pass_shoot"
 
 
 class Module:
-    """A sub-task's discretiser and Q table."""
+    """A sub-task's discretiser and Q table.
 
-    def __init__(self, spec: ModuleSpec, role: str, disc: Discretiser, q: QTable | None = None):
+    ``tilings``: further discretisers of the same layout with shifted edges (tile coding,
+    :mod:`vslearn.rl.discretise`); ``disc`` is tiling 0. With tilings a state is the tuple of
+    its codes in every tiling (a batch: (N, T) codes), which the Q table averages.
+    """
+
+    def __init__(
+        self,
+        spec: ModuleSpec,
+        role: str,
+        disc: Discretiser,
+        q: QTable | None = None,
+        tilings: list[Discretiser] | None = None,
+    ):
         self.spec = spec
         self.role = role
         self.disc = disc
+        self.tiles = [disc, *(tilings or [])]
         self.keys = [f"{role}/{t}" for t in spec.targets]
-        if disc.keys != self.keys:
-            raise VslearnError(f"module {spec.name}: bins for {disc.keys}, expected {self.keys}")
-        self.q = q if q is not None else QTable(disc.n_states)
+        for d in self.tiles:
+            if d.keys != self.keys:
+                raise VslearnError(f"module {spec.name}: bins for {d.keys}, expected {self.keys}")
+            if d.n_states != disc.n_states:
+                raise VslearnError(f"module {spec.name}: its tilings differ in their states")
+        self.q = q if q is not None else QTable(disc.n_states, tilings=len(self.tiles))
+        if self.q.tilings != len(self.tiles) or self.q.n_states != disc.n_states:
+            raise VslearnError(
+                f"module {spec.name}: a Q of {self.q.tilings} x {self.q.n_states} states, "
+                f"the bins give {len(self.tiles)} x {disc.n_states}"
+            )
 
     @property
     def dims(self) -> list[int]:
         return [t.dims for t in self.disc.targets]
 
-    def index(self, states: dict) -> int:
-        return self.disc.index_one(states)
+    @property
+    def tilings(self) -> int:
+        return len(self.tiles)
+
+    def index(self, states: dict) -> int | tuple[int, ...]:
+        if len(self.tiles) == 1:
+            return self.disc.index_one(states)
+        return tuple(d.index_one(states) for d in self.tiles)
 
     def index_batch(self, states: dict[str, np.ndarray]) -> np.ndarray:
-        return self.disc.index(states)
+        """(N,) state indices, or (N, T) codes with tilings."""
+        if len(self.tiles) == 1:
+            return self.disc.index(states)
+        return np.stack([d.index(states) for d in self.tiles], axis=-1)
 
     def vector(self, states: dict) -> np.ndarray | None:
         parts = []
@@ -220,7 +250,7 @@ def choose_kernel(
     idx = module.index_batch(
         {k: np.atleast_2d(v)[ok] for k, v in samples.items() if k in module.keys}
     )
-    q = module.q.q[idx]
+    q = module.q.rows(idx)
     spread = q.max(axis=1) - q.min(axis=1)
     floor = float(min_spread) * scale
     cut = float(np.quantile(spread, 1.0 - fraction))
@@ -251,6 +281,10 @@ class ModularController:
         self.kernels = kernels
         self.composite = composite
         self._radix = [m.disc.n_states for m in modules]
+        tilings = {m.tilings for m in modules}
+        if len(tilings) > 1:
+            raise VslearnError(f"the modules differ in their tilings: {sorted(tilings)}")
+        self.tilings = tilings.pop() if tilings else 1
 
     @property
     def n_composite(self) -> int:
@@ -261,13 +295,19 @@ class ModularController:
         return len(self.modules) > 1
 
     def init_composite(self) -> None:
-        """Q_rl(x, u) = sum_i Q_i(x_i, u) over the product of the module state spaces."""
-        q = np.zeros((1, self.modules[0].q.q.shape[1]))
+        """Q_rl(x, u) = sum_i Q_i(x_i, u) over the product of the module state spaces (with
+        tilings: tiling by tiling, so the mean over the tilings is the sum of the modules')."""
+        T, A = self.tilings, self.modules[0].q.q.shape[1]
+        q = np.zeros((T, 1, A))
         for m in self.modules:
-            q = (q[:, None, :] + m.q.q[None, :, :]).reshape(-1, q.shape[1])
-        self.composite = QTable(q.shape[0], q.shape[1], q)
+            qm = m.q.q.reshape(T, -1, A)
+            q = (q[:, :, None, :] + qm[:, None, :, :]).reshape(T, -1, A)
+        self.composite = QTable(q.shape[1], A, q.reshape(-1, A), tilings=T)
 
-    def composite_index(self, module_idx) -> np.ndarray | int:
+    def composite_index(self, module_idx) -> np.ndarray | int | tuple[int, ...]:
+        """The composite state: mixed radix over the modules (tiling by tiling)."""
+        if module_idx and isinstance(module_idx[0], tuple):  # one state's codes per tiling
+            return tuple(int(v) for v in self.composite_index([np.asarray(s) for s in module_idx]))
         out = 0
         for r, s in zip(self._radix, module_idx, strict=True):
             out = out * r + s
@@ -291,7 +331,7 @@ class ModularController:
         near = ratio <= 1.0
         for i, (m, k) in enumerate(zip(self.modules, self.kernels, strict=True)):
             if k.gate > 0:  # near only where this module's choice of action matters here
-                q = m.q.q[m.index_batch(states) if module_idx is None else module_idx[i]]
+                q = m.q.rows(m.index_batch(states) if module_idx is None else module_idx[i])
                 near[:, i] &= (q.max(axis=1) - q.min(axis=1)) >= k.gate
         n_near = near.sum(axis=1)
         area = np.zeros(len(ratio), dtype=np.int64)  # none near: the task module (first)
@@ -327,7 +367,7 @@ class ModularController:
         idx = self.module_indices(states)
         area = self.classify(states, idx)
         if area == RELEARN:
-            c = int(self.composite_index(idx))
+            c = self.composite_index(idx)
             a = self.composite.act(c, rng, epsilon) if rng is not None else self.composite.greedy(c)
         else:
             a = self.modules[area].q.greedy(idx[area], rng)
@@ -335,5 +375,5 @@ class ModularController:
 
     def value(self, area: int, idx: list[int]) -> float:
         if area == RELEARN:
-            return float(self.composite.value(int(self.composite_index(idx))))
+            return float(self.composite.value(self.composite_index(idx)))
         return float(self.modules[area].q.value(idx[area]))

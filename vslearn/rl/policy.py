@@ -10,7 +10,7 @@ A policy folder holds:
   exploration), ``seed``, ``env``, ``training`` (episodes per phase, wall time, steps, updates);
 - ``policy.npz``: the arrays, loaded with ``allow_pickle=False``: ``q__<module>``,
   ``visits__<module>``, ``edges__<module>__<j>`` (inner bin edges of the module's j-th target,
-  components x bins-1), ``kernel_mean__<module>``, ``kernel_cov__<module>``, ``q__composite``,
+  components x bins-1; with tile coding ``edges__<module>__<j>__<k>`` for tiling k >= 1), ``kernel_mean__<module>``, ``kernel_cov__<module>``, ``q__composite``,
   ``visits__composite``;
 - ``models/``: the model files; ``curves.parquet`` and ``curves.png``: learning curves.
 """
@@ -42,6 +42,9 @@ def controller_arrays(controller: ModularController) -> dict[str, np.ndarray]:
         arrays[f"visits__{name}"] = m.q.visits
         for j, t in enumerate(m.disc.targets):
             arrays[f"edges__{name}__{j}"] = t.edges
+        for k, tiling in enumerate(m.tiles[1:], start=1):  # tile coding: the shifted bins
+            for j, t in enumerate(tiling.targets):
+                arrays[f"edges__{name}__{j}__{k}"] = t.edges
         if controller.kernels is not None:
             k = controller.kernels[i]
             arrays[f"kernel_mean__{name}"] = k.mean
@@ -57,6 +60,7 @@ def controller_meta(controller: ModularController) -> dict:
     for i, m in enumerate(controller.modules):
         entry = m.spec.to_json()
         entry["n_states"] = m.disc.n_states
+        entry["tilings"] = m.tilings
         entry["kernel"] = (
             None
             if controller.kernels is None
@@ -87,23 +91,32 @@ def build_controller(
         for entry in meta["modules"]:
             spec = ModuleSpec.from_json(entry)
             bins = meta["discretisation"][spec.name]
-            targets = [
-                TargetBins(
-                    b["model"],
-                    np.asarray(arrays[f"edges__{spec.name}__{j}"], dtype=np.float64),
-                    int(b.get("lost_codes", 1)),
+            tilings = int(entry.get("tilings", 1))  # absent before tile coding: one
+            tiles = [
+                Discretiser(
+                    [
+                        TargetBins(
+                            b["model"],
+                            np.asarray(
+                                arrays[f"edges__{spec.name}__{j}" + (f"__{k}" if k else "")],
+                                dtype=np.float64,
+                            ),
+                            int(b.get("lost_codes", 1)),
+                        )
+                        for j, b in enumerate(bins)
+                    ]
                 )
-                for j, b in enumerate(bins)
+                for k in range(tilings)
             ]
-            q = QTable(0, q=arrays[f"q__{spec.name}"])
+            q = QTable(0, q=arrays[f"q__{spec.name}"], tilings=tilings)
             q.visits = np.asarray(arrays[f"visits__{spec.name}"], dtype=np.int64)
-            module = Module(spec, role, Discretiser(targets), q)
-            if q.n_states != module.disc.n_states:
+            if q.q.shape[0] != tilings * tiles[0].n_states:
                 raise BadInput(
                     source,
-                    f"Q of module {spec.name} has {q.n_states} states, bins give {module.disc.n_states}",
+                    f"Q of module {spec.name} has {q.q.shape[0]} rows, "
+                    f"bins give {tilings} x {tiles[0].n_states}",
                 )
-            modules.append(module)
+            modules.append(Module(spec, role, tiles[0], q, tiles[1:]))
             if entry.get("kernel"):
                 kernels.append(
                     Kernel(
@@ -117,10 +130,14 @@ def build_controller(
                 )
         composite = None
         if meta.get("composite"):
-            composite = QTable(0, q=arrays["q__composite"])
+            composite = QTable(0, q=arrays["q__composite"], tilings=modules[0].tilings)
             composite.visits = np.asarray(arrays["visits__composite"], dtype=np.int64)
     except KeyError as exc:
         raise BadInput(source, f"policy lacks {exc}") from None
+    except BadInput:
+        raise
+    except VslearnError as exc:  # arrays that do not fit the layout
+        raise BadInput(source, str(exc)) from None
     return ModularController(modules, kernels if len(kernels) == len(modules) else None, composite)
 
 

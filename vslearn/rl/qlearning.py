@@ -91,37 +91,80 @@ class Schedule:
 
 
 class QTable:
-    """Q values and update counts of one state space, actions on the last axis."""
+    """Q values and update counts of one state space, actions on the last axis.
 
-    def __init__(self, n_states: int, n_actions: int = N_ACTIONS, q: np.ndarray | None = None):
-        self.q = np.zeros((n_states, n_actions)) if q is None else np.array(q, dtype=np.float64)
+    With ``tilings`` T > 1 (tile coding, :mod:`vslearn.rl.discretise`) the table stacks T
+    tilings of ``n_states`` rows each; a state is a tuple of its T codes (a batch: (N, T)
+    codes) and Q(x, u) is the mean of its T rows. An update moves each of the T rows towards
+    the target as a tabular row would (each tiling is a sample average of the targets of the
+    states in its bin): an averager in the sense of Gordon (1995), so replay sweeps stay a
+    contraction and converge, which a least-squares fit of the T rows together need not.
+    """
+
+    def __init__(
+        self,
+        n_states: int,
+        n_actions: int = N_ACTIONS,
+        q: np.ndarray | None = None,
+        tilings: int = 1,
+    ):
+        self.tilings = max(int(tilings), 1)
+        shape = (n_states * self.tilings, n_actions)
+        self.q = np.zeros(shape) if q is None else np.array(q, dtype=np.float64)
         self.visits = np.zeros(self.q.shape, dtype=np.int64)
+        if self.q.shape[0] % self.tilings:
+            raise VslearnError(f"a Q table of {self.q.shape[0]} rows has no {self.tilings} tilings")
 
     @property
     def n_states(self) -> int:
-        return self.q.shape[0]
+        """States per tiling (the discretiser's count)."""
+        return self.q.shape[0] // self.tilings
+
+    def flat_rows(self, s) -> np.ndarray:
+        """The table rows of a state (an int, or T codes) or of a batch ((N,) or (N, T))."""
+        s = np.asarray(s, dtype=np.int64)
+        if self.tilings == 1:
+            return s
+        return s + self.n_states * np.arange(self.tilings)
+
+    def rows(self, s) -> np.ndarray:
+        """Q over the actions of a state, (A,), or of a batch of states, (N, A)."""
+        if self.tilings == 1:
+            return self.q[s]
+        return self.q[self.flat_rows(s)].mean(axis=-2)
 
     def value(self, s) -> np.ndarray | float:
-        return self.q[s].max(axis=-1)
+        return self.rows(s).max(axis=-1)
 
-    def greedy(self, s: int, rng: np.random.Generator | None = None) -> int:
+    def counts(self, s) -> np.ndarray:
+        """Updates per action of a state or a batch (with tilings: the mean over them)."""
+        if self.tilings == 1:
+            return self.visits[s]
+        return self.visits[self.flat_rows(s)].mean(axis=-2)
+
+    def greedy(self, s, rng: np.random.Generator | None = None) -> int:
         """argmax_u Q(s, u); ties broken at random with ``rng`` (lowest index without)."""
-        row = self.q[s]
+        row = self.rows(s)
         if rng is None:
             return int(np.argmax(row))
         best = np.flatnonzero(row == row.max())
         return int(best[0] if len(best) == 1 else best[rng.integers(len(best))])
 
-    def act(self, s: int, rng: np.random.Generator, epsilon: float) -> int:
+    def act(self, s, rng: np.random.Generator, epsilon: float) -> int:
         if rng.random() < epsilon:
             return int(rng.integers(self.q.shape[1]))
         return self.greedy(s, rng)
 
-    def update(self, s: int, a: int, target: float, schedule: Schedule) -> None:
+    def update(self, s, a: int, target: float, schedule: Schedule) -> None:
         """Eq. (7) with target = r + gamma max_u' Q(x', u') computed by the caller."""
-        alpha = float(schedule.alpha(self.visits[s, a]))
-        self.q[s, a] += alpha * (target - self.q[s, a])
-        self.visits[s, a] += 1
+        if self.tilings == 1:
+            alpha = float(schedule.alpha(self.visits[s, a]))
+            self.q[s, a] += alpha * (target - self.q[s, a])
+            self.visits[s, a] += 1
+            return
+        r = self.flat_rows(s)
+        self.q[r, a] += schedule.alpha(self.visits[r, a]) * (target - self.q[r, a])
+        self.visits[r, a] += 1
 
 
 def td_targets(rewards, next_values, terminal, gamma) -> np.ndarray:
@@ -152,7 +195,11 @@ def batch_update(
     their simulation optimism, and the greedy choice drifts to actions the data never tried.)
     """
     n_actions = table.q.shape[1]
-    flat = np.asarray(S, dtype=np.int64) * n_actions + np.asarray(A, dtype=np.int64)
+    rows = table.flat_rows(S)
+    if rows.ndim == 2:  # tilings: every transition updates one row of each tiling
+        A = np.repeat(np.asarray(A, dtype=np.int64), rows.shape[1])
+        targets = np.repeat(np.asarray(targets, dtype=np.float64), rows.shape[1])
+    flat = rows.reshape(-1) * n_actions + np.asarray(A, dtype=np.int64)
     size = table.q.size
     counts = np.bincount(flat, minlength=size)
     sums = np.bincount(flat, weights=targets, minlength=size)
@@ -169,7 +216,7 @@ def batch_update(
     vf[hit] += 1
     if prior_n is not None and min_count > 1:
         _restrict_to_supported(table, counts.reshape(table.q.shape), int(min_count))
-    return len(flat)
+    return len(rows)
 
 
 def _restrict_to_supported(table: QTable, counts: np.ndarray, min_count: int) -> None:

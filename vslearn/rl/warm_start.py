@@ -113,9 +113,14 @@ def row_mean(index: np.ndarray, rows: np.ndarray, n_states: int):
 
 def _prior_from_rows(table, index, q_rows, n_rows, fallback=None) -> float:
     """Set ``table``'s prior from per-row simulation Q and visits; returns the share of states
-    with rows (the rest: ``fallback`` (q, visits) or left as they are)."""
-    q, hit = row_mean(index, q_rows, table.n_states)
-    n, _ = row_mean(index, n_rows.astype(np.float64), table.n_states)
+    with rows (the rest: ``fallback`` (q, visits) or left as they are). With tilings every
+    tiling's bin of a row gets that row's values."""
+    rows = table.flat_rows(index)
+    if rows.ndim == 2:
+        q_rows = np.repeat(q_rows, rows.shape[1], axis=0)
+        n_rows = np.repeat(n_rows, rows.shape[1], axis=0)
+    q, hit = row_mean(rows.reshape(-1), q_rows, table.q.shape[0])
+    n, _ = row_mean(rows.reshape(-1), n_rows.astype(np.float64), table.q.shape[0])
     if fallback is not None:
         q[~hit], n[~hit] = fallback[0][~hit], fallback[1][~hit]
     else:
@@ -136,11 +141,11 @@ def sim_acting_rows(sim_controller, sim_states: dict):
     n = np.zeros_like(q)
     for i, m in enumerate(sim_controller.modules):
         sel = area == i
-        q[sel], n[sel] = m.q.q[idx[i][sel]], m.q.visits[idx[i][sel]]
+        q[sel], n[sel] = m.q.rows(idx[i][sel]), m.q.counts(idx[i][sel])
     if sim_controller.composite is not None:
         sel = area < 0
         c = np.asarray(sim_controller.composite_index(idx))[sel]
-        q[sel], n[sel] = sim_controller.composite.q[c], sim_controller.composite.visits[c]
+        q[sel], n[sel] = sim_controller.composite.rows(c), sim_controller.composite.counts(c)
     return q, n
 
 
@@ -165,7 +170,8 @@ def warm_start(
                 for t in module.disc.targets
                 if t.key in sim_policy.models and t.key in new_models
             }
-            mapping = state_map(module.disc, sim_module.disc, signs)
+            if module.tilings == 1 and sim_module.tilings == 1:  # shifted bins do not map
+                mapping = state_map(module.disc, sim_module.disc, signs)
         maps.append(mapping)
         fallback = (
             None if mapping is None else (sim_module.q.q[mapping], sim_module.q.visits[mapping])
@@ -175,8 +181,8 @@ def warm_start(
             share = _prior_from_rows(
                 module.q,
                 module.index_batch(data),
-                sim_module.q.q[sim_idx],
-                sim_module.q.visits[sim_idx],
+                sim_module.q.rows(sim_idx),
+                sim_module.q.counts(sim_idx),
                 fallback,
             )
             notes.append(

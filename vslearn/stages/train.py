@@ -16,7 +16,7 @@ import numpy as np
 from vslearn.errors import BadInput, VslearnError
 from vslearn.logs.artifacts import load_npz, read_json, save_npz_atomic, write_json_atomic
 from vslearn.progress import log, progress_bar
-from vslearn.rl.discretise import LOST_CODES, Discretiser, TargetBins, fit_edges
+from vslearn.rl.discretise import LOST_CODES, Discretiser, TargetBins, fit_edges, tile_shifts
 from vslearn.rl.envs import ENVS
 from vslearn.rl.estimator import load_models
 from vslearn.rl.learner import (
@@ -110,22 +110,27 @@ def build_modules(role: str, samples: dict, config: TrainConfig) -> ModularContr
     keys = {f"{role}/{t}" for spec in ROLE_MODULES[role] for t in spec.targets}
     for key in sorted(keys):
         pooled[key] = np.vstack([per[key] for per in samples.values() if key in per])
-    edges = {}
-    for key, x in pooled.items():
+    edges = {}  # (key, tiling) -> edges; a target's components are numbered across the keys
+    for pos, (key, x) in enumerate(pooled.items()):
         d = min(config.dims, x.shape[1])
-        try:
-            edges[key] = fit_edges(x, d, config.bins, config.bin_method)
-        except VslearnError as exc:
-            raise VslearnError(f"cannot place the bins of {key}: {exc}") from None
+        for t in range(config.tilings):
+            shift = tile_shifts(config.tilings, t, d, first=pos * config.dims)
+            try:
+                edges[key, t] = fit_edges(x, d, config.bins, config.bin_method, shift)
+            except VslearnError as exc:
+                raise VslearnError(f"cannot place the bins of {key}: {exc}") from None
     modules = []
     for spec in ROLE_MODULES[role]:
-        disc = Discretiser(
-            [
-                TargetBins(f"{role}/{t}", edges[f"{role}/{t}"], config.lost_codes)
-                for t in spec.targets
-            ]
-        )
-        modules.append(Module(spec, role, disc))
+        tiles = [
+            Discretiser(
+                [
+                    TargetBins(f"{role}/{t}", edges[f"{role}/{t}", k], config.lost_codes)
+                    for t in spec.targets
+                ]
+            )
+            for k in range(config.tilings)
+        ]
+        modules.append(Module(spec, role, tiles[0], tilings=tiles[1:]))
     return ModularController(modules)
 
 
@@ -273,6 +278,7 @@ def train(
     dims: int = 2,
     bins: int | list[int] | str | None = None,
     lost_codes: int | None = None,
+    tilings: int | None = None,
     world: str = "sim",
     schedule: Schedule | None = None,
     shaping: float | None = None,
@@ -339,6 +345,8 @@ def train(
             dims = first.dims
         if lost_codes is None:
             lost_codes = first.lost_codes
+        if tilings is None:
+            tilings = sim_policy.controller.tilings
         if init_mode == "continue":
             _check_same_models(models, sim_policy, models_dir)
         if shaping is None:
@@ -355,6 +363,7 @@ def train(
         dims=int(dims),
         bins=None if bins is None else parse_bins(bins),  # None: TrainConfig's role default
         lost_codes=int(3 if lost_codes is None else lost_codes),
+        tilings=int(1 if tilings is None else tilings),
         world=str(world),
         warmup_episodes=int(warmup_episodes),
         eval_points=int(eval_points),
