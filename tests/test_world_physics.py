@@ -119,3 +119,24 @@ def test_real_profile_motor_lag_slows_the_start():
         w.step({"shooter": 1})
         speeds[name] = w.truth["shooter"]["speed"]
     assert speeds["real"] < 0.6 * speeds["sim"]
+
+
+def test_the_same_seed_sequence_starts_the_same_episode_every_time():
+    """Spawning from a SeedSequence is stateful; reset() must not let that change the episode
+    (the shoot-ceiling planner replays a trial from one SeedSequence: it once played a new
+    start every replay)."""
+    ss = np.random.SeedSequence([7, 3])
+    w = SoccerWorld("sim", seed=0)
+
+    def play(world):
+        world.reset("shoot", seed=ss)
+        for k in range(30):
+            world.step({"shooter": k % 7, "passer": 0})
+        return world.truth["ball"]["x"], world.truth["shooter"]["x"], world.truth["shooter"]["y"]
+
+    first = play(w)
+    assert play(w) == first
+    assert play(SoccerWorld("sim", seed=5)) == first
+    fresh = np.random.SeedSequence([7, 3])
+    w.reset("shoot", seed=fresh)
+    assert fresh.n_children_spawned == 0  # the caller's sequence is left as it was

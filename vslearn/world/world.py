@@ -49,8 +49,13 @@ class StepResult:
 
 
 def _seed_sequence(seed) -> np.random.SeedSequence:
+    """A fresh SeedSequence for ``seed``. A caller's SeedSequence is copied, not used: spawning
+    from one is stateful, so the same object given twice would otherwise start two different
+    episodes."""
     if isinstance(seed, np.random.SeedSequence):
-        return seed
+        return np.random.SeedSequence(
+            seed.entropy, spawn_key=seed.spawn_key, pool_size=seed.pool_size
+        )
     return np.random.SeedSequence(seed)
 
 
