@@ -32,3 +32,14 @@ def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
         pytest.fail(f"the shared real data is missing at {SHARED_DATA}")
     return SHARED_DATA
+
+
+@pytest.fixture
+def models(tmp_path):
+    """A model folder with every model the passer (l = 2) and the shooter (l = 1) read."""
+    from test_rl_helpers import write_role_models
+
+    folder = tmp_path / "models"
+    write_role_models(folder, "passer", l=2)
+    write_role_models(folder, "shooter", l=1)
+    return folder

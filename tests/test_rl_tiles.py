@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_rl_helpers import chase_factory, write_feature_table, write_role_models
+from test_rl_helpers import chase_factory, write_feature_table
 
 from vslearn.errors import BadInput
 from vslearn.logs.artifacts import load_npz, save_npz_atomic
@@ -17,14 +17,6 @@ from vslearn.rl.modular import ModularController, Module, ModuleSpec
 from vslearn.rl.policy import load_policy
 from vslearn.rl.qlearning import QTable, Schedule, batch_update
 from vslearn.stages.train import train
-
-
-@pytest.fixture
-def models(tmp_path):
-    folder = tmp_path / "models"
-    write_role_models(folder, "passer", l=2)
-    write_role_models(folder, "shooter", l=1)
-    return folder
 
 
 @pytest.mark.parametrize("tilings", [2, 5, 8])
@@ -149,27 +141,10 @@ def test_a_tiled_shooter_trains_saves_and_acts_as_it_learned(tmp_path, models):
 def test_a_tiled_policy_warm_starts_and_learns_from_a_log(tmp_path, models):
     data = write_feature_table(tmp_path / "f.parquet", "shooter", episodes=30)
     kw = dict(env="log", data=data)
-    train(models, "shooter", tmp_path / "sim", episodes=30, tilings=4, **kw)
-    train(
-        models,
-        "shooter",
-        tmp_path / "cut",
-        episodes=30,
-        tilings=4,
-        stop_after=40,
-        checkpoint_every=7,
-        **kw,
-    )
-    train(
-        models,
-        "shooter",
-        tmp_path / "cut",
-        episodes=30,
-        tilings=4,
-        resume=True,
-        checkpoint_every=7,
-        **kw,
-    )
+    tiled = dict(episodes=30, tilings=4, checkpoint_every=7, **kw)
+    train(models, "shooter", tmp_path / "sim", **tiled)
+    train(models, "shooter", tmp_path / "cut", stop_after=40, **tiled)
+    train(models, "shooter", tmp_path / "cut", resume=True, **tiled)
     sim, cut = load_npz(tmp_path / "sim" / "policy.npz"), load_npz(tmp_path / "cut" / "policy.npz")
     for k in sim:  # a resumed tiled run ends as the uninterrupted one
         np.testing.assert_array_equal(sim[k], cut[k], err_msg=k)

@@ -15,14 +15,6 @@ from vslearn.rl.policy import load_policy
 from vslearn.stages.train import train
 
 
-@pytest.fixture
-def models(tmp_path):
-    folder = tmp_path / "models"
-    write_role_models(folder, "passer", l=2)
-    write_role_models(folder, "shooter", l=1)
-    return folder
-
-
 def _arrays(folder):
     return load_npz(folder / "policy.npz")
 
