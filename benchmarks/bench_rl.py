@@ -198,18 +198,54 @@ def retrain_shooter(study_dir: Path, out: Path, seed: int, trials: int = 200) ->
     return report
 
 
+def truth_state_env(role: str, models: dict, config):
+    """The sim env with each target's state replaced by the truth in the robot's frame:
+    [distance, bearing] (m, rad, left positive), padded with zeros to the model's order,
+    never lost. A diagnostic: the same learner and bins on states that lack nothing the
+    camera hides (the rewards and the shaping stay the camera's)."""
+    import math
+
+    from vslearn.rl.envs import SimEnv
+
+    class TruthStateEnv(SimEnv):
+        def _states(self, observation, u_prev):
+            states = super()._states(observation, u_prev)  # keeps the estimators (shaping) going
+            truth = self.world.truth
+            me = truth[self.role]
+            for key, model in self.models.items():
+                target = truth[key.split("/", 1)[1]]
+                dx, dy = target["x"] - me["x"], target["y"] - me["y"]
+                bearing = math.atan2(dy, dx) - me["theta"]
+                bearing = (bearing + math.pi) % (2 * math.pi) - math.pi
+                vec = np.zeros(model.n)
+                vec[:2] = math.hypot(dx, dy), bearing
+                states[key] = vec
+                states.pop(f"{key}#side", None)
+            return states
+
+    return TruthStateEnv(role, models, world=config.world)
+
+
 def module_alone(
-    models_dir: Path, seeds, episodes: int, trials: int, module: str = "shoot", **settings
+    models_dir: Path,
+    seeds,
+    episodes: int,
+    trials: int,
+    module: str = "shoot",
+    truth_states: bool = False,
+    **settings,
 ) -> list[dict]:
     """One module alone (``shoot``: the shooter's hard skill; ``pass``: the passer's only
     one): its phase only, per seed, then ``trials`` greedy trials of it in its scenario
     without the modular split (trial seeds 10**6 + i, never used in training). ``settings``
-    go to TrainConfig or its Schedule."""
+    go to TrainConfig or its Schedule. ``truth_states``: learn and play on
+    :func:`truth_state_env` (its trials are the learner's own greedy episodes, on seeds no
+    training used)."""
     from dataclasses import fields
 
     from vslearn.rl.estimator import load_models
     from vslearn.rl.evaluation import run_trials
-    from vslearn.rl.learner import Progress, TrainConfig, train_online
+    from vslearn.rl.learner import Progress, TrainConfig, _play_greedy, train_online
     from vslearn.rl.policy import Policy
     from vslearn.rl.qlearning import Schedule
     from vslearn.stages.train import build_modules, make_env, role_models, sample_states
@@ -223,17 +259,21 @@ def module_alone(
     for seed in seeds:
         config = TrainConfig(role=role, seed=seed, schedule=schedule, **{"restarts": 1, **rest})
         config.phases = lambda n=episodes * config.runs(module): [(module, n)]  # this phase only
-        env = make_env("sim", role, models, config)
+        make = truth_state_env if truth_states else lambda *a: make_env("sim", *a)
+        env = make(role, models, config)
         samples = sample_states(env, role, models, config)
         controller = build_modules(role, samples, config)
         t0 = time.perf_counter()
         train_online(env, controller, samples, config, Progress())
         wall = time.perf_counter() - t0
-        policy = Policy(role, models, controller, {"seed": seed})
-        ev = run_trials(
-            module, trials, 10**6, keep_rows=False, world=config.world, **{role: policy}
-        )
-        wins = ev["shoot_success" if module == "shoot" else "pass_success"]
+        if truth_states:
+            wins = _play_greedy(env, controller, module, 0, config, trials, 4)[0]
+        else:
+            policy = Policy(role, models, controller, {"seed": seed})
+            ev = run_trials(
+                module, trials, 10**6, keep_rows=False, world=config.world, **{role: policy}
+            )
+            wins = ev["shoot_success" if module == "shoot" else "pass_success"]
         out.append({"seed": seed, "successes": wins, "trials": trials, "wall_s": wall})
     return out
 
@@ -275,6 +315,11 @@ def main(argv=None) -> int:
     sm.add_argument("--shaping", type=float, default=None, help="potential-based shaping weight")
     sm.add_argument("--bins", type=str, default=None, help="a count or a comma list per component")
     sm.add_argument("--tilings", type=int, default=None, help="tile coding: shifted bin copies")
+    sm.add_argument(
+        "--truth-states",
+        action="store_true",
+        help="diagnostic: learn on the truth (distance, bearing) instead of the CVA states",
+    )
     args = ap.parse_args(argv)
     if args.cmd in ("module", "shoot-module"):
         names = (
@@ -296,7 +341,13 @@ def main(argv=None) -> int:
 
             settings["bins"] = parse_bins(settings["bins"])
         rows = module_alone(
-            args.models, args.seeds, args.episodes, args.trials, args.module, **settings
+            args.models,
+            args.seeds,
+            args.episodes,
+            args.trials,
+            args.module,
+            args.truth_states,
+            **settings,
         )
         for r in rows:
             print(
