@@ -226,6 +226,30 @@ def truth_state_env(role: str, models: dict, config):
     return TruthStateEnv(role, models, world=config.world)
 
 
+#: truth bearing edges (deg): five bins across the camera's 80-degree view, as the CVA image
+#: column has, and one bin on either side outside it (where the camera has its lost codes)
+TRUTH_BEARING_EDGES = (-40.0, -24.0, -8.0, 8.0, 24.0, 40.0)
+
+
+def truth_bins(controller) -> None:
+    """Give every module's bearing component :data:`TRUTH_BEARING_EDGES` (distance keeps its
+    quantile bins), so the truth states are as fine in view as the camera's."""
+    from vslearn.rl.discretise import Discretiser, TargetBins
+    from vslearn.rl.qlearning import QTable
+
+    for m in controller.modules:
+        targets = []
+        for t in m.disc.targets:
+            edges = np.full((2, len(TRUTH_BEARING_EDGES)), np.inf)
+            edges[0, : int(np.isfinite(t.edges[0]).sum())] = t.edges[0][np.isfinite(t.edges[0])]
+            edges[1] = np.radians(TRUTH_BEARING_EDGES)
+            targets.append(TargetBins(t.key, edges, t.lost_codes))
+        m.disc = Discretiser(targets)
+        m.tiles = [m.disc]
+        m.q = QTable(m.disc.n_states)
+    controller._radix = [m.disc.n_states for m in controller.modules]
+
+
 def module_alone(
     models_dir: Path,
     seeds,
@@ -263,6 +287,8 @@ def module_alone(
         env = make(role, models, config)
         samples = sample_states(env, role, models, config)
         controller = build_modules(role, samples, config)
+        if truth_states:
+            truth_bins(controller)
         t0 = time.perf_counter()
         train_online(env, controller, samples, config, Progress())
         wall = time.perf_counter() - t0

@@ -22,7 +22,8 @@ same layout whose edges are shifted by a fraction of a bin, in the quantile leve
 uniform grid): component c of tiling t by ((t * k_c) mod T) / T of a bin, taken into
 [-1/2, 1/2), with k_c the c-th odd number coprime to T (1, 3, 5, 7, ... for T a power of 2):
 the asymmetric displacements that keep the tilings from moving in step along a diagonal, and
-each component takes every shift once. Tiling 0 is the plain bins; the count of bins is the same in every tiling. A state then falls in one bin of every tiling; a tile-coded Q table
+each component takes every shift once. Tiling 0 is the plain bins; the count of bins is the
+same in every tiling. A state then falls in one bin of every tiling; a tile-coded Q table
 (:class:`vslearn.rl.qlearning.QTable` with ``tilings``) averages them, so it resolves T times
 finer than one tiling while every update still generalises over a whole bin.
 """

@@ -10,8 +10,9 @@ A policy folder holds:
   exploration), ``seed``, ``env``, ``training`` (episodes per phase, wall time, steps, updates);
 - ``policy.npz``: the arrays, loaded with ``allow_pickle=False``: ``q__<module>``,
   ``visits__<module>``, ``edges__<module>__<j>`` (inner bin edges of the module's j-th target,
-  components x bins-1; with tile coding ``edges__<module>__<j>__<k>`` for tiling k >= 1), ``kernel_mean__<module>``, ``kernel_cov__<module>``, ``q__composite``,
-  ``visits__composite``;
+  components x bins-1; with tile coding ``edges__<module>__<j>__<k>`` for tiling k >= 1 and
+  the tilings' rows stacked in ``q__``/``visits__``), ``kernel_mean__<module>``,
+  ``kernel_cov__<module>``, ``q__composite``, ``visits__composite``;
 - ``models/``: the model files; ``curves.parquet`` and ``curves.png``: learning curves.
 """
 
