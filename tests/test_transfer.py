@@ -214,3 +214,46 @@ def test_transfer_selection_keeps_a_relearned_policy_only_if_its_pair_does_as_we
     assert code == 2 and "--select-trials must be >= 0" in err
     code, _, err = run_transfer(cli, sim_results, tmp_path / "bad2", "--task-trials", "-1")
     assert code == 2 and "--task-trials must be >= 0" in err
+
+
+def test_transfer_carries_tile_coded_policies_through(cli, sim_results, tmp_path):
+    """Tiled policies (``train --tilings``) go through the whole schedule: the warm start
+    through the logged rows and the re-learning keep their tilings."""
+    from vslearn.rl.policy import load_policy
+    from vslearn.stages.train import train
+
+    data, models = sim_results / "features.parquet", sim_results / "models"
+    for role in ("passer", "shooter"):
+        train(models, role, tmp_path / role, env="log", data=data, episodes=3, seed=1, tilings=3)
+    out = tmp_path / "transfer"
+    code, stdout, err = cli(
+        "transfer",
+        "--models",
+        models,
+        "--passer",
+        tmp_path / "passer",
+        "--shooter",
+        tmp_path / "shooter",
+        "--out",
+        out,
+        "--world",
+        "real",
+        "--trials",
+        "6",
+        "--eval-trials",
+        "2",
+        "--select-trials",
+        "0",
+        "--task-trials",
+        "0",
+        "--relearn-episodes",
+        "2",
+        "--workers",
+        "1",
+        "--json",
+    )
+    assert code == 0, err
+    relearned = sorted(p.parent for p in out.rglob("policy.json"))
+    assert {p.name for p in relearned} == {"passer", "shooter"}
+    for folder in relearned:
+        assert load_policy(folder).controller.tilings == 3, folder
