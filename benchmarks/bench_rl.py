@@ -231,12 +231,14 @@ def truth_state_env(role: str, models: dict, config):
 TRUTH_BEARING_EDGES = (-40.0, -24.0, -8.0, 8.0, 24.0, 40.0)
 
 
-def truth_bins(controller) -> None:
-    """Give every module's bearing component :data:`TRUTH_BEARING_EDGES` (distance keeps its
-    quantile bins), so the truth states are as fine in view as the camera's."""
+def truth_bins(controller):
+    """The controller's modules with every bearing component at :data:`TRUTH_BEARING_EDGES`
+    (distance keeps its quantile bins), so the truth states are as fine in view as the
+    camera's; new, empty Q tables."""
     from vslearn.rl.discretise import Discretiser, TargetBins
-    from vslearn.rl.qlearning import QTable
+    from vslearn.rl.modular import ModularController, Module
 
+    modules = []
     for m in controller.modules:
         targets = []
         for t in m.disc.targets:
@@ -244,10 +246,8 @@ def truth_bins(controller) -> None:
             edges[0, : int(np.isfinite(t.edges[0]).sum())] = t.edges[0][np.isfinite(t.edges[0])]
             edges[1] = np.radians(TRUTH_BEARING_EDGES)
             targets.append(TargetBins(t.key, edges, t.lost_codes))
-        m.disc = Discretiser(targets)
-        m.tiles = [m.disc]
-        m.q = QTable(m.disc.n_states)
-    controller._radix = [m.disc.n_states for m in controller.modules]
+        modules.append(Module(m.spec, m.role, Discretiser(targets)))
+    return ModularController(modules)
 
 
 def module_alone(
@@ -288,7 +288,7 @@ def module_alone(
         samples = sample_states(env, role, models, config)
         controller = build_modules(role, samples, config)
         if truth_states:
-            truth_bins(controller)
+            controller = truth_bins(controller)
         t0 = time.perf_counter()
         train_online(env, controller, samples, config, Progress())
         wall = time.perf_counter() - t0

@@ -193,6 +193,8 @@ def batch_update(
     unsupported action may not become greedy unless the prior chose it. (Without that second
     rule a harder target world lowers every supported value while the unsupported ones keep
     their simulation optimism, and the greedy choice drifts to actions the data never tried.)
+    With tilings every transition counts once in each tiling's row, and the restriction
+    applies row by row.
     """
     n_actions = table.q.shape[1]
     rows = table.flat_rows(S)
