@@ -226,25 +226,22 @@ def truth_state_env(role: str, models: dict, config):
     return TruthStateEnv(role, models, world=config.world)
 
 
-#: truth bearing edges (deg): five bins across the camera's 80-degree view, as the CVA image
-#: column has, and one bin on either side outside it (where the camera has its lost codes)
-TRUTH_BEARING_EDGES = (-40.0, -24.0, -8.0, 8.0, 24.0, 40.0)
-
-
-def truth_bins(controller):
-    """The controller's modules with every bearing component at :data:`TRUTH_BEARING_EDGES`
-    (distance keeps its quantile bins), so the truth states are as fine in view as the
-    camera's; new, empty Q tables."""
+def truth_bins(controller, step_deg: float = 16.0):
+    """The controller's modules with every bearing component cut every ``step_deg`` across the
+    camera's 80-degree view, plus one bin on either side outside it (where the camera has its
+    lost codes); distance keeps its quantile bins. The default, 16 degrees, gives five bins in
+    view, as the CVA image column has. New, empty Q tables."""
     from vslearn.rl.discretise import Discretiser, TargetBins
     from vslearn.rl.modular import ModularController, Module
 
     modules = []
     for m in controller.modules:
         targets = []
+        bearing = np.radians(np.arange(-40.0, 40.0 + step_deg / 2, step_deg))
         for t in m.disc.targets:
-            edges = np.full((2, len(TRUTH_BEARING_EDGES)), np.inf)
+            edges = np.full((2, len(bearing)), np.inf)
             edges[0, : int(np.isfinite(t.edges[0]).sum())] = t.edges[0][np.isfinite(t.edges[0])]
-            edges[1] = np.radians(TRUTH_BEARING_EDGES)
+            edges[1] = bearing
             targets.append(TargetBins(t.key, edges, t.lost_codes))
         modules.append(Module(m.spec, m.role, Discretiser(targets)))
     return ModularController(modules)
@@ -257,6 +254,7 @@ def module_alone(
     trials: int,
     module: str = "shoot",
     truth_states: bool = False,
+    truth_bearing_step: float = 16.0,
     **settings,
 ) -> list[dict]:
     """One module alone (``shoot``: the shooter's hard skill; ``pass``: the passer's only
@@ -288,7 +286,7 @@ def module_alone(
         samples = sample_states(env, role, models, config)
         controller = build_modules(role, samples, config)
         if truth_states:
-            controller = truth_bins(controller)
+            controller = truth_bins(controller, truth_bearing_step)
         t0 = time.perf_counter()
         train_online(env, controller, samples, config, Progress())
         wall = time.perf_counter() - t0
@@ -346,6 +344,12 @@ def main(argv=None) -> int:
         action="store_true",
         help="diagnostic: learn on the truth (distance, bearing) instead of the CVA states",
     )
+    sm.add_argument(
+        "--truth-bearing-step",
+        type=float,
+        default=16.0,
+        help="with --truth-states: degrees per bearing bin in the 80-degree view",
+    )
     args = ap.parse_args(argv)
     if args.cmd in ("module", "shoot-module"):
         names = (
@@ -373,6 +377,7 @@ def main(argv=None) -> int:
             args.trials,
             args.module,
             args.truth_states,
+            args.truth_bearing_step,
             **settings,
         )
         for r in rows:
