@@ -111,12 +111,6 @@ def build_controller(
             ]
             q = QTable(0, q=arrays[f"q__{spec.name}"], tilings=tilings)
             q.visits = np.asarray(arrays[f"visits__{spec.name}"], dtype=np.int64)
-            if q.q.shape[0] != tilings * tiles[0].n_states:
-                raise BadInput(
-                    source,
-                    f"Q of module {spec.name} has {q.q.shape[0]} rows, "
-                    f"bins give {tilings} x {tiles[0].n_states}",
-                )
             modules.append(Module(spec, role, tiles[0], q, tiles[1:]))
             if entry.get("kernel"):
                 kernels.append(
