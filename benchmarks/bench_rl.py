@@ -255,6 +255,7 @@ def module_alone(
     module: str = "shoot",
     truth_states: bool = False,
     truth_bearing_step: float = 16.0,
+    save: Path | None = None,
     **settings,
 ) -> list[dict]:
     """One module alone (``shoot``: the shooter's hard skill; ``pass``: the passer's only
@@ -262,13 +263,14 @@ def module_alone(
     without the modular split (trial seeds 10**6 + i, never used in training). ``settings``
     go to TrainConfig or its Schedule. ``truth_states``: learn and play on
     :func:`truth_state_env` (its trials are the learner's own greedy episodes, on seeds no
-    training used)."""
+    training used). ``save``: write each seed's module as a policy folder ``save/seed<S>``
+    (camera states only), for the play probes of ``model_lookahead.py``."""
     from dataclasses import fields
 
     from vslearn.rl.estimator import load_models
     from vslearn.rl.evaluation import run_trials
     from vslearn.rl.learner import Progress, TrainConfig, _play_greedy, train_online
-    from vslearn.rl.policy import Policy
+    from vslearn.rl.policy import Policy, save_policy
     from vslearn.rl.qlearning import Schedule
     from vslearn.stages.train import build_modules, make_env, role_models, sample_states
 
@@ -298,6 +300,8 @@ def module_alone(
                 module, trials, 10**6, keep_rows=False, world=config.world, **{role: policy}
             )
             wins = ev["shoot_success" if module == "shoot" else "pass_success"]
+            if save is not None:
+                save_policy(save / f"seed{seed}", role, models, controller, {"seed": seed})
         out.append({"seed": seed, "successes": wins, "trials": trials, "wall_s": wall})
     return out
 
@@ -350,6 +354,7 @@ def main(argv=None) -> int:
         default=16.0,
         help="with --truth-states: degrees per bearing bin in the 80-degree view",
     )
+    sm.add_argument("--save", type=Path, default=None, help="write each seed's policy folder here")
     args = ap.parse_args(argv)
     if args.cmd in ("module", "shoot-module"):
         names = (
@@ -378,6 +383,7 @@ def main(argv=None) -> int:
             args.module,
             args.truth_states,
             args.truth_bearing_step,
+            args.save,
             **settings,
         )
         for r in rows:

@@ -326,6 +326,71 @@ def test_targets_option_parses_and_rejects_garbage(cli, tables, tmp_path):
     assert code == 2 and "unknown target" in stderr
 
 
+def turning_table(seed: int = 5):
+    """The shooter's view of a ball while it drives the 7 actions: the ball's image column moves
+    by 12 px per step times v * phi (a steered robot turns at a rate proportional to v tan phi),
+    plus a little noise; nothing else moves."""
+    from vslearn.actions import ACTIONS
+
+    table = feature_table(seed, episodes=2)
+    cols = {c: table.column(c).to_numpy(zero_copy_only=False).copy() for c in table.column_names}
+    rng = np.random.default_rng(seed)
+    actions = ACTIONS[rng.integers(len(ACTIONS), size=len(cols["step"]))]
+    cols["u_v"], cols["u_phi"] = actions[:, 0].copy(), actions[:, 1].copy()
+    cx = np.empty(len(cols["step"]))
+    for i, first in enumerate(cols["step"] == 0):
+        turn = 0.0 if first else 12.0 * cols["u_v"][i - 1] * cols["u_phi"][i - 1]
+        cx[i] = 160.0 if first else cx[i - 1] + turn + rng.normal(0.0, 1.0)
+    cols["ball_cx"] = cx
+    cols["ball_visible"] = np.ones(len(cx), dtype=bool)
+    for c in ("ball_area", "ball_cy", "ball_r"):
+        cols[c] = 50.0 + rng.normal(0.0, 1.0, len(cx))
+    for c in ("log", "observer", "event"):
+        cols[c] = [str(v) for v in cols[c]]
+    return columns_to_table(cols)
+
+
+def test_model_inputs_u_turn_lets_the_model_express_turning(cli, tmp_path):
+    """A model linear in (v, phi) cannot tell forward-left from backward-left; with the
+    yaw-rate input u_turn = v * phi the ball's image column is predicted (lower one-step
+    error at the same l and n), and the run-time estimator takes the same commands."""
+    from vslearn.rl.estimator import StateEstimator
+    from vslearn.rl.estimator import load_model as load_rl_model
+
+    data = write_table_atomic(turning_table(), tmp_path / "turning.parquet")
+    log_det = {}
+    for label, extra in (("plain", []), ("turn", ["--model-inputs", "u_v,u_phi,u_turn"])):
+        out = tmp_path / label
+        args = ["identify", data, "--out", out, "--l", "2", "--n", "2", "--workers", "1"]
+        code, _, stderr = cli(*args, "--targets", "shooter:ball", *extra)
+        assert code == 0, stderr
+        raw = json.loads((out / "shooter_ball.json").read_text())
+        log_det[label] = raw["log_det_R"]
+        assert raw["inputs"] == (["u_v", "u_phi", "u_turn"] if extra else ["u_v", "u_phi"])
+    assert log_det["turn"] < log_det["plain"] - 1.0
+    # one step ahead from a frame of the log: forward-left and backward-left turn opposite ways
+    rows = turning_table().slice(40, 3)
+    Y = np.column_stack([rows.column(c).to_numpy() for c in TARGET_FEATURES["ball"]])
+    U = np.column_stack([rows.column(c).to_numpy() for c in ("u_v", "u_phi")])
+    spread = {}
+    for label in log_det:
+        est = StateEstimator(load_rl_model(tmp_path / label / "shooter_ball.json"))
+        for t in range(3):
+            est.update(U[t - 1] if t else None, Y[t])
+        cx = Y[2, 1]
+        left, back_left = est.predict_next([1, 1])[1] - cx, est.predict_next([-1, 1])[1] - cx
+        spread[label] = left - back_left
+    assert abs(spread["turn"] - 24.0) < 6.0, spread  # +12 px against -12 px
+    assert abs(spread["plain"]) < 6.0, spread  # the same prediction for both
+
+
+def test_model_inputs_must_follow_from_the_command(cli, tables, tmp_path):
+    train, _ = tables
+    code, _, stderr = cli("identify", train, "--out", tmp_path / "a", "--model-inputs", "u_x")
+    assert code == 2 and "model inputs" in stderr and "u_turn" in stderr
+    assert not (tmp_path / "a").exists()
+
+
 def test_a_folder_of_logs_is_extracted_then_identified(cli, tmp_path):
     """The whole chain collect -> (extract) -> identify, through the contract invocations."""
     code, _, stderr = cli(

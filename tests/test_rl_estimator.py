@@ -23,11 +23,19 @@ from vslearn.rl.estimator import (
     observe,
 )
 
+TURN = ("u_v", "u_phi", "u_turn")
+
+
+def _model_inputs(data: dict, U: np.ndarray) -> np.ndarray:
+    """The model's inputs from the commands (v, phi): u_turn is v * phi."""
+    by_name = {"u_v": U[:, 0], "u_phi": U[:, 1], "u_turn": U[:, 0] * U[:, 1]}
+    return np.column_stack([by_name[c] for c in data["inputs"]])
+
 
 def _contract_mu(data: dict, U: np.ndarray, Y: np.ndarray, t: int) -> np.ndarray:
     """mu(t) straight from the DESIGN.md recipe, independent of the package."""
     lag = data["l"]
-    us = (U - np.array(data["input_mean"])) / np.array(data["input_scale"])
+    us = (_model_inputs(data, U) - np.array(data["input_mean"])) / np.array(data["input_scale"])
     ys = (Y - np.array(data["output_mean"])) / np.array(data["output_scale"])
     p = np.concatenate(
         [us[t - j] for j in range(1, lag + 1)] + [ys[t - j] for j in range(1, lag + 1)]
@@ -35,9 +43,10 @@ def _contract_mu(data: dict, U: np.ndarray, Y: np.ndarray, t: int) -> np.ndarray
     return np.array(data["state_projection"]) @ (p - np.array(data["past_mean"]))
 
 
+@pytest.mark.parametrize("inputs", [("u_v", "u_phi"), TURN])
 @pytest.mark.parametrize("lag", [1, 2, 3])
-def test_mu_follows_the_contract_and_state_is_mu_next_without_the_action(tmp_path, lag):
-    path = write_model(tmp_path, "shooter", "ball", l=lag, n=2)
+def test_mu_follows_the_contract_and_state_is_mu_next_without_the_action(tmp_path, lag, inputs):
+    path = write_model(tmp_path, "shooter", "ball", l=lag, n=2, inputs=inputs)
     data = json.loads(path.read_text())
     model = load_model(path)
     rng = np.random.default_rng(lag)
@@ -54,9 +63,16 @@ def test_mu_follows_the_contract_and_state_is_mu_next_without_the_action(tmp_pat
             assert s is None  # fewer than l frames: target lost
         elif t + 1 < T:
             # s(t) = mu(t+1) minus the term of u~(t), which is not chosen yet
-            u_s = (U[t] - np.array(data["input_mean"])) / np.array(data["input_scale"])
+            u_t = _model_inputs(data, U[t : t + 1])[0]
+            u_s = (u_t - np.array(data["input_mean"])) / np.array(data["input_scale"])
             mu_next = _contract_mu(data, U, Y, t + 1)
-            np.testing.assert_allclose(s + P[:, :2] @ u_s, mu_next, atol=1e-12)
+            m = len(inputs)
+            np.testing.assert_allclose(s + P[:, :m] @ u_s, mu_next, atol=1e-12)
+            # and the one-step prediction for the command u(t) is C mu(t+1)
+            y_next = np.array(data["output_mean"]) + np.array(data["output_scale"]) * (
+                np.array(data["C"]) @ mu_next
+            )
+            np.testing.assert_allclose(est.predict_next(U[t]), y_next, atol=1e-10)
 
 
 def test_strict_lost_until_l_consecutive_frames(tmp_path):
@@ -94,10 +110,12 @@ def test_fill_gives_a_state_as_soon_as_the_target_is_back(tmp_path):
     seed=st.integers(0, 10_000),
     p_missing=st.floats(0.0, 0.5),
     fill=st.booleans(),
+    turn=st.booleans(),
 )
-def test_batch_states_match_the_ring_buffer(tmp_path_factory, lag, seed, p_missing, fill):
+def test_batch_states_match_the_ring_buffer(tmp_path_factory, lag, seed, p_missing, fill, turn):
     folder = tmp_path_factory.mktemp("m")
-    model = load_model(write_model(folder, "shooter", "goal", l=lag, n=3, seed=seed))
+    inputs = TURN if turn else ("u_v", "u_phi")
+    model = load_model(write_model(folder, "shooter", "goal", l=lag, n=3, seed=seed, inputs=inputs))
     rng = np.random.default_rng(seed)
     N = 40
     episode = np.repeat([0, 1, 2], [15, 10, 15])
@@ -162,3 +180,10 @@ def _empty(tmp_path):
     d = tmp_path / "empty"
     d.mkdir()
     return d
+
+
+def test_a_model_whose_inputs_are_not_the_command_cannot_drive_a_robot(tmp_path):
+    """A generic-mode model (inputs u1, u2) is bad input for the run-time estimator."""
+    path = write_model(tmp_path, "shooter", "ball", inputs=("u1", "u2"))
+    with pytest.raises(BadInput, match="shooter_ball.json.*'u1' does not follow"):
+        StateEstimator(load_model(path))

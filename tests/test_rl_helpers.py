@@ -18,11 +18,12 @@ def write_model(
     l: int = 1,  # noqa: E741
     n: int = 2,
     seed: int = 0,
+    inputs: tuple[str, ...] = ("u_v", "u_phi"),
 ) -> Path:
     """A "vslearn.cva/1" file whose states are linear in the target's features (contract form)."""
     rng = np.random.default_rng(seed)
     outputs = TARGET_FEATURES[target_columns(target)]
-    m, q = 2, len(outputs)
+    m, q = len(inputs), len(outputs)
     width = l * (m + q)
     P = np.zeros((n, width))
     # state j reads feature j of y(t-1) (and a little of the input and older lags)
@@ -36,7 +37,7 @@ def write_model(
         "format": "vslearn.cva/1",
         "observer": observer,
         "target": target,
-        "inputs": ["u_v", "u_phi"],
+        "inputs": list(inputs),
         "outputs": outputs,
         "l": l,
         "k": 3,
@@ -45,8 +46,8 @@ def write_model(
         "aic": 10.0,
         "n_samples": 1000,
         "n_windows": 990,
-        "input_mean": [0.1, 0.0],
-        "input_scale": [0.8, 0.8],
+        "input_mean": [0.1, 0.0, 0.05][:m] + [0.0] * max(m - 3, 0),
+        "input_scale": [0.8] * m,
         "output_mean": [5.0] * q,
         "output_scale": [2.0] * q,
         "past_mean": (0.01 * rng.standard_normal(width)).tolist(),

@@ -239,7 +239,7 @@ def test_transfer_carries_tile_coded_policies_through(cli, sim_results, tmp_path
         "--world",
         "real",
         "--trials",
-        "6",
+        "12",
         "--eval-trials",
         "2",
         "--select-trials",

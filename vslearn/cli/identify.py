@@ -78,6 +78,12 @@ def identify(
     validate: list[Path] = typer.Option(
         None, "--validate", help="held-out data: fit %, NRMSE and PNG plots"
     ),
+    model_inputs: str = typer.Option(
+        None,
+        "--model-inputs",
+        help="features mode: inputs from the command, u_v,u_phi (default) or u_v,u_phi,u_turn"
+        " (u_turn = u_v * u_phi, the yaw-rate command; docs/identify.md)",
+    ),
     executor: str = ExecutorOpt,
     scheduler: str = SchedulerOpt,
     workers: int = WorkersOpt,
@@ -109,6 +115,7 @@ def identify(
         name=name,
         targets=_targets(targets),
         validate=validate or None,
+        model_inputs=_columns(model_inputs),
         executor=executor,
         scheduler=scheduler,
         workers=workers,

@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vslearn.actions import ACTIONS, action_command, action_index
+from vslearn.actions import ACTIONS, COMMAND_COLUMNS, action_command, action_index
 from vslearn.errors import BadInput, VslearnError
 from vslearn.logs.tables import other_role, table_to_numpy
 from vslearn.rl.discretise import Discretiser, side_key
@@ -35,6 +35,7 @@ from vslearn.rl.estimator import (
     StateEstimator,
     batch_sides,
     batch_states,
+    check_command_inputs,
     current_states,
     observe,
 )
@@ -165,12 +166,12 @@ def logged_transitions(path, role: str, models: dict[str, CvaModel]) -> LoggedTr
     step = st[order]
     mine = {k: m for k, m in models.items() if m.observer == role}
     for k, m in mine.items():
-        missing = [c for c in m.inputs + m.outputs if c not in table.column_names]
+        check_command_inputs(m)
+        missing = [c for c in [*COMMAND_COLUMNS, *m.outputs] if c not in table.column_names]
         if missing:
             raise BadInput(path, f"model {k} needs column(s) {', '.join(missing)}")
-    first = next(iter(mine.values()))
-    U = table_to_numpy(table, first.inputs)
-    actions = np.array([action_index(int(v), int(p)) for v, p in U[:, :2]], dtype=np.int64)
+    U = table_to_numpy(table, list(COMMAND_COLUMNS))
+    actions = np.array([action_index(int(v), int(p)) for v, p in U], dtype=np.int64)
     U = ACTIONS[actions].astype(np.float64)
     Y = {k: table_to_numpy(table, m.outputs) for k, m in mine.items()}
     states = {k: batch_states(m, U, Y[k], episode, step) for k, m in mine.items()}
@@ -291,14 +292,9 @@ class ModelEnv:
         return dict(self._states)
 
     def _predict(self, key: str, u) -> np.ndarray | None:
-        est = self.estimators[key]
-        s = est.state()
-        if s is None:
+        y = self.estimators[key].predict_next(u)
+        if y is None:
             return None
-        m = est.model
-        u_s = est.scale_input(u)
-        mu_next = s + m.state_projection[:, : m.m] @ u_s  # add u~(t)'s own term: mu(t+1)
-        y = m.output_mean + m.output_scale * (m.C @ mu_next)
         lo_hi = self.ranges[key]
         if lo_hi is None or np.any(y < lo_hi[0]) or np.any(y > lo_hi[1]):
             return None

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from vslearn.actions import command_inputs
 from vslearn.errors import BadInput
 from vslearn.features import features_to_row
 from vslearn.logs.artifacts import read_versioned_json
@@ -155,6 +156,7 @@ class StateEstimator:
         self._offset = P @ model.past_mean
         self._column = column_output(model)
         self._side_at = None if self._column is None else model.output_mean[self._column]
+        check_command_inputs(model)
         self.reset()
 
     def reset(self) -> None:
@@ -165,14 +167,17 @@ class StateEstimator:
         self._steps = 0
         self.side = UNSEEN  # where in the image column the target was last seen
 
-    def scale_input(self, u) -> np.ndarray:
-        return (np.asarray(u, dtype=np.float64) - self.model.input_mean) / self.model.input_scale
+    def scale_input(self, command) -> np.ndarray:
+        """u~ of the robot's command (v, phi): the model's inputs from it, scaled."""
+        u = command_inputs(command, self.model.inputs)
+        return (u - self.model.input_mean) / self.model.input_scale
 
     def update(self, u_prev, y) -> np.ndarray | None:
-        """Push u(t-1) (ignored at the first step) and y(t) (None/NaN = missing); return s(t)."""
+        """Push the command u(t-1) (ignored at the first step; None: the data mean) and y(t)
+        (None/NaN = missing); return s(t)."""
         if self._steps > 0:
             self._u = np.roll(self._u, 1, axis=0)
-            self._u[0] = self.scale_input(u_prev if u_prev is not None else self.model.input_mean)
+            self._u[0] = 0.0 if u_prev is None else self.scale_input(u_prev)
         self._steps += 1
         y_arr = None if y is None else np.asarray(y, dtype=np.float64)
         self._y = np.roll(self._y, 1, axis=0)
@@ -211,6 +216,17 @@ class StateEstimator:
             s = s + np.einsum("nlm,lm->n", self._Pu[:, 1:], self._u[:-1])
         return s
 
+    def predict_next(self, command) -> np.ndarray | None:
+        """y^(t+1) for the command u(t) about to be carried out: C mu(t+1) with mu(t+1) = s(t)
+        plus the term of u~(t), in output units (None: the target is lost). One step of the
+        Dyna-style rollouts (``--env model``)."""
+        s = self.state()
+        if s is None:
+            return None
+        m = self.model
+        mu_next = s + m.state_projection[:, : m.m] @ self.scale_input(command)
+        return m.output_mean + m.output_scale * (m.C @ mu_next)
+
     def mu(self) -> np.ndarray | None:
         """The contract's mu(t) from u(t-1..t-l) and y(t-1..t-l); None until those are present."""
         if self._steps <= self.model.l or not bool(np.all(self._ok[1:])):
@@ -222,7 +238,8 @@ class StateEstimator:
         )
 
     def predict_output(self, u_now=None) -> np.ndarray | None:
-        """y^(t) = output_mean + output_scale * (C mu(t) + D u~(t)) (u(t) defaults to the mean)."""
+        """y^(t) = output_mean + output_scale * (C mu(t) + D u~(t)) for the command u(t)
+        (default: the data mean)."""
         mu = self.mu()
         if mu is None:
             return None
@@ -230,6 +247,18 @@ class StateEstimator:
         return self.model.output_mean + self.model.output_scale * (
             self.model.C @ mu + self.model.D @ u_s
         )
+
+
+def check_command_inputs(model: CvaModel) -> None:
+    """A robot's model must take inputs that follow from its command (bad input otherwise)."""
+    try:
+        command_inputs(np.zeros(2), model.inputs)
+    except KeyError as e:
+        raise BadInput(
+            model.path or model.key,
+            f"model input {e.args[0]!r} does not follow from the robot's command (u_v, u_phi):"
+            " a generic-mode model cannot drive a robot",
+        ) from None
 
 
 def column_output(model: CvaModel) -> int | None:
@@ -300,13 +329,14 @@ def batch_states(
 ) -> np.ndarray:
     """Decision states s(t) of every row of a table at once; NaN rows where the target is lost.
 
+    ``U`` holds the rows' commands (u_v, u_phi); the model's inputs are computed from them.
     Rows must be sorted by episode then step; a lag is usable only if the row j back is in the
     same episode with step exactly j less (gaps and episode starts break the window). Matches
     :class:`StateEstimator` fed the same rows one by one.
     """
     N = len(Y)
     lag = model.l
-    Us = (np.asarray(U, dtype=np.float64) - model.input_mean) / model.input_scale
+    Us = (command_inputs(U, model.inputs) - model.input_mean) / model.input_scale
     Ys = (np.asarray(Y, dtype=np.float64) - model.output_mean) / model.output_scale
     present = np.all(np.isfinite(Ys), axis=1)
     Ys = np.where(present[:, None], Ys, 0.0)

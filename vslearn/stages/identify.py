@@ -5,7 +5,8 @@ Two modes:
 * **features** (default): INPUT is a feature table (Parquet, DESIGN.md) or logs, which are
   first turned into one by the extract stage. One model per (observer, target), as in the
   paper's Table 1 (shooter: ball, goal, passer; passer: ball, shooter), fitted in parallel;
-  inputs ``u_v, u_phi``, outputs the target's feature columns. Windows break at file, log,
+  inputs ``u_v, u_phi`` (``model_inputs`` adds ``u_turn`` = ``u_v * u_phi``, the yaw-rate
+  command, computed from the logged command), outputs the target's feature columns. Windows break at file, log,
   episode and observer boundaries, at step gaps and where the target is not visible.
 * **generic**: any Parquet or CSV time series with ``inputs``/``outputs`` column names and
   an optional episode column; one model.
@@ -138,6 +139,7 @@ def identify(
     name: str = "model",
     targets: dict[str, list[str]] | None = None,
     validate: list[str | Path] | None = None,
+    model_inputs: list[str] | tuple[str, ...] | None = None,
     executor: str = "local",
     scheduler: str | None = None,
     workers: int | None = None,
@@ -145,6 +147,8 @@ def identify(
     """Identify models from ``inputs`` into the folder ``out``; returns a JSON-able summary.
 
     Generic mode when ``input_columns``/``output_columns`` are given, features mode otherwise.
+    ``model_inputs`` (features mode): the inputs computed from the logged command, default
+    :data:`vslearn.actions.MODEL_INPUTS`; docs/identify.md says when to add ``u_turn``.
     """
     from vslearn.logs.artifacts import write_json_atomic
     from vslearn.parallel import get_executor
@@ -165,7 +169,7 @@ def identify(
             load_generic(paths, input_columns or [], output_columns, episode_column, name)
         ]
     else:
-        series_list = load_features(paths, targets)
+        series_list = load_features(paths, targets, model_inputs=check_model_inputs(model_inputs))
 
     tasks = [(s, options) for s in series_list]
     with get_executor(executor, scheduler, workers if len(tasks) > 1 else 1) as pool:
@@ -252,10 +256,30 @@ def _extract(logs: list[Path], tmpdir: Path) -> Path:
     return out
 
 
+def check_model_inputs(names) -> tuple[str, ...]:
+    """The features mode's model inputs (None: the default), each one that follows from the
+    command."""
+    from vslearn.actions import COMMAND_INPUTS, MODEL_INPUTS
+
+    names = tuple(MODEL_INPUTS if names is None else names)
+    unknown = [c for c in names if c not in COMMAND_INPUTS]
+    if unknown or not names or len(set(names)) != len(names):
+        raise VslearnError(
+            f"model inputs must be distinct names from {', '.join(COMMAND_INPUTS)}, not "
+            f"{', '.join(names) or 'none'}"
+        )
+    return names
+
+
 def load_features(
-    paths: list[Path], targets: dict[str, list[str]] | None = None, screen_columns: bool = True
+    paths: list[Path],
+    targets: dict[str, list[str]] | None = None,
+    screen_columns: bool = True,
+    model_inputs: tuple[str, ...] | None = None,
 ) -> list[Series]:
-    """Every (observer, target) series of the feature tables (or of logs, via extract)."""
+    """Every (observer, target) series of the feature tables (or of logs, via extract);
+    ``model_inputs`` None: every input that follows from the command (for validation, which
+    picks the model's own by name)."""
     from vslearn.logs.tables import read_feature_table
 
     tables, logs = _expand(paths)
@@ -267,15 +291,19 @@ def load_features(
             if path.suffix != ".parquet":
                 raise BadInput(path, "a CSV needs generic mode: give --inputs and --outputs")
             loaded.append((path, read_feature_table(path)))
-        return feature_series(loaded, targets, screen_columns)
+        return feature_series(loaded, targets, screen_columns, model_inputs)
 
 
 def feature_series(
     loaded: list[tuple[Path, Any]],
     targets: dict[str, list[str]] | None = None,
     screen_columns: bool = True,
+    model_inputs: tuple[str, ...] | None = None,
 ) -> list[Series]:
-    """Cut the feature tables into one series per (observer, target)."""
+    """Cut the feature tables into one series per (observer, target); the inputs
+    ``model_inputs`` (None: all of :data:`vslearn.actions.COMMAND_INPUTS`) are computed
+    from the logged command."""
+    from vslearn.actions import COMMAND_INPUTS, command_inputs
     from vslearn.logs.tables import (
         INPUT_COLUMNS,
         ROLES,
@@ -285,6 +313,7 @@ def feature_series(
     )
 
     targets = targets or DEFAULT_TARGETS
+    model_inputs = tuple(model_inputs or COMMAND_INPUTS)
     per_observer: dict[str, list] = {}
     for index, (path, table) in enumerate(loaded):
         observer = np.array(table.column("observer").to_pylist(), dtype=object)
@@ -312,7 +341,8 @@ def feature_series(
             _, log_code = np.unique(logs[sel].astype(str), return_inverse=True)
             order = np.lexsort((step[sel], episode[sel], log_code))
             rows = sel[order]
-            us.append(table_to_numpy(table.take(rows), INPUT_COLUMNS))
+            commands = table_to_numpy(table.take(rows), INPUT_COLUMNS)
+            us.append(command_inputs(commands, model_inputs))
             for group, cols in TARGET_FEATURES.items():
                 vis = (
                     table.column(f"{group}_visible")
@@ -345,7 +375,7 @@ def feature_series(
                 u,
                 y,
                 episodes,
-                list(INPUT_COLUMNS),
+                list(model_inputs),
                 list(TARGET_FEATURES[group]),
                 [],
             )

@@ -142,6 +142,18 @@ def search_range(models: str | Path) -> tuple[int, int]:
     return lmax, nmax
 
 
+def model_inputs_of(models: str | Path) -> list[str] | None:
+    """The inputs of the simulation models (re-identified with the same ones); None: they
+    differ between files or are not the robot's command inputs (identify's default then)."""
+    from vslearn.actions import COMMAND_INPUTS
+
+    found = {tuple(data.get("inputs", ())) for data in _model_docs(Path(models))}
+    if len(found) != 1:
+        return None
+    inputs = list(next(iter(found)))
+    return inputs if inputs and all(c in COMMAND_INPUTS for c in inputs) else None
+
+
 def relearn_plan(policy_dir: str | Path, real_models: Path) -> dict:
     """How one robot re-learns: ``map`` onto the new models when one of its models grew in
     order n, else ``continue`` its simulation policy; with the orders compared."""
@@ -281,6 +293,7 @@ def transfer(
         [features],
         models_real,
         options=SearchOptions(lmax=lmax, nmax=nmax),
+        model_inputs=model_inputs_of(cfg.models),
         executor=executor,
         scheduler=scheduler,
         workers=workers,
