@@ -125,6 +125,7 @@ def study(
     trials: int,
     passer_episodes: int | None,
     shooter_episodes: int | None,
+    model_inputs: list[str] | None = None,
 ) -> dict:
     from vslearn.rl.evaluation import run_trials
     from vslearn.stages.identify import SearchOptions, identify
@@ -140,7 +141,8 @@ def study(
     models = out / "models"
     if not models.exists():
         t0 = time.perf_counter()
-        identify([table], models, options=SearchOptions(lmax=4, nmax=6), workers=1)
+        options = SearchOptions(lmax=4, nmax=6)
+        identify([table], models, options=options, workers=1, model_inputs=model_inputs)
         report["identify_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     report["passer_train"] = train(
@@ -286,7 +288,7 @@ def module_alone(
         make = truth_state_env if truth_states else lambda *a: make_env("sim", *a)
         env = make(role, models, config)
         samples = sample_states(env, role, models, config)
-        controller = build_modules(role, samples, config)
+        controller = build_modules(role, samples, config, models)
         if truth_states:
             controller = truth_bins(controller, truth_bearing_step)
         t0 = time.perf_counter()
@@ -321,6 +323,7 @@ def main(argv=None) -> int:
     st.add_argument("--trials", type=int, default=200)
     st.add_argument("--passer-episodes", type=int, default=None)
     st.add_argument("--shooter-episodes", type=int, default=None)
+    st.add_argument("--model-inputs", default=None, help="identify's, e.g. u_v,u_phi,u_turn")
     rs = sub.add_parser("shooter", help="retrain the shooter on a study folder's models/passer")
     rs.add_argument("--study", type=Path, required=True)
     rs.add_argument("--out", type=Path, required=True)
@@ -423,6 +426,7 @@ def main(argv=None) -> int:
         args.trials,
         args.passer_episodes,
         args.shooter_episodes,
+        args.model_inputs.split(",") if args.model_inputs else None,
     )
     for name, ev in report["evaluation"].items():
         print(

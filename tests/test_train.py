@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 from test_rl_helpers import chase_factory, write_feature_table, write_role_models
 
 from vslearn.errors import BadInput, VslearnError
 from vslearn.logs.artifacts import load_npz
+from vslearn.rl.discretise import bins_for_column, bins_list
 from vslearn.rl.learner import TrainConfig
 from vslearn.rl.policy import load_policy
 from vslearn.stages.train import train
@@ -225,6 +229,49 @@ def test_init_policy_warm_starts_the_q_tables(tmp_path, models):
             env="log",
             data=write_feature_table(tmp_path / "s.parquet", "shooter"),
         )
+
+
+@given(
+    bins=st.lists(st.integers(1, 9), min_size=1, max_size=4),
+    dims=st.integers(0, 4),
+    column=st.one_of(st.none(), st.integers(-1, 5)),
+)
+def test_bins_for_column_is_a_swap_that_undoes_itself(bins, dims, column):
+    per = bins_for_column(bins, dims, column)
+    if column is None or dims < 2 or column == 1 or not 0 <= column < dims:
+        assert per == bins  # component order, as given (also --dims 0 and 1)
+        return
+    given_order = bins_list(bins, dims)
+    assert per[column] == given_order[1] and per[1] == given_order[column]
+    assert sorted(per) == sorted(given_order)
+    assert bins_for_column(per, dims, column) == given_order
+
+
+def _bins_by_target(folder):
+    disc = load_policy(folder).controller.modules[0].disc
+    return {t.key: t.bins_per_dim for t in disc.targets}
+
+
+def test_the_column_count_goes_to_the_component_that_carries_the_image_column(tmp_path, models):
+    """``--bins 2,5`` is 2 for distance and 5 for the image column. Models identified with
+    the ``u_turn`` input carry the column in component 0: the 5 bins go there, and a warm start
+    from such a policy keeps the meaning."""
+    swapped = tmp_path / "swapped"
+    shutil.copytree(models, swapped)
+    path = swapped / "passer_ball.json"
+    doc = json.loads(path.read_text())
+    C = np.array(doc["C"])
+    doc["C"] = C[:, [1, 0]].tolist()  # cx (output 1) now loads on component 0
+    path.write_text(json.dumps(doc))
+    data = write_feature_table(tmp_path / "f.parquet", "passer", episodes=30)
+    kw = dict(env="log", data=data, episodes=2, bins=[2, 5])
+    train(models, "passer", tmp_path / "plain", **kw)
+    train(swapped, "passer", tmp_path / "turn", **kw)
+    assert _bins_by_target(tmp_path / "plain") == {"passer/ball": [2, 5], "passer/shooter": [2, 5]}
+    assert _bins_by_target(tmp_path / "turn") == {"passer/ball": [5, 2], "passer/shooter": [2, 5]}
+    kw.pop("bins")
+    train(swapped, "passer", tmp_path / "warm", init_policy=tmp_path / "turn", **kw)
+    assert _bins_by_target(tmp_path / "warm") == _bins_by_target(tmp_path / "turn")
 
 
 def test_continue_mode_goes_on_with_the_policy_itself(tmp_path, models):

@@ -123,6 +123,22 @@ def tile_shifts(tilings: int, tiling: int, dims: int, first: int = 0) -> np.ndar
     return np.where(f >= 0.5, f - 1.0, f)
 
 
+def bins_for_column(bins, dims: int, column: int | None) -> list[int]:
+    """Counts per component, with the image column's count on the component that carries it.
+
+    ``bins`` lists counts in the order (distance, image column, further components): the
+    count at position 1 is the column's. CVA orders components by canonical correlation, and
+    which one carries the column depends on the models (with the input ``u_turn`` the column
+    is the most predictable, component 0), so the count at position 1 goes to component
+    ``column`` and that component's count to position 1. A swap: applied twice, it gives the
+    counts back. ``column`` None (or 1, or not among the first ``dims``): ``bins`` as given."""
+    if column is None or dims < 2 or column == 1 or not 0 <= column < dims:
+        return bins
+    per = bins_list(bins, dims)
+    per[1], per[column] = per[column], per[1]
+    return per
+
+
 def fit_edges(
     samples: np.ndarray, dims: int, bins, method: str = "quantile", shift=0.0
 ) -> np.ndarray:

@@ -261,6 +261,17 @@ def check_command_inputs(model: CvaModel) -> None:
         ) from None
 
 
+def column_component(model: CvaModel, dims: int) -> int | None:
+    """Which of the first ``dims`` state components carries the target's image column: the
+    one with the largest |C[cx, j]|. CVA states have unit variance, so that is the share of
+    the scaled cx it explains. None: the model has no cx output."""
+    column = column_output(model)
+    dims = min(int(dims), model.n)
+    if column is None or dims < 1:
+        return None
+    return int(np.argmax(np.abs(model.C[column, :dims])))
+
+
 def column_output(model: CvaModel) -> int | None:
     """Index of the model output that is the target's image column (``*_cx``), if any."""
     return next((i for i, c in enumerate(model.outputs) if c.endswith("_cx")), None)

@@ -16,9 +16,16 @@ import numpy as np
 from vslearn.errors import BadInput, VslearnError
 from vslearn.logs.artifacts import load_npz, read_json, save_npz_atomic, write_json_atomic
 from vslearn.progress import log, progress_bar
-from vslearn.rl.discretise import LOST_CODES, Discretiser, TargetBins, fit_edges, tile_shifts
+from vslearn.rl.discretise import (
+    LOST_CODES,
+    Discretiser,
+    TargetBins,
+    bins_for_column,
+    fit_edges,
+    tile_shifts,
+)
 from vslearn.rl.envs import ENVS
-from vslearn.rl.estimator import load_models
+from vslearn.rl.estimator import column_component, load_models
 from vslearn.rl.learner import (
     Progress,
     TrainConfig,
@@ -105,7 +112,13 @@ def sample_states(
     return out
 
 
-def build_modules(role: str, samples: dict, config: TrainConfig) -> ModularController:
+def build_modules(
+    role: str, samples: dict, config: TrainConfig, models: dict | None = None
+) -> ModularController:
+    """The role's modules with bins placed on ``samples``. With ``models``, each target's
+    column count goes to the component that carries its image column
+    (:func:`~vslearn.rl.discretise.bins_for_column`); without, the counts are in component
+    order."""
     pooled = {}
     keys = {f"{role}/{t}" for spec in ROLE_MODULES[role] for t in spec.targets}
     for key in sorted(keys):
@@ -113,10 +126,12 @@ def build_modules(role: str, samples: dict, config: TrainConfig) -> ModularContr
     edges = {}  # (key, tiling) -> edges; a target's components are numbered across the keys
     for pos, (key, x) in enumerate(pooled.items()):
         d = min(config.dims, x.shape[1])
+        column = column_component(models[key], d) if models and key in models else None
+        bins = bins_for_column(config.bins, d, column)
         for t in range(config.tilings):
             shift = tile_shifts(config.tilings, t, d, first=pos * config.dims)
             try:
-                edges[key, t] = fit_edges(x, d, config.bins, config.bin_method, shift)
+                edges[key, t] = fit_edges(x, d, bins, config.bin_method, shift)
             except VslearnError as exc:
                 raise VslearnError(f"cannot place the bins of {key}: {exc}") from None
     modules = []
@@ -339,8 +354,9 @@ def train(
         if sim_policy.role != role:
             raise BadInput(init_policy, f"policy role is {sim_policy.role!r}, expected {role}")
         first = sim_policy.controller.modules[0].disc.targets[0]
-        if bins is None:
-            bins = first.bins_per_dim
+        if bins is None:  # in (distance, column) order, as --bins gives them
+            column = column_component(sim_policy.models[first.key], first.dims)
+            bins = bins_for_column(first.bins_per_dim, first.dims, column)
         if dims == 2:
             dims = first.dims
         if lost_codes is None:
@@ -442,7 +458,7 @@ def train(
             cap_prior([t for _, t in controller.tables()], config.prior_cap)
             log(f"train: continuing {init_policy} (its models, bins, kernels and Q)")
         else:
-            controller = build_modules(role, samples, config)
+            controller = build_modules(role, samples, config, models)
         if sim_policy is not None and init_mode == "map":
             from vslearn.rl.warm_start import cap_prior, warm_start
 
