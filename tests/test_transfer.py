@@ -257,3 +257,42 @@ def test_transfer_carries_tile_coded_policies_through(cli, sim_results, tmp_path
     assert {p.name for p in relearned} == {"passer", "shooter"}
     for folder in relearned:
         assert load_policy(folder).controller.tilings == 3, folder
+
+
+def test_transfer_re_identifies_with_the_simulation_models_inputs(cli, sim_results, tmp_path):
+    """Simulation models identified with ``u_turn`` give target-world models with it too, and
+    the policies that read them re-learn and load."""
+    from vslearn.rl.policy import load_policy
+    from vslearn.stages.identify import SearchOptions, identify
+    from vslearn.stages.train import train
+
+    data, models = sim_results / "features.parquet", tmp_path / "models"
+    turn = ["u_v", "u_phi", "u_turn"]
+    identify([data], models, options=SearchOptions(lmax=2, nmax=3), workers=1, model_inputs=turn)
+    for role in ("passer", "shooter"):
+        train(models, role, tmp_path / role, env="log", data=data, episodes=3, seed=1)
+    out = tmp_path / "transfer"
+    args = ["--world", "real", "--trials", "12", "--eval-trials", "2", "--select-trials", "0"]
+    code, _, err = cli(
+        "transfer",
+        "--models",
+        models,
+        "--passer",
+        tmp_path / "passer",
+        "--shooter",
+        tmp_path / "shooter",
+        "--out",
+        out,
+        *args,
+        "--task-trials",
+        "0",
+        "--relearn-episodes",
+        "2",
+        "--workers",
+        "1",
+    )
+    assert code == 0, err
+    real = sorted((out / "models").glob("*_*.json"))
+    assert real and all(json.loads(p.read_text())["inputs"] == turn for p in real)
+    for role in ("passer", "shooter"):
+        assert load_policy(out / role).role == role

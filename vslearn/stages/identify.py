@@ -6,8 +6,9 @@ Two modes:
   first turned into one by the extract stage. One model per (observer, target), as in the
   paper's Table 1 (shooter: ball, goal, passer; passer: ball, shooter), fitted in parallel;
   inputs ``u_v, u_phi`` (``model_inputs`` adds ``u_turn`` = ``u_v * u_phi``, the yaw-rate
-  command, computed from the logged command), outputs the target's feature columns. Windows break at file, log,
-  episode and observer boundaries, at step gaps and where the target is not visible.
+  command, computed from the logged command), outputs the target's feature columns. Windows
+  break at file, log, episode and observer boundaries, at step gaps and where the target is
+  not visible.
 * **generic**: any Parquet or CSV time series with ``inputs``/``outputs`` column names and
   an optional episode column; one model.
 

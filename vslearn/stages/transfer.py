@@ -143,15 +143,16 @@ def search_range(models: str | Path) -> tuple[int, int]:
 
 
 def model_inputs_of(models: str | Path) -> list[str] | None:
-    """The inputs of the simulation models (re-identified with the same ones); None: they
-    differ between files or are not the robot's command inputs (identify's default then)."""
+    """The inputs the simulation models were identified with, so the target world's models
+    get the same: every command input any of them has (identify may have dropped a constant
+    one from a model). None: none, or an input that is not the robot's command (identify's
+    default then)."""
     from vslearn.actions import COMMAND_INPUTS
 
-    found = {tuple(data.get("inputs", ())) for data in _model_docs(Path(models))}
-    if len(found) != 1:
+    found = {str(c) for data in _model_docs(Path(models)) for c in data.get("inputs", ())}
+    if not found or not found <= set(COMMAND_INPUTS):
         return None
-    inputs = list(next(iter(found)))
-    return inputs if inputs and all(c in COMMAND_INPUTS for c in inputs) else None
+    return [c for c in COMMAND_INPUTS if c in found]
 
 
 def relearn_plan(policy_dir: str | Path, real_models: Path) -> dict:
