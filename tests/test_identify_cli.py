@@ -389,6 +389,11 @@ def test_model_inputs_must_follow_from_the_command(cli, tables, tmp_path):
     code, _, stderr = cli("identify", train, "--out", tmp_path / "a", "--model-inputs", "u_x")
     assert code == 2 and "model inputs" in stderr and "u_turn" in stderr
     assert not (tmp_path / "a").exists()
+    code, _, stderr = cli(
+        "identify", train, "--out", tmp_path / "b", "--model-inputs", "u_v", "--outputs", "y"
+    )
+    assert code == 2 and "--model-inputs is for features mode" in stderr
+    assert not (tmp_path / "b").exists()
 
 
 def test_a_folder_of_logs_is_extracted_then_identified(cli, tmp_path):

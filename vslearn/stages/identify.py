@@ -163,6 +163,8 @@ def identify(
     if not paths:
         raise VslearnError("give at least one INPUT")
     generic = input_columns is not None or output_columns is not None
+    if generic and model_inputs is not None:
+        raise VslearnError("--model-inputs is for features mode; generic mode takes --inputs")
     if generic:
         if not output_columns:
             raise VslearnError("generic mode needs --outputs (and usually --inputs)")
