@@ -216,43 +216,33 @@ def test_transfer_selection_keeps_a_relearned_policy_only_if_its_pair_does_as_we
     assert code == 2 and "--task-trials must be >= 0" in err
 
 
+TINY = ["--world", "real", "--trials", "12", "--eval-trials", "2", "--select-trials", "0"]
+TINY += ["--task-trials", "0", "--relearn-episodes", "2", "--workers", "1"]
+
+
+def _train_and_transfer(cli, models, data, root, **train_kw):
+    """Both robots trained briefly on ``data`` with ``models`` (``--env log``), then a tiny
+    ``vslearn transfer`` of them into ``root / "transfer"``; its folder."""
+    from vslearn.stages.train import train
+
+    for role in ("passer", "shooter"):
+        train(models, role, root / role, env="log", data=data, episodes=3, seed=1, **train_kw)
+    out = root / "transfer"
+    code, _, err = cli(
+        "transfer", "--models", models, "--passer", root / "passer", "--shooter",
+        root / "shooter", "--out", out, *TINY,
+    )  # fmt: skip
+    assert code == 0, err
+    return out
+
+
 def test_transfer_carries_tile_coded_policies_through(cli, sim_results, tmp_path):
     """Tiled policies (``train --tilings``) go through the whole schedule: the warm start
     through the logged rows and the re-learning keep their tilings."""
     from vslearn.rl.policy import load_policy
-    from vslearn.stages.train import train
 
     data, models = sim_results / "features.parquet", sim_results / "models"
-    for role in ("passer", "shooter"):
-        train(models, role, tmp_path / role, env="log", data=data, episodes=3, seed=1, tilings=3)
-    out = tmp_path / "transfer"
-    code, stdout, err = cli(
-        "transfer",
-        "--models",
-        models,
-        "--passer",
-        tmp_path / "passer",
-        "--shooter",
-        tmp_path / "shooter",
-        "--out",
-        out,
-        "--world",
-        "real",
-        "--trials",
-        "12",
-        "--eval-trials",
-        "2",
-        "--select-trials",
-        "0",
-        "--task-trials",
-        "0",
-        "--relearn-episodes",
-        "2",
-        "--workers",
-        "1",
-        "--json",
-    )
-    assert code == 0, err
+    out = _train_and_transfer(cli, models, data, tmp_path, tilings=3)
     relearned = sorted(p.parent for p in out.rglob("policy.json"))
     assert {p.name for p in relearned} == {"passer", "shooter"}
     for folder in relearned:
@@ -264,34 +254,11 @@ def test_transfer_re_identifies_with_the_simulation_models_inputs(cli, sim_resul
     the policies that read them re-learn and load."""
     from vslearn.rl.policy import load_policy
     from vslearn.stages.identify import SearchOptions, identify
-    from vslearn.stages.train import train
 
     data, models = sim_results / "features.parquet", tmp_path / "models"
     turn = ["u_v", "u_phi", "u_turn"]
     identify([data], models, options=SearchOptions(lmax=2, nmax=3), workers=1, model_inputs=turn)
-    for role in ("passer", "shooter"):
-        train(models, role, tmp_path / role, env="log", data=data, episodes=3, seed=1)
-    out = tmp_path / "transfer"
-    args = ["--world", "real", "--trials", "12", "--eval-trials", "2", "--select-trials", "0"]
-    code, _, err = cli(
-        "transfer",
-        "--models",
-        models,
-        "--passer",
-        tmp_path / "passer",
-        "--shooter",
-        tmp_path / "shooter",
-        "--out",
-        out,
-        *args,
-        "--task-trials",
-        "0",
-        "--relearn-episodes",
-        "2",
-        "--workers",
-        "1",
-    )
-    assert code == 0, err
+    out = _train_and_transfer(cli, models, data, tmp_path)
     real = sorted((out / "models").glob("*_*.json"))
     assert real and all(json.loads(p.read_text())["inputs"] == turn for p in real)
     for role in ("passer", "shooter"):
