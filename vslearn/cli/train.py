@@ -81,8 +81,9 @@ def train(
     bins: str = typer.Option(
         None,
         "--bins",
-        help="bins per state component, or a comma list per component, at data quantiles "
-        "(default: 2,5 for both roles)",
+        help="bins per state component, or a comma list per component, at data quantiles; "
+        "the second count goes to the component that carries the image column "
+        "(default: 2,5 for both roles: distance, column)",
     ),
     lost_codes: int = typer.Option(
         None,
