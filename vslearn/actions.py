@@ -55,6 +55,8 @@ def command_inputs(commands, names=MODEL_INPUTS) -> np.ndarray:
     Raises KeyError naming an input that does not follow from the command (a model of the
     generic mode, not of a robot)."""
     c = np.asarray(commands, dtype=np.float64)
+    if tuple(names) == COMMAND_COLUMNS:  # the command itself: every step of every estimator
+        return c
     rows = np.atleast_2d(c)
     cols = []
     for name in names:
