@@ -36,17 +36,12 @@ def action_command(index: int) -> tuple[int, int]:
 #: features-mode models (``vslearn identify --model-inputs``).
 COMMAND_COLUMNS = ("u_v", "u_phi")
 MODEL_INPUTS = ("u_v", "u_phi")
-#: How each model input follows from the command (v, phi).
-_FROM_COMMAND = {
-    "u_v": lambda c: c[:, 0],
-    "u_phi": lambda c: c[:, 1],
-    # The robot steers its wheels: it turns at 2 v tan(delta) / wheelbase, and tan is odd, so
-    # for phi in {-1, 0, 1} the yaw rate is proportional to v * phi. A model linear in (v, phi)
-    # cannot express that forward-left and backward-left turn opposite ways.
-    "u_turn": lambda c: c[:, 0] * c[:, 1],
-}
-#: Every model input that follows from the command.
-COMMAND_INPUTS = tuple(_FROM_COMMAND)
+#: Every model input that follows from the command (v, phi). ``u_turn`` = v * phi: the robot
+#: steers its wheels, so it turns at 2 v tan(delta) / wheelbase, and tan is odd, so for phi in
+#: {-1, 0, 1} the yaw rate is proportional to v * phi. A model linear in (v, phi) cannot
+#: express that forward-left and backward-left turn opposite ways.
+COMMAND_INPUTS = ("u_v", "u_phi", "u_turn")
+_POSITION = {name: i for i, name in enumerate(COMMAND_INPUTS)}
 
 
 def command_inputs(commands, names=MODEL_INPUTS) -> np.ndarray:
@@ -55,13 +50,15 @@ def command_inputs(commands, names=MODEL_INPUTS) -> np.ndarray:
     Raises KeyError naming an input that does not follow from the command (a model of the
     generic mode, not of a robot)."""
     c = np.asarray(commands, dtype=np.float64)
-    if tuple(names) == COMMAND_COLUMNS:  # the command itself: every step of every estimator
+    names = tuple(names)
+    if names == COMMAND_COLUMNS:  # the command itself (the estimators call this every step)
         return c
-    rows = np.atleast_2d(c)
-    cols = []
     for name in names:
-        if name not in _FROM_COMMAND:
+        if name not in _POSITION:
             raise KeyError(name)
-        cols.append(_FROM_COMMAND[name](rows))
-    out = np.stack(cols, axis=1) if cols else np.zeros((len(rows), 0))
-    return out[0] if c.ndim == 1 else out
+    positions = [_POSITION[name] for name in names]
+    if c.ndim == 1:
+        v, phi = float(c[0]), float(c[1])
+        return np.array((v, phi, v * phi))[positions]
+    v, phi = c[:, 0], c[:, 1]
+    return np.stack([v, phi, v * phi], axis=1)[:, positions]
