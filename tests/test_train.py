@@ -293,6 +293,67 @@ def test_continue_mode_goes_on_with_the_policy_itself(tmp_path, models):
         train(models, "shooter", tmp_path / "y", env="log", data=data, init_mode="continue")
 
 
+def _grown_models(tmp_path, models, name="shooter_ball.json", extra=2, seed=3):
+    """A copy of the model folder in which one model's order grew: its state holds the old
+    state and ``extra`` more components, all mixed by a random basis."""
+    folder = tmp_path / "grown_models"
+    shutil.copytree(models, folder)
+    path = folder / name
+    doc = json.loads(path.read_text())
+    rng = np.random.default_rng(seed)
+    P, B, C = (np.array(doc[k]) for k in ("state_projection", "B", "C"))
+    n = int(doc["n"]) + extra
+    P = np.vstack([P, rng.standard_normal((extra, P.shape[1]))])
+    B = np.vstack([B, rng.standard_normal((extra, B.shape[1]))])
+    C = np.hstack([C, rng.standard_normal((C.shape[0], extra))])
+    T = rng.standard_normal((n, n)) + 3 * np.eye(n)
+    Ti = np.linalg.inv(T)
+    doc.update(n=n, state_projection=(T @ P).tolist(), A=(0.5 * np.eye(n)).tolist())
+    doc.update(B=(T @ B).tolist(), C=(C @ Ti).tolist())
+    path.write_text(json.dumps(doc))
+    return folder
+
+
+def test_rebase_mode_goes_on_with_the_policy_on_the_grown_model_in_its_basis(tmp_path, models):
+    """The shooter's ball model grew (and came in another basis): ``rebase`` reads it through
+    the simulation policy's own bins and Q, so before any update every logged row falls in
+    the state the simulation policy put it in; the other targets keep the policy's models."""
+    from vslearn.rl.envs import logged_transitions
+
+    data = write_feature_table(tmp_path / "f.parquet", "shooter", episodes=30)
+    other = write_feature_table(tmp_path / "g.parquet", "shooter", episodes=30, seed=9)
+    train(models, "shooter", tmp_path / "sim", env="log", data=data, episodes=40)
+    grown = _grown_models(tmp_path, models)
+    kw = dict(env="log", data=other, init_policy=tmp_path / "sim", init_mode="rebase")
+    train(grown, "shooter", tmp_path / "rb", episodes=1, **kw)
+    sim, rb = load_policy(tmp_path / "sim"), load_policy(tmp_path / "rb")
+    assert rb.models["shooter/ball"].n == 4
+    assert rb.models["shooter/ball"].raw["basis"]["rebased_onto"] == "shooter_ball.json"
+    for key in ("shooter/goal", "shooter/passer"):
+        assert rb.models[key].raw == sim.models[key].raw
+    a, b = _arrays(tmp_path / "sim"), _arrays(tmp_path / "rb")
+    for name in a:
+        if name.startswith(("edges__", "kernel_")):
+            np.testing.assert_array_equal(a[name], b[name])
+    rows_sim = logged_transitions(other, "shooter", sim.models).states
+    rows_rb = logged_transitions(other, "shooter", rb.models).states
+    seen = np.isfinite(rows_sim["shooter/ball"]).all(axis=1)
+    np.testing.assert_allclose(rows_rb["shooter/ball"][seen, :2], rows_sim["shooter/ball"][seen])
+    for m_sim, m_rb in zip(sim.controller.modules, rb.controller.modules, strict=True):
+        # the synthetic features repeat exact values, and quantile edges fall on them: a
+        # state equal to an edge may fall either side after rounding, so those rows are out
+        off_edge = np.ones(len(seen), dtype=bool)
+        for t in m_sim.disc.targets:
+            x = rows_sim[t.key][:, : t.dims, None]
+            off_edge &= ~np.any(np.abs(x - t.edges[None]) < 1e-9, axis=(1, 2))
+        assert off_edge.sum() > 100
+        np.testing.assert_array_equal(
+            m_sim.index_batch(rows_sim)[off_edge], m_rb.index_batch(rows_rb)[off_edge]
+        )
+    with pytest.raises(VslearnError, match="rebase needs --data"):
+        train(grown, "shooter", tmp_path / "x", init_policy=tmp_path / "sim", init_mode="rebase")
+
+
 @pytest.mark.parametrize("mode", ["map", "continue"])
 def test_resumed_warm_start_ends_with_the_same_policy(tmp_path, models, mode):
     """The warm start's prior is part of the checkpoint: a resumed run equals a whole one."""

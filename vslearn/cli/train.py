@@ -39,7 +39,8 @@ def train(
         "map",
         "--init-mode",
         help="with --init-policy: map its Q onto the --models' states (from the --data rows), "
-        "or continue the policy itself (--models: its own models/ folder)",
+        "continue the policy itself (--models: its own models/ folder), or rebase: continue "
+        "it on the --models whose order grew, expressed in its state basis (needs --data)",
     ),
     prior_cap: float = typer.Option(
         None,

@@ -51,7 +51,7 @@ DEFAULT_EPISODES = {
 }
 CHECKPOINT_DIR = "checkpoint"
 #: how --init-policy initialises: map its Q onto new models, or continue the policy itself
-INIT_MODES = ("map", "continue")
+INIT_MODES = ("map", "continue", "rebase")
 
 
 def parse_bins(bins) -> int | list[int]:
@@ -317,7 +317,10 @@ def train(
     ``init_policy`` (a policy folder of the same role, e.g. from simulation) initialises every
     Q through :func:`vslearn.rl.warm_start.warm_start` (its bins and dims are the defaults);
     with ``init_mode="continue"`` the policy itself goes on learning: its models (``models_dir``
-    must hold the same ones), bins, kernels and Q, its visit counts the prior's weight;
+    must hold the same ones), bins, kernels and Q, its visit counts the prior's weight; with
+    ``init_mode="rebase"`` likewise, except that a target whose order grew in ``models_dir``
+    reads its new model, rebased onto the policy's through the ``data`` rows
+    (:mod:`vslearn.rl.rebase`);
     ``shaping`` overrides the schedule's shaping weight; None keeps it, or on a warm start
     takes the ``init_policy``'s own (its Q holds that shaping);
     ``stop_after`` stops after that many episodes as if interrupted (the checkpoint is kept);
@@ -340,8 +343,13 @@ def train(
         raise VslearnError(f"--prior-cap must be >= 0, got {prior_cap}")
     if not area_min_spread >= 0:
         raise VslearnError(f"--area-min-spread must be >= 0, got {area_min_spread}")
-    if init_mode == "continue" and init_policy is None:
-        raise VslearnError("--init-mode continue needs --init-policy")
+    if init_mode in ("continue", "rebase") and init_policy is None:
+        raise VslearnError(f"--init-mode {init_mode} needs --init-policy")
+    if init_mode == "rebase" and data is None:
+        raise VslearnError(
+            "--init-mode rebase needs --data FILE.parquet (the logged rows that tie the new "
+            "models to the policy's)"
+        )
     if lost_codes is not None and lost_codes not in LOST_CODES:
         raise VslearnError(f"--lost-codes must be 1 or 3, got {lost_codes}")
     out = Path(out)
@@ -365,6 +373,12 @@ def train(
             tilings = sim_policy.controller.tilings
         if init_mode == "continue":
             _check_same_models(models, sim_policy, models_dir)
+        if init_mode == "rebase":
+            from vslearn.rl.rebase import rebase_onto_policy
+
+            models, notes = rebase_onto_policy(sim_policy, models, data, role, out / "models")
+            for note in notes:
+                log(f"train: rebase: {note}")
         if shaping is None:
             saved = sim_policy.meta.get("config", {}).get("schedule", {})
             shaping = Schedule.from_json(saved).shaping  # older policies: unshaped
@@ -451,12 +465,16 @@ def train(
                 f"train: sampling states with random actions ({config.warmup_episodes} episodes per scenario)"
             )
             samples = sample_states(envobj, role, models, config)
-        if init_mode == "continue":
+        if init_mode in ("continue", "rebase"):
             from vslearn.rl.warm_start import cap_prior, continue_from
 
             controller = continue_from(sim_policy)
             cap_prior([t for _, t in controller.tables()], config.prior_cap)
-            log(f"train: continuing {init_policy} (its models, bins, kernels and Q)")
+            log(
+                f"train: continuing {init_policy} ("
+                + ("its models" if init_mode == "continue" else "the models above")
+                + ", bins, kernels and Q)"
+            )
         else:
             controller = build_modules(role, samples, config, models)
         if sim_policy is not None and init_mode == "map":

@@ -1,0 +1,156 @@
+"""Express a re-identified model in the simulation model's state basis (the transfer's Q map).
+
+When the real world's model of a target comes out with a larger order n than in simulation,
+the paper re-learns on the new model with the action values initialised from simulation. A
+module's Q is indexed by bins of the *leading* components of each target's state, so the
+question is what the new model's leading components mean. CVA fixes them only up to sign and
+order, and a new identification may rotate them as well.
+
+Any invertible T (n x n) gives an equivalent model, x' = T x: the state projection becomes
+T J, A becomes T A T^-1, B becomes T B and C becomes C T^-1, with D unchanged. Its one-step
+predictions are those of the original to rounding. :func:`rebase_model` picks T from the
+logged rows, where each row has both states: its first n_sim rows are the least-squares map
+from the new state to the simulation state, and the remaining rows an orthonormal basis of
+the complement. So the rebased model's leading components are the best linear estimate of
+the simulation state from the new state. The simulation policy's bins, kernels and Q then
+apply to them unchanged. The extra components of the grown order come after, where the bins
+do not read them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from vslearn.errors import VslearnError
+from vslearn.logs.artifacts import write_json_atomic
+from vslearn.rl.estimator import CvaModel
+
+
+def similarity_transform(model: CvaModel, T: np.ndarray) -> CvaModel:
+    """The same model in the basis x' = T x (T invertible, n x n)."""
+    T = np.asarray(T, dtype=np.float64)
+    if T.shape != (model.n, model.n):
+        raise VslearnError(f"{model.key}: T is {T.shape}, the model's order is {model.n}")
+    Ti = np.linalg.inv(T)
+    return dataclasses.replace(
+        model,
+        state_projection=T @ model.state_projection,
+        A=T @ model.A @ Ti,
+        B=T @ model.B,
+        C=model.C @ Ti,
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class Rebased:
+    """A rebased model and how well its leading components reproduce the simulation state."""
+
+    model: CvaModel
+    rows: int  # logged rows with both states
+    r2: np.ndarray  # per simulation component: R^2 of its least-squares estimate
+    condition: float  # of T
+
+
+def rebase_model(
+    new: CvaModel, sim: CvaModel, new_states: np.ndarray, sim_states: np.ndarray
+) -> Rebased:
+    """``new`` in the basis whose first ``sim.n`` components best match ``sim``'s states.
+
+    ``new_states`` and ``sim_states`` are the two models' states of the same logged rows
+    (NaN rows where the target is lost); only rows with both are used.
+    """
+    if new.n < sim.n:
+        raise VslearnError(f"{new.key}: order {new.n} is below the simulation's {sim.n}")
+    x_new = np.asarray(new_states, dtype=np.float64)
+    x_sim = np.asarray(sim_states, dtype=np.float64)
+    both = np.all(np.isfinite(x_new), axis=1) & np.all(np.isfinite(x_sim), axis=1)
+    if both.sum() < 2 * new.n:
+        raise VslearnError(
+            f"{new.key}: {int(both.sum())} logged rows see the target under both models, "
+            f"too few to map an order-{new.n} state"
+        )
+    x_new, x_sim = x_new[both], x_sim[both]
+    W, *_ = np.linalg.lstsq(x_new, x_sim, rcond=None)  # (n_new, n_sim): x_sim ~ x_new W
+    rank = np.linalg.matrix_rank(W)
+    if rank < sim.n:
+        raise VslearnError(
+            f"{new.key}: the new state explains only {rank} of the simulation's {sim.n} "
+            "components on the logged rows"
+        )
+    T = np.vstack([W.T, _complement(W.T)])
+    resid = x_sim - x_new @ W
+    spread = ((x_sim - x_sim.mean(axis=0)) ** 2).sum(axis=0)
+    r2 = 1.0 - (resid**2).sum(axis=0) / np.where(spread > 0, spread, 1.0)
+    return Rebased(similarity_transform(new, T), int(both.sum()), r2, float(np.linalg.cond(T)))
+
+
+def _complement(rows: np.ndarray) -> np.ndarray:
+    """An orthonormal basis (as rows) of the orthogonal complement of ``rows``' span."""
+    _, s, vt = np.linalg.svd(rows, full_matrices=True)
+    rank = int((s > s.max() * max(rows.shape) * np.finfo(float).eps).sum())
+    return vt[rank:]
+
+
+def save_rebased(rebased: Rebased, sim: CvaModel, path: str | Path) -> CvaModel:
+    """Write the rebased model as a ``vslearn.cva/1`` file (the original's fields, the new
+    matrices, and a ``basis`` record); returns the model with its new path."""
+    model = rebased.model
+    doc = dict(model.raw)
+    doc.update(
+        n=model.n,
+        state_projection=model.state_projection,
+        A=model.A,
+        B=model.B,
+        C=model.C,
+        D=model.D,
+        basis={
+            "rebased_onto": Path(sim.path).name,
+            "identified": Path(model.path).name,
+            "rows": rebased.rows,
+            "r2": rebased.r2,
+            "condition": rebased.condition,
+            "note": "an equivalent model: its first n_sim components estimate the simulation "
+            "state (vslearn.rl.rebase)",
+        },
+    )
+    write_json_atomic(path, doc)
+    return dataclasses.replace(model, path=str(path), raw=doc)
+
+
+def rebase_onto_policy(policy, new_models: dict, data, role: str, folder: str | Path):
+    """The models a robot re-learns on with its simulation policy's bins and Q.
+
+    A target whose order grew gets its new model, rebased onto the policy's model of it
+    through the rows of ``data`` (a feature table) and written into ``folder``; every other
+    target keeps the policy's own model (its state is as rich as before). Returns the models
+    and one note per target.
+    """
+    from vslearn.rl.envs import logged_transitions
+
+    grown = {
+        k: new_models[k]
+        for k, m in policy.models.items()
+        if m.observer == role and k in new_models and new_models[k].n > m.n
+    }
+    models = dict(policy.models)
+    if not grown:
+        return models, ["no order grew: the policy's own models"]
+    sim_rows = logged_transitions(data, role, {k: policy.models[k] for k in grown})
+    new_rows = logged_transitions(data, role, grown)
+    notes = []
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    for key, new in sorted(grown.items()):
+        sim = policy.models[key]
+        rebased = rebase_model(new, sim, new_rows.states[key], sim_rows.states[key])
+        models[key] = save_rebased(rebased, sim, folder / f"{new.observer}_{new.target}.json")
+        notes.append(
+            f"{key}: order {sim.n} -> {new.n}, rebased onto the simulation state on "
+            f"{rebased.rows} logged rows (R^2 of its components: "
+            + ", ".join(f"{v:.2f}" for v in rebased.r2)
+            + ")"
+        )
+    return models, notes
