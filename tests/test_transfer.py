@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
+import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
@@ -147,7 +149,7 @@ def test_transfer_schedule_on_a_tiny_budget(cli, sim_results, tmp_path):
     for role in ("passer", "shooter"):
         plan = summary["relearn"][role]
         grew = sorted(f"{o}/{t}" for (o, t), n in real_n.items() if o == role and n > sim_n[(o, t)])
-        assert plan["grew"] == grew and plan["mode"] == ("map" if grew else "continue")
+        assert plan["grew"] == grew and plan["mode"] == ("rebase" if grew else "continue")
         policy = json.loads((out / role / "policy.json").read_text())
         assert policy["config"]["init_mode"] == plan["mode"]
         own = {m["key"]: m["sha256"] for m in policy["models"]}
@@ -220,9 +222,9 @@ TINY = ["--world", "real", "--trials", "12", "--eval-trials", "2", "--select-tri
 TINY += ["--task-trials", "0", "--relearn-episodes", "2", "--workers", "1"]
 
 
-def _train_and_transfer(cli, models, data, root, **train_kw):
+def _train_and_transfer(cli, models, data, root, *args, **train_kw):
     """Both robots trained briefly on ``data`` with ``models`` (``--env log``), then a tiny
-    ``vslearn transfer`` of them into ``root / "transfer"``; its folder."""
+    ``vslearn transfer`` of them (with ``args``) into ``root / "transfer"``; its folder."""
     from vslearn.stages.train import train
 
     for role in ("passer", "shooter"):
@@ -230,7 +232,7 @@ def _train_and_transfer(cli, models, data, root, **train_kw):
     out = root / "transfer"
     code, _, err = cli(
         "transfer", "--models", models, "--passer", root / "passer", "--shooter",
-        root / "shooter", "--out", out, *TINY,
+        root / "shooter", "--out", out, *TINY, *args,
     )  # fmt: skip
     assert code == 0, err
     return out
@@ -263,3 +265,32 @@ def test_transfer_re_identifies_with_the_simulation_models_inputs(cli, sim_resul
     assert real and all(json.loads(p.read_text())["inputs"] == turn for p in real)
     for role in ("passer", "shooter"):
         assert load_policy(out / role).role == role
+
+
+def test_a_robot_whose_model_order_grew_goes_on_in_the_simulation_basis(cli, sim_results, tmp_path):
+    """Simulation models capped at n = 2 and a re-identification allowed n = 4: the grown
+    models are rebased onto the simulation states (the policy's bins and Q read them), the
+    other targets keep the simulation models."""
+    from vslearn.rl.policy import load_policy
+    from vslearn.stages.identify import SearchOptions, identify
+
+    data, models = sim_results / "features.parquet", tmp_path / "models"
+    identify([data], models, options=SearchOptions(lmax=2, nmax=2), workers=1)
+    out = _train_and_transfer(cli, models, data, tmp_path, "--nmax", "4", "--json")
+    summary = json.loads((out / "summary.json").read_text())
+    grown = {k for plan in summary["relearn"].values() for k in plan["grew"]}
+    assert grown, summary["relearn"]
+    for role in ("passer", "shooter"):
+        plan = summary["relearn"][role]
+        assert plan["mode"] == ("rebase" if plan["grew"] else "continue")
+        sim, new = load_policy(tmp_path / role), load_policy(out / role)
+        for key, model in new.models.items():
+            if key in plan["grew"]:
+                assert model.n == plan["orders"][key]["real_n"] > sim.models[key].n
+                assert model.raw["basis"]["rebased_onto"] == Path(sim.models[key].path).name
+            else:
+                assert model.raw == sim.models[key].raw
+        for m_sim, m_new in zip(sim.controller.modules, new.controller.modules, strict=True):
+            for t_sim, t_new in zip(m_sim.disc.targets, m_new.disc.targets, strict=True):
+                np.testing.assert_array_equal(t_sim.edges, t_new.edges)
+    assert "basis" in (out / "report.md").read_text()

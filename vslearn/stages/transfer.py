@@ -5,9 +5,11 @@
 2. Re-identify the local predictive models on that data (Table 1, real).
 3. Re-learn each robot on the new data (``--env log`` by default), the passer first, then the
    shooter. The paper's rule decides how: a robot one of whose models grew in order (n) gets
-   the new models, its Q initialised from the simulation Q (:mod:`vslearn.rl.warm_start`,
-   through the logged rows); a robot whose orders did not grow keeps its simulation models,
-   bins and Q and goes on learning from the new data (``train --init-mode continue``).
+   the new models of those targets, its Q initialised from the simulation Q: each grown model
+   is rebased onto the simulation state through the logged rows (:mod:`vslearn.rl.rebase`),
+   so the simulation bins and Q read it (``train --init-mode rebase``); a robot whose orders
+   did not grow keeps its simulation models, bins and Q and goes on learning from the new
+   data (``train --init-mode continue``).
 4. ``eval_trials`` greedy trials of the re-learned policies in the target world ("after").
    With ``select_trials`` > 0 (not in the paper) a robot whose re-learned pair did worse at
    its task than the simulation pair in that many trials plays its simulation policy instead.
@@ -156,8 +158,9 @@ def model_inputs_of(models: str | Path) -> list[str] | None:
 
 
 def relearn_plan(policy_dir: str | Path, real_models: Path) -> dict:
-    """How one robot re-learns: ``map`` onto the new models when one of its models grew in
-    order n, else ``continue`` its simulation policy; with the orders compared."""
+    """How one robot re-learns: ``rebase`` when one of its models grew in order n (the new
+    model in the simulation state's basis, :mod:`vslearn.rl.rebase`), else ``continue`` its
+    simulation policy; with the orders compared."""
     from vslearn.rl.estimator import load_models
     from vslearn.rl.policy import load_policy
 
@@ -170,7 +173,7 @@ def relearn_plan(policy_dir: str | Path, real_models: Path) -> dict:
             raise BadInput(real_models, f"re-identification gave no model for {key}")
         orders[key] = {"sim_n": model.n, "real_n": new.n, "sim_l": model.l, "real_l": new.l}
     grew = [k for k, o in orders.items() if o["real_n"] > o["sim_n"]]
-    mode = "map" if grew else "continue"
+    mode = "rebase" if grew else "continue"
     models = real_models if grew else Path(policy_dir) / "models"
     return {"mode": mode, "grew": grew, "orders": orders, "models": str(models)}
 
@@ -309,7 +312,8 @@ def transfer(
         log(
             f"transfer: {role}: "
             + (
-                f"order grew for {', '.join(plan['grew'])}: new models, Q from simulation"
+                f"order grew for {', '.join(plan['grew'])}: new models in the simulation "
+                "basis, Q from simulation"
                 if plan["grew"]
                 else "no order grew: the simulation policy goes on learning"
             )
@@ -319,7 +323,7 @@ def transfer(
             role,
             policies[role],
             env=cfg.relearn_env,
-            data=features if cfg.relearn_env != "sim" else None,
+            data=features if cfg.relearn_env != "sim" or plan["grew"] else None,
             episodes=cfg.relearn_episodes,
             passer=policies["passer"] if role == "shooter" else None,
             seed=cfg.seed,
@@ -552,8 +556,9 @@ def write_tables(out: Path, rows1: list[dict], summary: dict, swap: list[dict]) 
                 f"{k} n {o['sim_n']} -> {o['real_n']}" for k, o in plan["orders"].items()
             )
             how = (
-                "new models, Q from simulation through the logged rows"
-                if plan["mode"] == "map"
+                f"order grew for {', '.join(plan['grew'])}: the new models in the simulation "
+                "state's basis, the simulation policy (bins, Q) went on learning on them"
+                if plan["mode"] == "rebase"
                 else "no order grew: the simulation policy (models, bins, Q) went on learning"
             )
             text.append(f"- {role}: {how} ({orders})")
