@@ -84,7 +84,7 @@ def test_rebase_recovers_the_simulation_state_from_a_grown_rotated_model(tmp_pat
     x_rb = batch_states(rebased.model, *stream)
     seen = np.all(np.isfinite(x_sim), axis=1)
     assert seen.sum() > 100
-    np.testing.assert_allclose(x_rb[seen, :2], x_sim[seen], atol=1e-8)
+    np.testing.assert_allclose(x_rb[seen, :2] + rebased.offset, x_sim[seen], atol=1e-8)
     # the same model: its predictions are the identified one's
     a, b = StateEstimator(new), StateEstimator(rebased.model)
     U, Y = stream[0], stream[1]

@@ -331,14 +331,22 @@ def test_rebase_mode_goes_on_with_the_policy_on_the_grown_model_in_its_basis(tmp
     assert rb.models["shooter/ball"].raw["basis"]["rebased_onto"] == "shooter_ball.json"
     for key in ("shooter/goal", "shooter/passer"):
         assert rb.models[key].raw == sim.models[key].raw
-    a, b = _arrays(tmp_path / "sim"), _arrays(tmp_path / "rb")
-    for name in a:
-        if name.startswith(("edges__", "kernel_")):
-            np.testing.assert_array_equal(a[name], b[name])
+    # the simulation state is the rebased one plus the fit's intercept c; the ball's bins
+    # and kernel mean moved by -c, the other targets' stayed
+    c = np.array(rb.models["shooter/ball"].raw["basis"]["offset"])
+    for m_sim, m_rb in zip(sim.controller.modules, rb.controller.modules, strict=True):
+        for t_sim, t_rb in zip(m_sim.disc.targets, m_rb.disc.targets, strict=True):
+            moved = c[: t_sim.dims, None] if t_sim.key == "shooter/ball" else 0.0
+            np.testing.assert_allclose(t_rb.edges, t_sim.edges - moved, rtol=0, atol=1e-12)
+    k_sim, k_rb = sim.controller.kernels[0], rb.controller.kernels[0]  # shoot: ball, goal
+    np.testing.assert_allclose(k_rb.mean, k_sim.mean - np.r_[c[:2], 0.0, 0.0], atol=1e-12)
+    np.testing.assert_array_equal(k_rb.cov, k_sim.cov)
     rows_sim = logged_transitions(other, "shooter", sim.models).states
     rows_rb = logged_transitions(other, "shooter", rb.models).states
     seen = np.isfinite(rows_sim["shooter/ball"]).all(axis=1)
-    np.testing.assert_allclose(rows_rb["shooter/ball"][seen, :2], rows_sim["shooter/ball"][seen])
+    np.testing.assert_allclose(
+        rows_rb["shooter/ball"][seen, :2] + c, rows_sim["shooter/ball"][seen], atol=1e-9
+    )
     for m_sim, m_rb in zip(sim.controller.modules, rb.controller.modules, strict=True):
         # the synthetic features repeat exact values, and quantile edges fall on them: a
         # state equal to an edge may fall either side after rounding, so those rows are out

@@ -292,5 +292,8 @@ def test_a_robot_whose_model_order_grew_goes_on_in_the_simulation_basis(cli, sim
                 assert model.raw == sim.models[key].raw
         for m_sim, m_new in zip(sim.controller.modules, new.controller.modules, strict=True):
             for t_sim, t_new in zip(m_sim.disc.targets, m_new.disc.targets, strict=True):
-                np.testing.assert_array_equal(t_sim.edges, t_new.edges)
+                # a rebased target's bins moved by the fit's intercept, the others' stayed
+                basis = new.models[t_sim.key].raw.get("basis")
+                c = 0.0 if basis is None else np.array(basis["offset"])[: t_sim.dims, None]
+                np.testing.assert_allclose(t_new.edges, t_sim.edges - c, rtol=0, atol=1e-12)
     assert "basis" in (out / "report.md").read_text()

@@ -11,10 +11,15 @@ T J, A becomes T A T^-1, B becomes T B and C becomes C T^-1, with D unchanged. I
 predictions are those of the original to rounding. :func:`rebase_model` picks T from the
 logged rows, where each row has both states: its first n_sim rows are the least-squares map
 from the new state to the simulation state, and the remaining rows an orthonormal basis of
-the complement. So the rebased model's leading components are the best linear estimate of
-the simulation state from the new state. The simulation policy's bins, kernels and Q then
-apply to them unchanged. The extra components of the grown order come after, where the bins
-do not read them.
+the complement. The fit has an intercept c: the simulation model's states are centred on the
+simulation data, not on the target world's, so on the logged rows they have a mean that no
+linear map of the (centred) new state gives. A similarity transform cannot hold c without
+changing the model's predictions, so c goes to the policy instead: x_sim ~ x' + c, and
+code(x_sim; edges) = code(x'; edges - c), so the bins' edges and the kernels' means of the
+rebased target move by -c (:func:`shift_states`). So the rebased model's leading components,
+read through the shifted bins, are the best affine estimate of the simulation state from the
+new state, and the simulation Q applies to them unchanged. The extra components of the
+grown order come after, where the bins do not read them.
 """
 
 from __future__ import annotations
@@ -49,6 +54,7 @@ class Rebased:
     """A rebased model and how well its leading components reproduce the simulation state."""
 
     model: CvaModel
+    offset: np.ndarray  # c: simulation state ~ rebased leading components + c
     rows: int  # logged rows with both states
     r2: np.ndarray  # per simulation component: R^2 of its least-squares estimate
     condition: float  # of T
@@ -73,7 +79,9 @@ def rebase_model(
             f"too few to map an order-{new.n} state"
         )
     x_new, x_sim = x_new[both], x_sim[both]
-    W, *_ = np.linalg.lstsq(x_new, x_sim, rcond=None)  # (n_new, n_sim): x_sim ~ x_new W
+    design = np.hstack([x_new, np.ones((len(x_new), 1))])
+    fit, *_ = np.linalg.lstsq(design, x_sim, rcond=None)  # x_sim ~ x_new W + c
+    W, offset = fit[:-1], fit[-1]
     rank = np.linalg.matrix_rank(W)
     if rank < sim.n:
         raise VslearnError(
@@ -81,10 +89,11 @@ def rebase_model(
             "components on the logged rows"
         )
     T = np.vstack([W.T, _complement(W.T)])
-    resid = x_sim - x_new @ W
+    resid = x_sim - design @ fit
     spread = ((x_sim - x_sim.mean(axis=0)) ** 2).sum(axis=0)
     r2 = 1.0 - (resid**2).sum(axis=0) / np.where(spread > 0, spread, 1.0)
-    return Rebased(similarity_transform(new, T), int(both.sum()), r2, float(np.linalg.cond(T)))
+    model = similarity_transform(new, T)
+    return Rebased(model, offset, int(both.sum()), r2, float(np.linalg.cond(T)))
 
 
 def _complement(rows: np.ndarray) -> np.ndarray:
@@ -109,6 +118,7 @@ def save_rebased(rebased: Rebased, sim: CvaModel, path: str | Path) -> CvaModel:
         basis={
             "rebased_onto": Path(sim.path).name,
             "identified": Path(model.path).name,
+            "offset": rebased.offset,
             "rows": rebased.rows,
             "r2": rebased.r2,
             "condition": rebased.condition,
@@ -120,13 +130,35 @@ def save_rebased(rebased: Rebased, sim: CvaModel, path: str | Path) -> CvaModel:
     return dataclasses.replace(model, path=str(path), raw=doc)
 
 
+def shift_states(controller, offsets: dict[str, np.ndarray]) -> None:
+    """Move the bins' edges and the kernels' means of each target in ``offsets`` by -c, so a
+    state x' reads as x' + c did (module docstring)."""
+    moved: set[int] = set()  # a bins object shared by two discretisers moves once
+    for i, module in enumerate(controller.modules):
+        start = 0
+        for key, dims in zip(module.keys, module.dims, strict=True):
+            c = offsets.get(key)
+            if c is not None:
+                for disc in module.tiles:
+                    for target in disc.targets:
+                        if target.key == key and id(target) not in moved:
+                            target.edges = target.edges - c[: target.dims, None]
+                            moved.add(id(target))
+                if controller.kernels is not None:
+                    kernel = controller.kernels[i]
+                    mean = kernel.mean.copy()
+                    mean[start : start + dims] -= c[:dims]
+                    controller.kernels[i] = dataclasses.replace(kernel, mean=mean)
+            start += dims
+
+
 def rebase_onto_policy(policy, new_models: dict, data, role: str, folder: str | Path):
     """The models a robot re-learns on with its simulation policy's bins and Q.
 
     A target whose order grew gets its new model, rebased onto the policy's model of it
     through the rows of ``data`` (a feature table) and written into ``folder``; every other
-    target keeps the policy's own model (its state is as rich as before). Returns the models
-    and one note per target.
+    target keeps the policy's own model (its state is as rich as before). Returns the models,
+    the offsets for :func:`shift_states` and one note per target.
     """
     from vslearn.rl.envs import logged_transitions
 
@@ -136,8 +168,9 @@ def rebase_onto_policy(policy, new_models: dict, data, role: str, folder: str | 
         if m.observer == role and k in new_models and new_models[k].n > m.n
     }
     models = dict(policy.models)
+    offsets: dict[str, np.ndarray] = {}
     if not grown:
-        return models, ["no order grew: the policy's own models"]
+        return models, offsets, ["no order grew: the policy's own models"]
     sim_rows = logged_transitions(data, role, {k: policy.models[k] for k in grown})
     new_rows = logged_transitions(data, role, grown)
     notes = []
@@ -147,10 +180,11 @@ def rebase_onto_policy(policy, new_models: dict, data, role: str, folder: str | 
         sim = policy.models[key]
         rebased = rebase_model(new, sim, new_rows.states[key], sim_rows.states[key])
         models[key] = save_rebased(rebased, sim, folder / f"{new.observer}_{new.target}.json")
+        offsets[key] = rebased.offset
         notes.append(
             f"{key}: order {sim.n} -> {new.n}, rebased onto the simulation state on "
             f"{rebased.rows} logged rows (R^2 of its components: "
             + ", ".join(f"{v:.2f}" for v in rebased.r2)
             + ")"
         )
-    return models, notes
+    return models, offsets, notes

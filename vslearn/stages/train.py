@@ -376,7 +376,9 @@ def train(
         if init_mode == "rebase":
             from vslearn.rl.rebase import rebase_onto_policy
 
-            models, notes = rebase_onto_policy(sim_policy, models, data, role, out / "models")
+            models, offsets, notes = rebase_onto_policy(
+                sim_policy, models, data, role, out / "models"
+            )
             for note in notes:
                 log(f"train: rebase: {note}")
         if shaping is None:
@@ -469,6 +471,10 @@ def train(
             from vslearn.rl.warm_start import cap_prior, continue_from
 
             controller = continue_from(sim_policy)
+            if init_mode == "rebase":
+                from vslearn.rl.rebase import shift_states
+
+                shift_states(controller, offsets)
             cap_prior([t for _, t in controller.tables()], config.prior_cap)
             log(
                 f"train: continuing {init_policy} ("
