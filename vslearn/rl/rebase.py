@@ -61,12 +61,17 @@ class Rebased:
 
 
 def rebase_model(
-    new: CvaModel, sim: CvaModel, new_states: np.ndarray, sim_states: np.ndarray
+    new: CvaModel,
+    sim: CvaModel,
+    new_states: np.ndarray,
+    sim_states: np.ndarray,
+    intercept: bool = True,
 ) -> Rebased:
     """``new`` in the basis whose first ``sim.n`` components best match ``sim``'s states.
 
     ``new_states`` and ``sim_states`` are the two models' states of the same logged rows
-    (NaN rows where the target is lost); only rows with both are used.
+    (NaN rows where the target is lost); only rows with both are used. ``intercept=False``
+    fits a linear map alone (offset 0), for comparison.
     """
     if new.n < sim.n:
         raise VslearnError(f"{new.key}: order {new.n} is below the simulation's {sim.n}")
@@ -79,7 +84,7 @@ def rebase_model(
             f"too few to map an order-{new.n} state"
         )
     x_new, x_sim = x_new[both], x_sim[both]
-    design = np.hstack([x_new, np.ones((len(x_new), 1))])
+    design = np.hstack([x_new, np.full((len(x_new), 1), 1.0 if intercept else 0.0)])
     fit, *_ = np.linalg.lstsq(design, x_sim, rcond=None)  # x_sim ~ x_new W + c
     W, offset = fit[:-1], fit[-1]
     rank = np.linalg.matrix_rank(W)
@@ -152,7 +157,9 @@ def shift_states(controller, offsets: dict[str, np.ndarray]) -> None:
             start += dims
 
 
-def rebase_onto_policy(policy, new_models: dict, data, role: str, folder: str | Path):
+def rebase_onto_policy(
+    policy, new_models: dict, data, role: str, folder: str | Path, intercept: bool = True
+):
     """The models a robot re-learns on with its simulation policy's bins and Q.
 
     A target whose order grew gets its new model, rebased onto the policy's model of it
@@ -178,7 +185,7 @@ def rebase_onto_policy(policy, new_models: dict, data, role: str, folder: str | 
     folder.mkdir(parents=True, exist_ok=True)
     for key, new in sorted(grown.items()):
         sim = policy.models[key]
-        rebased = rebase_model(new, sim, new_rows.states[key], sim_rows.states[key])
+        rebased = rebase_model(new, sim, new_rows.states[key], sim_rows.states[key], intercept)
         models[key] = save_rebased(rebased, sim, folder / f"{new.observer}_{new.target}.json")
         offsets[key] = rebased.offset
         notes.append(
