@@ -19,7 +19,8 @@ A module whose layout differs (other dims or bins, e.g. a new order below ``dims
 zero and reported, never silently mis-mapped.
 
 **From data** (:func:`warm_start` with ``data``/``sim_data``, used by ``train --env log|model
---init-policy``, i.e. the transfer stage): the logged rows of the target world give, row by
+--init-policy --init-mode map``; the transfer stage rebases grown models instead,
+:mod:`vslearn.rl.rebase`): the logged rows of the target world give, row by
 row, both the new state (new models) and the simulation state (the simulation policy's own
 models on the same features). Each new state then starts at the mean, over the rows that fall
 in it, of the simulation Q that the simulation robot acted on there: its module's Q, and for
