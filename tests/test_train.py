@@ -362,13 +362,15 @@ def test_rebase_mode_goes_on_with_the_policy_on_the_grown_model_in_its_basis(tmp
         train(grown, "shooter", tmp_path / "x", init_policy=tmp_path / "sim", init_mode="rebase")
 
 
-@pytest.mark.parametrize("mode", ["map", "continue"])
+@pytest.mark.parametrize("mode", ["map", "continue", "rebase"])
 def test_resumed_warm_start_ends_with_the_same_policy(tmp_path, models, mode):
-    """The warm start's prior is part of the checkpoint: a resumed run equals a whole one."""
+    """The warm start's prior (and a rebase's moved bins) is part of the checkpoint: a
+    resumed run equals a whole one."""
     data = write_feature_table(tmp_path / "f.parquet", "shooter", episodes=30)
     other = write_feature_table(tmp_path / "g.parquet", "shooter", episodes=30, seed=9)
     train(models, "shooter", tmp_path / "sim", env="log", data=data, episodes=40)
-    folder = tmp_path / "sim" / "models" if mode == "continue" else models
+    folder = {"continue": tmp_path / "sim" / "models", "map": models}.get(mode)
+    folder = folder or _grown_models(tmp_path, models)
     kw = dict(env="log", data=other, episodes=6, checkpoint_every=2, init_mode=mode)
     kw["init_policy"] = tmp_path / "sim"
     train(folder, "shooter", tmp_path / "full", **kw)
