@@ -106,6 +106,9 @@ def test_a_rebased_model_file_loads_and_says_what_it_was_rebased_onto(tmp_path):
     np.testing.assert_allclose(loaded.C, rebased.model.C)
     assert loaded.raw["basis"]["rebased_onto"] == "passer_ball.json"
     assert loaded.raw["basis"]["rows"] == rebased.rows
+    from vslearn.stages.info import describe_json
+
+    assert describe_json(saved.path)["basis"]["rebased_onto"] == "passer_ball.json"
     np.testing.assert_allclose(
         batch_states(loaded, *stream), batch_states(rebased.model, *stream), atol=1e-12
     )

@@ -117,6 +117,7 @@ def describe_json(path: Path) -> dict[str, Any]:
             "aic",
             "n_samples",
             "n_windows",
+            "basis",  # a model rebased onto a simulation model (vslearn.rl.rebase)
         ],
         "vslearn.policy": ["role", "models", "modules", "seed"],
     }.get(fmt.split("/")[0], [])
