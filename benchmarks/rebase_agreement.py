@@ -14,7 +14,6 @@ with the same greedy action. ``--no-intercept`` drops the fit's intercept, for c
 from __future__ import annotations
 
 import argparse
-import tempfile
 
 import numpy as np
 
@@ -34,12 +33,11 @@ def main() -> None:
     role = sim.role
     features = f"{args.transfer}/features.parquet"
     new_models = load_models(f"{args.transfer}/models")
-    with tempfile.TemporaryDirectory() as folder:
-        models, offsets, notes = rebase_onto_policy(
-            rebased, new_models, features, role, folder, intercept=not args.no_intercept
-        )
+    models, done, notes = rebase_onto_policy(
+        rebased, new_models, features, role, intercept=not args.no_intercept
+    )
     print("\n".join(notes))
-    shift_states(rebased.controller, offsets)
+    shift_states(rebased.controller, {k: r.offset for k, r in done.items()})
     mine = lambda ms: {k: m for k, m in ms.items() if m.observer == role}  # noqa: E731
     rows_sim = logged_transitions(features, role, mine(sim.models)).states
     rows_new = logged_transitions(features, role, mine(models)).states

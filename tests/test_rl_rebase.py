@@ -100,7 +100,7 @@ def test_a_rebased_model_file_loads_and_says_what_it_was_rebased_onto(tmp_path):
     new = _grown(sim, seed=5)
     x_sim, stream = _states(sim, 2)
     rebased = rebase_model(new, sim, _states(new, 2)[0], x_sim)
-    saved = save_rebased(rebased, sim, tmp_path / "passer_ball.json")
+    saved = save_rebased(rebased, tmp_path / "passer_ball.json")
     loaded = load_model(saved.path)
     np.testing.assert_allclose(loaded.state_projection, rebased.model.state_projection)
     np.testing.assert_allclose(loaded.C, rebased.model.C)

@@ -360,6 +360,12 @@ def test_rebase_mode_goes_on_with_the_policy_on_the_grown_model_in_its_basis(tmp
         )
     with pytest.raises(VslearnError, match="rebase needs --data"):
         train(grown, "shooter", tmp_path / "x", init_policy=tmp_path / "sim", init_mode="rebase")
+    # a run that fails after the rebase leaves the policy already in --out as it was
+    before = {p.name: p.read_bytes() for p in (tmp_path / "sim" / "models").iterdir()}
+    with pytest.raises(BadInput, match="expected passer"):
+        train(grown, "shooter", tmp_path / "sim", passer=tmp_path / "rb", episodes=1, **kw)
+    assert {p.name: p.read_bytes() for p in (tmp_path / "sim" / "models").iterdir()} == before
+    load_policy(tmp_path / "sim")
 
 
 @pytest.mark.parametrize("mode", ["map", "continue", "rebase"])

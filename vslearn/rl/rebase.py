@@ -28,6 +28,7 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
+from scipy.linalg import null_space
 
 from vslearn.errors import VslearnError
 from vslearn.logs.artifacts import write_json_atomic
@@ -54,6 +55,7 @@ class Rebased:
     """A rebased model and how well its leading components reproduce the simulation state."""
 
     model: CvaModel
+    onto: str  # the simulation model's file name
     offset: np.ndarray  # c: simulation state ~ rebased leading components + c
     rows: int  # logged rows with both states
     r2: np.ndarray  # per simulation component: R^2 of its least-squares estimate
@@ -93,22 +95,16 @@ def rebase_model(
             f"{new.key}: the new state explains only {rank} of the simulation's {sim.n} "
             "components on the logged rows"
         )
-    T = np.vstack([W.T, _complement(W.T)])
+    T = np.vstack([W.T, null_space(W.T).T])  # the rest: the complement, orthonormal
     resid = x_sim - design @ fit
     spread = ((x_sim - x_sim.mean(axis=0)) ** 2).sum(axis=0)
     r2 = 1.0 - (resid**2).sum(axis=0) / np.where(spread > 0, spread, 1.0)
     model = similarity_transform(new, T)
-    return Rebased(model, offset, int(both.sum()), r2, float(np.linalg.cond(T)))
+    onto = Path(sim.path).name
+    return Rebased(model, onto, offset, int(both.sum()), r2, float(np.linalg.cond(T)))
 
 
-def _complement(rows: np.ndarray) -> np.ndarray:
-    """An orthonormal basis (as rows) of the orthogonal complement of ``rows``' span."""
-    _, s, vt = np.linalg.svd(rows, full_matrices=True)
-    rank = int((s > s.max() * max(rows.shape) * np.finfo(float).eps).sum())
-    return vt[rank:]
-
-
-def save_rebased(rebased: Rebased, sim: CvaModel, path: str | Path) -> CvaModel:
+def save_rebased(rebased: Rebased, path: str | Path) -> CvaModel:
     """Write the rebased model as a ``vslearn.cva/1`` file (the original's fields, the new
     matrices, and a ``basis`` record); returns the model with its new path."""
     model = rebased.model
@@ -121,7 +117,7 @@ def save_rebased(rebased: Rebased, sim: CvaModel, path: str | Path) -> CvaModel:
         C=model.C,
         D=model.D,
         basis={
-            "rebased_onto": Path(sim.path).name,
+            "rebased_onto": rebased.onto,
             "identified": Path(model.path).name,
             "offset": rebased.offset,
             "rows": rebased.rows,
@@ -138,7 +134,6 @@ def save_rebased(rebased: Rebased, sim: CvaModel, path: str | Path) -> CvaModel:
 def shift_states(controller, offsets: dict[str, np.ndarray]) -> None:
     """Move the bins' edges and the kernels' means of each target in ``offsets`` by -c, so a
     state x' reads as x' + c did (module docstring)."""
-    moved: set[int] = set()  # a bins object shared by two discretisers moves once
     for i, module in enumerate(controller.modules):
         start = 0
         for key, dims in zip(module.keys, module.dims, strict=True):
@@ -146,9 +141,8 @@ def shift_states(controller, offsets: dict[str, np.ndarray]) -> None:
             if c is not None:
                 for disc in module.tiles:
                     for target in disc.targets:
-                        if target.key == key and id(target) not in moved:
+                        if target.key == key:
                             target.edges = target.edges - c[: target.dims, None]
-                            moved.add(id(target))
                 if controller.kernels is not None:
                     kernel = controller.kernels[i]
                     mean = kernel.mean.copy()
@@ -157,15 +151,14 @@ def shift_states(controller, offsets: dict[str, np.ndarray]) -> None:
             start += dims
 
 
-def rebase_onto_policy(
-    policy, new_models: dict, data, role: str, folder: str | Path, intercept: bool = True
-):
+def rebase_onto_policy(policy, new_models: dict, data, role: str, intercept: bool = True):
     """The models a robot re-learns on with its simulation policy's bins and Q.
 
     A target whose order grew gets its new model, rebased onto the policy's model of it
-    through the rows of ``data`` (a feature table) and written into ``folder``; every other
-    target keeps the policy's own model (its state is as rich as before). Returns the models,
-    the offsets for :func:`shift_states` and one note per target.
+    through the rows of ``data`` (a feature table); every other target keeps the policy's own
+    model (its state is as rich as before). Returns the models, the :class:`Rebased` ones
+    (their offsets for :func:`shift_states`; :func:`save_rebased` writes them when the
+    policy is saved, so nothing is written before the run succeeds) and one note per target.
     """
     from vslearn.rl.envs import logged_transitions
 
@@ -175,23 +168,20 @@ def rebase_onto_policy(
         if m.observer == role and k in new_models and new_models[k].n > m.n
     }
     models = dict(policy.models)
-    offsets: dict[str, np.ndarray] = {}
+    rebased: dict[str, Rebased] = {}
     if not grown:
-        return models, offsets, ["no order grew: the policy's own models"]
+        return models, rebased, ["no order grew: the policy's own models"]
     sim_rows = logged_transitions(data, role, {k: policy.models[k] for k in grown})
     new_rows = logged_transitions(data, role, grown)
     notes = []
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
     for key, new in sorted(grown.items()):
         sim = policy.models[key]
-        rebased = rebase_model(new, sim, new_rows.states[key], sim_rows.states[key], intercept)
-        models[key] = save_rebased(rebased, sim, folder / f"{new.observer}_{new.target}.json")
-        offsets[key] = rebased.offset
+        done = rebase_model(new, sim, new_rows.states[key], sim_rows.states[key], intercept)
+        rebased[key], models[key] = done, done.model
         notes.append(
             f"{key}: order {sim.n} -> {new.n}, rebased onto the simulation state on "
-            f"{rebased.rows} logged rows (R^2 of its components: "
-            + ", ".join(f"{v:.2f}" for v in rebased.r2)
+            f"{done.rows} logged rows (R^2 of its components: "
+            + ", ".join(f"{v:.2f}" for v in done.r2)
             + ")"
         )
-    return models, offsets, notes
+    return models, rebased, notes

@@ -376,9 +376,7 @@ def train(
         if init_mode == "rebase":
             from vslearn.rl.rebase import rebase_onto_policy
 
-            models, offsets, notes = rebase_onto_policy(
-                sim_policy, models, data, role, out / "models"
-            )
+            models, rebased, notes = rebase_onto_policy(sim_policy, models, data, role)
             for note in notes:
                 log(f"train: rebase: {note}")
         if shaping is None:
@@ -474,7 +472,7 @@ def train(
             if init_mode == "rebase":
                 from vslearn.rl.rebase import shift_states
 
-                shift_states(controller, offsets)
+                shift_states(controller, {k: r.offset for k, r in rebased.items()})
             cap_prior([t for _, t in controller.tables()], config.prior_cap)
             log(
                 f"train: continuing {init_policy} ("
@@ -587,6 +585,12 @@ def train(
         "training": training,
     }
     write_curves(progress.rows, out, title=f"{role}: {env}, seed {seed}", evals=progress.evals)
+    if init_mode == "rebase":  # written with the policy, so a failed run leaves none
+        from vslearn.rl.rebase import save_rebased
+
+        (out / "models").mkdir(parents=True, exist_ok=True)
+        for key, done in rebased.items():
+            models[key] = save_rebased(done, out / "models" / Path(done.model.path).name)
     save_policy(out, role, models, controller, extra)
     if ckpt.exists():
         shutil.rmtree(ckpt)
