@@ -17,13 +17,26 @@ app = typer.Typer(
     context_settings={"help_option_names": ["-h", "--help"]},
 )
 
-ExecutorOpt = typer.Option("local", "--executor", help="local (process pool on all cores) or dask")
-SchedulerOpt = typer.Option(
-    None, "--scheduler", help="Dask scheduler address (default: a LocalCluster)"
+EXECUTION = "Advanced: execution"
+ExecutorOpt = typer.Option(
+    "local",
+    "--executor",
+    help="local (process pool on all cores) or dask",
+    rich_help_panel=EXECUTION,
 )
-WorkersOpt = typer.Option(None, "--workers", help="worker processes (default: all cores)")
+SchedulerOpt = typer.Option(
+    None,
+    "--scheduler",
+    help="Dask scheduler address (default: a LocalCluster)",
+    rich_help_panel=EXECUTION,
+)
+WorkersOpt = typer.Option(
+    None, "--workers", help="worker processes (default: all cores)", rich_help_panel=EXECUTION
+)
 SeedOpt = typer.Option(0, "--seed", help="random seed: same inputs and seed, same outputs")
-JsonOpt = typer.Option(False, "--json", help="print machine-readable JSON on stdout")
+JsonOpt = typer.Option(
+    False, "--json", help="print machine-readable JSON on stdout", rich_help_panel="Run"
+)
 
 
 def emit_json(obj: Any) -> None:

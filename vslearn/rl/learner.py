@@ -11,99 +11,16 @@ continues exactly as an uninterrupted one.
 from __future__ import annotations
 
 import time
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from vslearn.errors import VslearnError
+from vslearn.rl.config import TrainConfig
 from vslearn.rl.modular import COMPOSITE_SCENARIO, RELEARN, ModularController, choose_kernel
-from vslearn.rl.qlearning import Schedule, batch_update, td_targets
+from vslearn.rl.qlearning import batch_update, td_targets
 from vslearn.rl.shaping import module_potential
 
-#: share of the episode budget per phase.
-PHASE_SHARE = {
-    "passer": (("pass", 1.0),),
-    "shooter": (("shoot", 0.6), ("avoid", 0.1), ("composite", 0.3)),
-}
 MAX_EPISODE_STEPS = 10_000
-#: default bins per state component (distance, image column), measured in docs/learning.md:
-#: both robots aim the ball (at the shooter, at the goal) and gain from a finer column.
-DEFAULT_BINS = {"passer": [2, 5], "shooter": [2, 5]}
-
-
-@dataclass
-class TrainConfig:
-    """Everything that decides a training run (stored in policy.json and checked on resume)."""
-
-    role: str
-    env: str = "sim"
-    episodes: int = 1000  # online: episodes over all phases; log: replay sweeps per phase
-    seed: int = 0
-    dims: int = 2
-    bins: int | list[int] | None = None  # per component, or a list (the last repeats);
-    # None: the role's DEFAULT_BINS, so the library and the CLI default alike
-    bin_method: str = "quantile"
-    tilings: int = 1  # tile coding: this many shifted copies of the bins, Q their mean
-    lost_codes: int = 3  # per target: 3 = unseen / lost low side / lost high side; 1 = one code
-    warmup_episodes: int = 20  # random-action episodes per scenario to place the bins (sim)
-    kernel_fraction: float = 0.2
-    kernel_coverage: float = 0.9
-    kernel_min_spread: float = 0.1  # kernel states: Q spread >= this x the largest |reward|
-    area_min_spread: float = 0.5  # near only where the module's Q spread there is >= this x
-    horizon: int = 40  # model env rollout length
-    eval_points: int = 10  # greedy evaluations per run of an online phase (0: keep the last Q)
-    eval_episodes: int = 50  # episodes per greedy evaluation
-    restarts: int = 3  # online module phases run this many times from their start Q; each
-    # run's best snapshot then plays select_episodes fresh episodes and the best run is kept
-    select_episodes: int = 200
-    split_episodes: int = 200  # a modular robot keeps its split only if, over this many fresh
-    # episodes of its task scenario, it does at least as well as its task module alone (0: off)
-    init_policy: str | None = None  # the policy folder the Q tables were initialised from
-    init_mode: str = "map"  # map its Q onto new models, or continue the policy itself
-    prior_cap: float | None = None  # the initial Q counts as at most this many samples
-    prior_min_count: int = 5  # --env log on a warm start: pairs with fewer rows keep the prior
-    composite_scenarios: list[str] = field(default_factory=lambda: [COMPOSITE_SCENARIO])
-    world: str = "sim"
-    schedule: Schedule = field(default_factory=Schedule)
-
-    def __post_init__(self) -> None:
-        if self.bins is None:
-            self.bins = list(DEFAULT_BINS.get(self.role, [3]))
-        if int(self.restarts) < 1:
-            raise VslearnError(f"--restarts must be >= 1, got {self.restarts}")
-        if int(self.select_episodes) < 1:
-            raise VslearnError(f"select_episodes must be >= 1, got {self.select_episodes}")
-        if int(self.split_episodes) < 0:
-            raise VslearnError(f"--split-episodes must be >= 0, got {self.split_episodes}")
-        if int(self.tilings) < 1:
-            raise VslearnError(f"--tilings must be >= 1, got {self.tilings}")
-
-    def runs(self, phase: str) -> int:
-        """Independent runs of a phase: ``restarts`` for an online module, else one."""
-        return 1 if self.env == "log" or phase == "composite" else int(self.restarts)
-
-    def phases(self) -> list[tuple[str, int]]:
-        if self.role not in PHASE_SHARE:
-            raise VslearnError(f"role must be passer or shooter, got {self.role!r}")
-        if self.env == "log":
-            return [(name, self.episodes) for name, _ in PHASE_SHARE[self.role]]
-        shares = PHASE_SHARE[self.role]
-        counts = [max(1, int(round(self.episodes * s))) for _, s in shares]
-        counts[-1] = max(1, self.episodes - sum(counts[:-1]))
-        return [(name, c * self.runs(name)) for (name, _), c in zip(shares, counts, strict=True)]
-
-    def to_json(self) -> dict:
-        data = asdict(self)
-        data["schedule"] = self.schedule.to_json()
-        return data
-
-    @classmethod
-    def from_json(cls, data: dict) -> TrainConfig:
-        names = {f.name for f in fields(cls)}
-        kw = {k: v for k, v in data.items() if k in names and k != "schedule"}
-        kw.setdefault("restarts", 1)  # written before restarts existed: one run per phase
-        kw.setdefault("split_episodes", 0)  # and before the split guard
-        return cls(schedule=Schedule.from_json(data.get("schedule", {})), **kw)
 
 
 @dataclass
@@ -122,6 +39,34 @@ class Progress:
     start_q: dict = field(default_factory=dict)  # phase -> (q, visits) every restart begins at
     selections: list[dict] = field(default_factory=list)  # restarts: each run's selection score
     split: dict = field(default_factory=dict)  # the split guard's counts and choice
+
+    def summary(self, config: TrainConfig) -> dict:
+        """What a finished run did: budgets, counters, each phase's final rates, the
+        greedy evaluations and the choices among restarts and of the split guard."""
+        phases = config.phases()
+        per_phase = {}
+        for name, _ in phases:
+            rows = [r for r in self.rows if r["phase"] == name]
+            tail = rows[-max(1, len(rows) // 10) :]
+            per_phase[name] = {
+                "episodes": len(rows),
+                "final_success_rate": None
+                if config.env == "log"
+                else float(np.mean([r["success"] for r in tail])),
+                "final_mean_return": float(np.mean([r["return"] for r in tail])),
+                "kept_snapshot": self.best.get(name),  # best greedy evaluation, if any
+            }
+        return {
+            "episodes": {name: n for name, n in phases},
+            "restarts": {name: config.runs(name) for name, _ in phases},
+            "steps": self.steps,
+            "q_updates": self.updates,
+            "wall_time_s": round(self.wall_time_s, 3),
+            "phases": per_phase,
+            "greedy_evaluations": self.evals,
+            "restart_selection": self.selections,
+            "split_guard": self.split or None,
+        }
 
 
 def episode_rng(seed: int, phase_index: int, episode: int) -> np.random.Generator:

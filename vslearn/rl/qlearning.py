@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass, fields
 import numpy as np
 
 from vslearn.actions import N_ACTIONS
+from vslearn.config import ADVANCED, setting
 from vslearn.errors import VslearnError
 
 EXPLORATION = ("epsilon-greedy", "semi-uniform")
@@ -40,18 +41,35 @@ EXPLORATION = ("epsilon-greedy", "semi-uniform")
 class Schedule:
     """Learning rate, discount and exploration; stored in policy.json."""
 
-    gamma: float = 0.95
+    gamma: float = setting(0.95, "discount factor", flag="--gamma", panel=f"{ADVANCED}: method")
     alpha0: float = 1.0
     alpha_min: float = 0.01
     alpha_tau: float = 1.0  # with alpha0 = 1: alpha = 1 / (1 + visits), a sample average
     alpha_log: float = 1.0  # step of a replay sweep (its targets are already averaged)
-    exploration: str = "epsilon-greedy"
-    epsilon0: float = 0.3
+    exploration: str = setting(
+        "epsilon-greedy",
+        "epsilon-greedy (decaying) or semi-uniform (fixed --epsilon)",
+        flag="--exploration",
+        panel=f"{ADVANCED}: exploration",
+    )
+    epsilon0: float = setting(
+        0.3,
+        "initial (epsilon-greedy) or fixed (semi-uniform) exploration probability",
+        flag="--epsilon",
+        panel=f"{ADVANCED}: exploration",
+    )
     epsilon_min: float = 0.02
     replay_backward: bool = True  # replay each finished episode backwards (sparse rewards)
     lam: float = 0.95  # lambda of the backward replay's returns (Peng's Q(lambda)); 0 = eq. (7)
     hold_max: int = 10  # an action is held until the discrete state changes, at most this long
-    shaping: float = 0.3  # weight of the potential-based shaping (vslearn.rl.shaping); 0 = off
+    shaping: float | None = setting(
+        0.3,
+        "weight of the potential-based reward shaping from the image features (the ball in "
+        "line with the goal or the shooter, and near); 0 = the paper's rewards only",
+        flag="--shaping",
+        panel=f"{ADVANCED}: method",
+        default_text="0.3, or the --init-policy's",
+    )  # None: not set yet (a TrainConfig fills it: the default, or a warm start's own)
 
     def __post_init__(self) -> None:
         if self.exploration not in EXPLORATION:
@@ -66,7 +84,7 @@ class Schedule:
             raise VslearnError(f"alpha_log must be in (0, 1], got {self.alpha_log}")
         if not (0.0 < self.alpha_min <= self.alpha0 <= 1.0):
             raise VslearnError("need 0 < alpha_min <= alpha0 <= 1")
-        if not self.shaping >= 0.0:
+        if self.shaping is not None and not self.shaping >= 0.0:
             raise VslearnError(f"shaping must be >= 0, got {self.shaping}")
 
     def alpha(self, visits: np.ndarray | int) -> np.ndarray | float:

@@ -254,3 +254,136 @@ def cap_prior(tables, cap: float | None) -> None:
         if getattr(table, "prior_n", None) is not None:
             table.prior_n = np.minimum(table.prior_n, float(cap))
             table.visits[:] = np.minimum(table.visits, int(cap))
+
+
+def inherit(config, policy):
+    """``config`` with the settings it leaves open (``None``: dims, bins, lost codes, tilings,
+    the shaping weight) taken from ``policy``, whose Q was learned with them."""
+    import dataclasses
+
+    from vslearn.rl.discretise import bins_for_column
+    from vslearn.rl.estimator import column_component
+    from vslearn.rl.qlearning import Schedule
+
+    first = policy.controller.modules[0].disc.targets[0]
+    values = {}
+    if config.bins is None:  # in (distance, column) order, as --bins gives them
+        column = column_component(policy.models[first.key], first.dims)
+        values["bins"] = bins_for_column(first.bins_per_dim, first.dims, column)
+    if config.dims is None:
+        values["dims"] = first.dims
+    if config.lost_codes is None:
+        values["lost_codes"] = first.lost_codes
+    if config.tilings is None:
+        values["tilings"] = policy.controller.tilings
+    if config.schedule.shaping is None:  # its Q holds that shaping; older policies: unshaped
+        saved = policy.meta.get("config", {}).get("schedule", {})
+        values["schedule"] = dataclasses.replace(
+            config.schedule, shaping=float(Schedule.from_json(saved).shaping)
+        )
+    return dataclasses.replace(config, **values)
+
+
+class WarmStart:
+    """A run that starts from a policy (``--init-policy``), in one of three modes:
+
+    ``map`` builds new modules on the new models and maps the policy's Q onto them
+    (:func:`warm_start`, through the logged rows when there are any); ``continue`` goes on
+    with the policy itself (same models); ``rebase`` goes on with it on the models whose order
+    grew, rebased onto its state basis (:mod:`vslearn.rl.rebase`).
+    """
+
+    def __init__(self, policy, mode: str, prior_cap: float | None):
+        self.policy, self.mode, self.prior_cap = policy, mode, prior_cap
+        self.rebased: dict = {}
+        self.rows: tuple = ()  # (new states, policy states) of the logged rows, for map
+
+    @classmethod
+    def load(cls, config, models: dict, models_dir, data, log) -> tuple[WarmStart, dict]:
+        """The warm start of ``config`` and the models the run learns on."""
+        from vslearn.errors import BadInput
+        from vslearn.rl.policy import load_policy
+
+        policy = load_policy(config.init_policy)
+        if policy.role != config.role:
+            raise BadInput(
+                config.init_policy, f"policy role is {policy.role!r}, expected {config.role}"
+            )
+        start = cls(policy, config.init_mode, config.prior_cap)
+        if start.mode == "continue":
+            for key, model in models.items():
+                own = policy.models.get(key)
+                if own is None or own.raw != model.raw:
+                    raise BadInput(
+                        models_dir,
+                        f"model {key} is not the one of the --init-policy; --init-mode "
+                        "continue needs the policy's own models (its models/ folder)",
+                    )
+        if start.mode == "rebase":
+            from vslearn.rl.rebase import rebase_onto_policy
+
+            models, start.rebased, notes = rebase_onto_policy(policy, models, data, config.role)
+            for note in notes:
+                log(f"train: rebase: {note}")
+        return start, models
+
+    def use_rows(self, data, dataset, role: str, source) -> None:
+        """``map`` from data: the logged rows under the policy's own models too."""
+        if self.mode != "map" or dataset is None:
+            return
+        from vslearn.rl.envs import logged_transitions
+        from vslearn.rl.setup import role_models
+
+        sim_rows = logged_transitions(data, role, role_models(self.policy.models, role, source))
+        self.rows = (dataset.states, sim_rows.states)
+
+    def controller(self, build, models: dict, log):
+        """The starting controller: ``build()`` (new modules) with the Q mapped, or the
+        policy's own one."""
+        if self.mode in ("continue", "rebase"):
+            controller = continue_from(self.policy)
+            if self.mode == "rebase":
+                from vslearn.rl.rebase import shift_states
+
+                shift_states(controller, {k: r.offset for k, r in self.rebased.items()})
+            cap_prior([t for _, t in controller.tables()], self.prior_cap)
+            return controller
+        controller = build()
+        for note in warm_start(controller, self.policy, models, *self.rows):
+            log(f"train: warm start: {note}")
+        cap_prior([t for _, t in controller.tables()], self.prior_cap)
+        return controller
+
+    def composite_hook(self, models: dict, log):
+        """``map``: a callback that gives the composite Q of a controller the policy's
+        composite, the learned module Qs staying (None in the other modes)."""
+        if self.mode != "map":
+            return None
+
+        def on_composite(ctl):
+            kept = [(m.q.q.copy(), m.q.visits.copy()) for m in ctl.modules]
+            notes = warm_start(ctl, self.policy, models, *self.rows)
+            for m, (q, visits) in zip(ctl.modules, kept, strict=True):
+                m.q.q[:], m.q.visits[:] = q, visits
+            cap_prior([ctl.composite], self.prior_cap)
+            for note in notes:
+                if note.startswith("composite"):
+                    log(f"train: warm start: {note}")
+
+        return on_composite
+
+    def save_models(self, models: dict, folder) -> dict:
+        """``rebase``: write the rebased model files into ``folder`` (with the policy, so a
+        failed run leaves none); returns the models with them."""
+        from pathlib import Path
+
+        from vslearn.rl.rebase import save_rebased
+
+        if self.mode != "rebase":
+            return models
+        folder = Path(folder)
+        folder.mkdir(parents=True, exist_ok=True)
+        models = dict(models)
+        for key, done in self.rebased.items():
+            models[key] = save_rebased(done, folder / Path(done.model.path).name)
+        return models

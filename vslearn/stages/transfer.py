@@ -29,59 +29,143 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-import numpy as np
-import pyarrow as pa
-
+from vslearn.config import ADVANCED, check_choice, setting
 from vslearn.errors import BadInput, VslearnError
-from vslearn.logs.artifacts import read_json, write_bytes_atomic, write_json_atomic
-from vslearn.logs.tables import write_table_atomic
+from vslearn.logs.artifacts import read_json, write_json_atomic
 from vslearn.progress import log
-from vslearn.report.markdown import md_table, rate
+from vslearn.report.transfer import OWN_TASKS, after_label, model_swap, table1, write_tables
 
-#: the paper's Table 1 and Table 2, for the report
-PAPER_TABLE1 = [
-    ("sim", "shooter", "ball", 2, 4, 0.23, 138),
-    ("sim", "shooter", "goal", 1, 2, -0.01, 121),
-    ("sim", "shooter", "passer", 3, 6, 1.22, 210),
-    ("sim", "passer", "ball", 2, 4, 0.78, 142),
-    ("sim", "passer", "shooter", 3, 5, 0.85, 198),
-    ("real", "shooter", "ball", 4, 4, 1.88, 284),
-    ("real", "shooter", "goal", 1, 3, -1.73, -817),
-    ("real", "shooter", "passer", 5, 4, 3.43, 329),
-    ("real", "passer", "ball", 4, 4, 1.36, 173),
-    ("real", "passer", "shooter", 5, 4, 2.17, 284),
-]
-PAPER_TABLE2 = {"shoot": ((57, 100), (32, 50)), "pass": ((30, 100), (22, 50))}
-SWAPS = (  # (observer whose data is predicted, target columns, own model, swapped model)
-    ("shooter", "ball", "shooter_ball.json", "passer_ball.json"),
-    ("passer", "ball", "passer_ball.json", "shooter_ball.json"),
-    ("shooter", "passer", "shooter_passer.json", "passer_shooter.json"),
-    ("passer", "shooter", "passer_shooter.json", "shooter_passer.json"),
-)
+NOT_IN_PAPER = f"{ADVANCED}: not in the paper"
+RELEARN = f"{ADVANCED}: re-learning"
+RELEARN_ENVS = ("log", "model", "sim")
 
 
 @dataclass
 class TransferConfig:
-    models: str
-    passer: str
-    shooter: str
-    out: str
-    world: str = "real"
-    trials: int = 100
-    eval_trials: int = 50
-    select_trials: int = 0  # > 0: the simulation and the re-learned pair each play this many
-    # greedy trials; per robot the re-learned policy is kept only if its pair does as well
-    epsilon: float = 0.2
-    seed: int = 0
-    scenario: str = "pass_shoot"
-    relearn_env: str = "log"
-    relearn_episodes: int | None = None
-    prior_cap: float | None = None
-    prior_min_count: int = 5
-    lmax: int | None = None  # None: the simulation models' search range
-    nmax: int | None = None
-    task_trials: int | None = None  # each robot alone at its task, before and after; None:
-    # as many as eval_trials, 0: not played
+    """The transfer's inputs and schedule (stored in summary.json)."""
+
+    SECTION = "transfer"
+
+    models: str | None = setting(
+        None,
+        "the simulation models (identify output)",
+        flag="--models",
+        type=Path,
+        parse=str,
+        default_text="required",
+    )
+    passer: str | None = setting(
+        None,
+        "the passer policy learned in simulation",
+        flag="--passer",
+        type=Path,
+        parse=str,
+        default_text="required",
+    )
+    shooter: str | None = setting(
+        None,
+        "the shooter policy learned in simulation",
+        flag="--shooter",
+        type=Path,
+        parse=str,
+        default_text="required",
+    )
+    out: str | None = setting(
+        None,
+        "folder for logs, models, policies, tables, report",
+        flag="--out",
+        type=Path,
+        parse=str,
+        default_text="required",
+    )
+    world: str = setting(
+        "real", "real, a profile FILE.toml, or a folder of real-robot logs", flag="--world"
+    )
+    trials: int = setting(100, "data-collection trials (80 % greedy, 20 % random)", flag="--trials")
+    eval_trials: int = setting(50, "greedy trials after re-learning", flag="--eval-trials")
+    select_trials: int = setting(
+        0,
+        "before the evaluation the simulation and the re-learned pair each play this many "
+        "greedy trials, and a robot keeps its re-learned policy only if that pair does as "
+        "well at its task (0: deploy the re-learned policies)",
+        flag="--select-trials",
+        panel=NOT_IN_PAPER,
+    )
+    epsilon: float = setting(
+        0.2, "share of random actions while collecting", flag="--epsilon", panel=RELEARN
+    )
+    seed: int = setting(0, "random seed: same inputs and seed, same outputs", flag="--seed")
+    scenario: str = setting(
+        "pass_shoot", "pass, shoot or pass_shoot", flag="--scenario", panel=RELEARN
+    )
+    relearn_env: str = setting(
+        "log",
+        "log (replay the new data), model, or sim (online in the target world)",
+        flag="--relearn-env",
+        panel=RELEARN,
+    )
+    relearn_episodes: int | None = setting(
+        None,
+        "training budget of the re-learning",
+        flag="--relearn-episodes",
+        panel=RELEARN,
+        default_text="train's",
+    )
+    prior_cap: float | None = setting(
+        None,
+        "the simulation Q counts as at most this many samples per state-action",
+        flag="--prior-cap",
+        panel=RELEARN,
+        default_text="its visit counts",
+    )
+    prior_min_count: int = setting(
+        5,
+        "state-actions with fewer new transitions keep the simulation Q (--relearn-env log)",
+        flag="--prior-min-count",
+        panel=RELEARN,
+    )
+    lmax: int | None = setting(
+        None,
+        "largest history length l of the re-identification",
+        flag="--lmax",
+        panel=RELEARN,
+        default_text="the simulation models' search range",
+    )
+    nmax: int | None = setting(
+        None,
+        "largest state order n of the re-identification",
+        flag="--nmax",
+        panel=RELEARN,
+        default_text="the simulation models' search range",
+    )
+    task_trials: int | None = setting(
+        None,
+        "greedy trials of each robot alone at its task (shooter in shoot, passer in pass), "
+        "with its simulation and its deployed policy (0: skip)",
+        flag="--task-trials",
+        panel=NOT_IN_PAPER,
+        default_text="--eval-trials",
+    )
+
+    def __post_init__(self) -> None:
+        for name in ("models", "passer", "shooter", "out"):
+            if getattr(self, name) is None:
+                raise VslearnError(f"--{name} is required")
+        if self.trials < 1 or self.eval_trials < 1:
+            raise VslearnError("--trials and --eval-trials must be at least 1")
+        if self.select_trials < 0:
+            raise VslearnError("--select-trials must be >= 0")
+        if self.task_trials is not None and self.task_trials < 0:
+            raise VslearnError("--task-trials must be >= 0")
+        if not 0 <= self.epsilon <= 1:
+            raise VslearnError("--epsilon must be in [0, 1]")
+        if any(v is not None and v < 1 for v in (self.lmax, self.nmax)):
+            raise VslearnError("--lmax and --nmax must be at least 1")
+        if self.prior_min_count < 1:
+            raise VslearnError("--prior-min-count must be at least 1")
+        if self.prior_cap is not None and self.prior_cap < 0:
+            raise VslearnError("--prior-cap must be >= 0")
+        check_choice(self.relearn_env, RELEARN_ENVS, "--relearn-env")
 
 
 def _is_log_folder(world: str) -> bool:
@@ -97,22 +181,6 @@ def _check(cfg: TransferConfig) -> None:
     for role in ("passer", "shooter"):
         if not (Path(getattr(cfg, role)) / "policy.json").is_file():
             raise BadInput(getattr(cfg, role), "not a policy folder (no policy.json)")
-    if cfg.trials < 1 or cfg.eval_trials < 1:
-        raise VslearnError("--trials and --eval-trials must be at least 1")
-    if cfg.select_trials < 0:
-        raise VslearnError("--select-trials must be >= 0")
-    if cfg.task_trials is not None and cfg.task_trials < 0:
-        raise VslearnError("--task-trials must be >= 0")
-    if not 0 <= cfg.epsilon <= 1:
-        raise VslearnError("--epsilon must be in [0, 1]")
-    if any(v is not None and v < 1 for v in (cfg.lmax, cfg.nmax)):
-        raise VslearnError("--lmax and --nmax must be at least 1")
-    if cfg.prior_min_count < 1:
-        raise VslearnError("--prior-min-count must be at least 1")
-    if cfg.prior_cap is not None and cfg.prior_cap < 0:
-        raise VslearnError("--prior-cap must be >= 0")
-    if cfg.relearn_env not in ("log", "model", "sim"):
-        raise VslearnError("--relearn-env must be log, model or sim")
     if cfg.relearn_env == "sim" and _is_log_folder(cfg.world):
         raise VslearnError("--relearn-env sim needs a world profile, not a folder of logs")
     if not _is_log_folder(cfg.world):
@@ -121,7 +189,7 @@ def _check(cfg: TransferConfig) -> None:
         load_profile(cfg.world)
 
 
-def _model_docs(folder: Path):
+def model_docs(folder: Path):
     """The model files' contents in a folder (other JSON files are passed over)."""
     for path in sorted(folder.glob("*.json")):
         data = read_json(path)
@@ -135,7 +203,7 @@ def search_range(models: str | Path) -> tuple[int, int]:
     Re-identifying over the same range makes "the order grew" a statement about the data,
     not about a wider search."""
     lmax = nmax = 0
-    for data in _model_docs(Path(models)):
+    for data in model_docs(Path(models)):
         tried = data.get("search") or [{"l": data.get("l", 0), "n": data.get("n", 0)}]
         lmax = max([lmax] + [int(e.get("l", 0)) for e in tried])
         nmax = max([nmax] + [int(e.get("n", 0)) for e in tried])
@@ -151,7 +219,7 @@ def model_inputs_of(models: str | Path) -> list[str] | None:
     default then)."""
     from vslearn.actions import COMMAND_INPUTS
 
-    found = {str(c) for data in _model_docs(Path(models)) for c in data.get("inputs", ())}
+    found = {str(c) for data in model_docs(Path(models)) for c in data.get("inputs", ())}
     if not found or not found <= set(COMMAND_INPUTS):
         return None
     return [c for c in COMMAND_INPUTS if c in found]
@@ -195,63 +263,6 @@ def collect_data(cfg: TransferConfig, out: Path, executor: str, scheduler, worke
     return collect(config, executor=executor, scheduler=scheduler, workers=workers)
 
 
-def table1(sim_models: Path, real_models: Path) -> list[dict]:
-    """Estimated l, n, log|R|, AIC per observer and target, sim and real."""
-    rows = []
-    for world, folder in (("sim", sim_models), ("real", real_models)):
-        for data in _model_docs(folder):
-            rows.append(
-                {
-                    "world": world,
-                    "observer": data["observer"],
-                    "target": data["target"],
-                    "l": int(data["l"]),
-                    "n": int(data["n"]),
-                    "log_det_R": float(data["log_det_R"]),
-                    "aic": float(data["aic"]),
-                }
-            )
-    return rows
-
-
-def model_swap(models: Path, features: Path) -> list[dict]:
-    """Section 6.2: one-step errors of each observer's own model and of the other robot's."""
-    from vslearn.stages.identify import load_features
-    from vslearn.sysid.model_file import load_model
-    from vslearn.sysid.validate import validate
-
-    targets: dict[str, list[str]] = {}
-    for observer, target, own, other in SWAPS:
-        if (models / own).is_file() and (models / other).is_file():
-            targets.setdefault(observer, []).append(target)
-    if not targets:
-        return []
-    series = {
-        (s.observer, s.target): s for s in load_features([features], targets, screen_columns=False)
-    }
-    rows = []
-    for observer, target, own, other in SWAPS:
-        s = series.get((observer, target))
-        if s is None or not (models / own).is_file() or not (models / other).is_file():
-            continue
-        row = {"observer": observer, "target": target}
-        for label, file in (("own", own), ("swapped", other)):
-            model = load_model(models / file)
-            try:
-                cols_u = [s.inputs.index(c) for c in model.inputs_]
-                cols_y = [s.outputs.index(c) for c in model.outputs_]
-            except ValueError:
-                continue
-            report, _, _ = validate(model, s.u[:, cols_u], s.y[:, cols_y], s.episodes)
-            row[f"{label}_model"] = file
-            row[f"{label}_nrmse"] = float(np.nanmean(report["one_step_nrmse"]))
-            row[f"{label}_fit"] = float(np.nanmean(report["one_step_fit"]))
-        if "own_nrmse" in row and "swapped_nrmse" in row:
-            row["ratio"] = row["swapped_nrmse"] / max(row["own_nrmse"], 1e-12)
-            rows.append(row)
-    return rows
-
-
 def transfer(
     cfg: TransferConfig,
     executor: str = "local",
@@ -259,10 +270,13 @@ def transfer(
     workers: int | None = None,
 ) -> dict:
     """Run the whole schedule into ``cfg.out``; returns the summary (also summary.json)."""
+    from vslearn.rl.config import TrainConfig
     from vslearn.stages.evaluate import SUMMARY_KEYS
     from vslearn.stages.extract import extract
-    from vslearn.stages.identify import SearchOptions, identify
+    from vslearn.stages.identify import identify
     from vslearn.stages.train import train
+    from vslearn.sysid.config import IdentifyConfig
+    from vslearn.sysid.search import CVASearch
 
     _check(cfg)
     out = Path(cfg.out)
@@ -294,10 +308,11 @@ def transfer(
     log(f"transfer: 2/4 re-identifying the local predictive models (l <= {lmax}, n <= {nmax})")
     models_real = out / "models"
     identify(
+        IdentifyConfig(
+            model_inputs=model_inputs_of(cfg.models), search=CVASearch(lmax=lmax, nmax=nmax)
+        ),
         [features],
         models_real,
-        options=SearchOptions(lmax=lmax, nmax=nmax),
-        model_inputs=model_inputs_of(cfg.models),
         executor=executor,
         scheduler=scheduler,
         workers=workers,
@@ -318,22 +333,25 @@ def transfer(
                 else "no order grew: the simulation policy goes on learning"
             )
         )
-        train(
-            plan["models"],
-            role,
-            policies[role],
+        config = TrainConfig(
+            role=role,
             env=cfg.relearn_env,
-            data=features if cfg.relearn_env != "sim" or plan["grew"] else None,
             episodes=cfg.relearn_episodes,
-            passer=policies["passer"] if role == "shooter" else None,
             seed=cfg.seed,
             world=cfg.world if real_world else "sim",
-            init_policy=getattr(cfg, role),
+            init_policy=str(getattr(cfg, role)),
             init_mode=plan["mode"],
             prior_cap=cfg.prior_cap,
             prior_min_count=cfg.prior_min_count,
         )
-    rows1 = table1(Path(cfg.models), models_real)
+        train(
+            config,
+            plan["models"],
+            policies[role],
+            data=features if cfg.relearn_env != "sim" or plan["grew"] else None,
+            passer=policies["passer"] if role == "shooter" else None,
+        )
+    rows1 = table1(list(model_docs(Path(cfg.models))), list(model_docs(models_real)))
     swap = model_swap(models_real, features)
     if real_world and cfg.select_trials > 0:
         log(f"transfer: choosing per robot, {cfg.select_trials} greedy trials of each pair")
@@ -341,7 +359,7 @@ def transfer(
             cfg, policies, out / "select", executor, scheduler, workers
         )
     if real_world:
-        log(f"transfer: 4/4 evaluating {_after_label(summary)}")
+        log(f"transfer: 4/4 evaluating {after_label(summary)}")
         engine = (executor, scheduler, workers)
         after = play_robots(cfg, out / "evaluate", policies, cfg.eval_trials, cfg.seed + 1, *engine)
         summary["after"] = {k: after[k] for k in SUMMARY_KEYS}
@@ -354,18 +372,6 @@ def transfer(
     return summary
 
 
-def _after_label(summary: dict) -> str:
-    kept = summary.get("selection", {}).get("kept")
-    if not kept or all(v == "relearned" for v in kept.values()):
-        return "the re-learned policies"
-    return ", ".join(f"the {v} {role}" for role, v in kept.items()) + " (chosen, see selection)"
-
-
-#: each robot's own task: (task, scenario, role, success key); the other robot stands still
-OWN_TASKS = (
-    ("shoot", "shoot", "shooter", "shoot_success"),
-    ("pass", "pass", "passer", "pass_success"),
-)
 #: the success each robot is judged by when the pairs are compared
 ROLE_SUCCESS = {role: key for _, _, role, key in OWN_TASKS}
 
@@ -438,144 +444,3 @@ def select_policies(cfg: TransferConfig, relearned: dict, out: Path, *engine):
         choice[role] = "relearned" if better else "simulation"
         kept[role] = pairs[choice[role]][role]
     return kept, {"trials": cfg.select_trials, "scores": scores, "kept": choice}
-
-
-def table2(summary: dict) -> list[dict]:
-    """Rows per task and measure: ``play`` (the paper's schedule: the data-collection trials
-    before, the greedy trials after, in the collection scenario) and, when played, ``own
-    task`` (each robot alone in its task's scenario, simulation policy against deployed)."""
-    rows = []
-    b, a = summary["before"], summary["after"]
-    scenario = summary["config"]["scenario"]
-    for task, _, _, key in OWN_TASKS:
-        (pb, pbn), (pa_, pan) = PAPER_TABLE2[task]
-        paper = {
-            "paper_before": pb,
-            "paper_before_trials": pbn,
-            "paper_after": pa_,
-            "paper_after_trials": pan,
-        }
-        rows.append(
-            {
-                "task": task,
-                "measure": "play",
-                "scenario": scenario,
-                "before": int(b[key]),
-                "before_trials": int(b["trials"]),
-                "after": int(a[key]),
-                "after_trials": int(a["trials"]),
-                **paper,
-            }
-        )
-        own = summary.get("tasks", {}).get(task)
-        if own:
-            rows.append(
-                {
-                    "task": task,
-                    "measure": "own task",
-                    "scenario": own["scenario"],
-                    "before": own["before"],
-                    "before_trials": own["trials"],
-                    "after": own["after"],
-                    "after_trials": own["trials"],
-                    **paper,
-                }
-            )
-    return rows
-
-
-def write_tables(out: Path, rows1: list[dict], summary: dict, swap: list[dict]) -> None:
-    """table1/table2 (.parquet, .md), model_swap.parquet and report.md."""
-    rows2 = table2(summary) if summary.get("before") and summary.get("after") else []
-    if rows1:
-        write_table_atomic(pa.Table.from_pylist(rows1), out / "table1.parquet")
-    if rows2:
-        write_table_atomic(pa.Table.from_pylist(rows2), out / "table2.parquet")
-    if swap:
-        write_table_atomic(pa.Table.from_pylist(swap), out / "model_swap.parquet")
-    paper = {(w, o, t): rest for w, o, t, *rest in PAPER_TABLE1}
-    t1 = []
-    for r in rows1:
-        p = paper.get((r["world"], r["observer"], r["target"]))
-        t1.append(
-            {
-                **r,
-                "paper l": p[0] if p else "",
-                "paper n": p[1] if p else "",
-                "paper log|R|": p[2] if p else "",
-                "paper AIC": p[3] if p else "",
-            }
-        )
-    text = [
-        "# Transfer from simulation",
-        "",
-        "## Table 1: estimated dimensions",
-        "",
-        md_table(t1),
-        "",
-    ]
-    write_bytes_atomic(out / "table1.md", md_table(t1).encode())
-    if rows2:
-        t2 = [
-            {
-                "task": r["task"],
-                "measured in": r["scenario"] + (" (alone)" if r["measure"] == "own task" else ""),
-                "before learning": rate(r["before"], r["before_trials"]),
-                "after learning": rate(r["after"], r["after_trials"]),
-                "paper before": rate(r["paper_before"], r["paper_before_trials"]),
-                "paper after": rate(r["paper_after"], r["paper_after_trials"]),
-            }
-            for r in rows2
-        ]
-        write_bytes_atomic(out / "table2.md", md_table(t2).encode())
-        text += [
-            "## Table 2: success in the target world",
-            "",
-            f"Before: the {summary['before']['trials']} data-collection trials "
-            f"({1 - summary['before']['epsilon']:.0%} greedy, {summary['before']['epsilon']:.0%} random); "
-            f"after: {summary['after']['trials']} greedy trials of "
-            + _after_label(summary)
-            + "."
-            + (
-                " Rows measured alone: each robot in its own task's scenario with the other "
-                "standing still, greedy, before with its simulation policy, after with the "
-                "deployed one (not in the paper)."
-                if summary.get("tasks")
-                else ""
-            ),
-            "",
-            md_table(t2),
-            "",
-        ]
-    else:
-        text += ["Table 2 needs a world to play in; the target was a folder of logs.", ""]
-    if summary.get("relearn"):
-        text += ["## Re-learning", ""]
-        for role, plan in summary["relearn"].items():
-            orders = ", ".join(
-                f"{k} n {o['sim_n']} -> {o['real_n']}" for k, o in plan["orders"].items()
-            )
-            how = (
-                f"order grew for {', '.join(plan['grew'])}: the new models in the simulation "
-                "state's basis, the simulation policy (bins, Q) went on learning on them"
-                if plan["mode"] == "rebase"
-                else "no order grew: the simulation policy (models, bins, Q) went on learning"
-            )
-            text.append(f"- {role}: {how} ({orders})")
-        text.append("")
-    if swap:
-        text += [
-            "## Model swap (section 6.2)",
-            "",
-            "One-step NRMSE (mean over outputs) of each robot's own model and of the other robot's "
-            "model for the same target, on the target-world data:",
-            "",
-            md_table(
-                [
-                    {k: r[k] for k in ("observer", "target", "own_nrmse", "swapped_nrmse", "ratio")}
-                    for r in swap
-                ]
-            ),
-            "",
-        ]
-    write_bytes_atomic(out / "report.md", "\n".join(text).encode())

@@ -14,50 +14,97 @@ Table 1), so the threshold of rule (a) depends on those units: it is a parameter
 
 from __future__ import annotations
 
+from dataclasses import dataclass, fields
+
 import numpy as np
 
+from vslearn.config import ADVANCED, check_choice, setting
 from vslearn.errors import VslearnError
 from vslearn.sysid.cva import CRITERIA, CVA, InsufficientData, OrderPath, prepare
 from vslearn.sysid.linalg import single_threaded_blas
 
+FUTURE_INPUTS = ("remove", "ignore")
+METHOD = f"{ADVANCED}: method"
 
+
+def _one_or_list(value) -> list[int]:
+    """``--l 3`` (or ``ls = [2, 3]`` in a config file) -> the list of values to try."""
+    return [int(v) for v in value] if isinstance(value, list | tuple) else [int(value)]
+
+
+@dataclass
 class CVASearch:
     """Search l = 1..lmax and n = 1..nmax; the chosen model is ``best_`` (a fitted CVA).
 
-    ``table_`` lists every (l, n) tried with log|R|, AIC, BIC and the windows used;
-    ``path_`` the chosen n per l; ``stop_reason_`` why the search stopped.
+    The fields are the search's settings (and ``vslearn identify``'s options); ``fit`` sets
+    ``table_`` (every (l, n) tried with log|R|, AIC, BIC and the windows used), ``path_``
+    (the chosen n per l), ``stop_reason_`` (why the search stopped) and ``best_``.
     """
 
-    def __init__(
-        self,
-        lmax: int = 10,
-        nmax: int = 10,
-        criterion: str = "aic",
-        *,
-        k: int | None = None,
-        logdet_stop: float = 0.0,
-        early_stop: bool = True,
-        future_inputs: str = "remove",
-        ls: list[int] | None = None,
-        orders: list[int] | None = None,
-    ):
-        self.lmax = lmax
-        self.nmax = nmax
-        self.criterion = criterion
-        self.k = k
-        self.logdet_stop = logdet_stop
-        self.early_stop = early_stop
-        self.future_inputs = future_inputs
-        self.ls = ls
-        self.orders = orders
+    SECTION = "search"
+
+    lmax: int = setting(10, "largest past horizon l of the search", flag="--lmax")
+    nmax: int = setting(10, "largest state order n of the search", flag="--nmax")
+    criterion: str = setting("aic", "aic or bic: picks n at each l", flag="--criterion")
+    k: int | None = setting(
+        None, "future horizon k", flag="--k", panel=METHOD, default_text="k = l"
+    )
+    logdet_stop: float = setting(
+        0.0,
+        "stop the l search once log|R| falls below this (the paper: 0; -inf: never)",
+        flag="--logdet-stop",
+        panel=METHOD,
+    )
+    early_stop: bool = True  # False: try every l and keep the overall minimum
+    future_inputs: str = setting(
+        "remove",
+        "remove (condition on future inputs, Larimore) or ignore (eq. 4 literally)",
+        flag="--future-inputs",
+        panel=METHOD,
+    )
+    ls: list[int] | None = setting(
+        None,
+        "fixed past horizon l (no search over l)",
+        flag="--l",
+        panel=METHOD,
+        type=int,
+        parse=_one_or_list,
+        default_text="the search",
+    )
+    orders: list[int] | None = setting(
+        None,
+        "fixed state order n (no search over n)",
+        flag="--n",
+        panel=METHOD,
+        type=int,
+        parse=_one_or_list,
+        default_text="the search",
+    )
+
+    def __post_init__(self) -> None:
+        self.criterion = str(self.criterion).lower()
+        check_choice(self.criterion, CRITERIA, "--criterion")
+        check_choice(self.future_inputs, FUTURE_INPUTS, "--future-inputs")
+        for flag, values in (
+            ("--lmax", [self.lmax]),
+            ("--nmax", [self.nmax]),
+            ("--k", [self.k]),
+            ("--l", self.ls or []),
+            ("--n", self.orders or []),
+        ):
+            for value in values:
+                if value is not None and value < 1:
+                    raise VslearnError(f"{flag} must be >= 1 (got {value})")
+
+    def get_params(self) -> dict:
+        """The settings (scikit-learn style), without anything learned."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
     def fit(self, u, y, episodes=None, *, input_names=None, output_names=None) -> CVASearch:
         with single_threaded_blas():
             return self._fit(u, y, episodes, input_names, output_names)
 
     def _fit(self, u, y, episodes, input_names, output_names) -> CVASearch:
-        if self.criterion not in CRITERIA:
-            raise ValueError(f"criterion must be one of {CRITERIA}")
         data = prepare(u, y, episodes, input_names, output_names)
         ls = list(self.ls) if self.ls is not None else list(range(1, self.lmax + 1))
         crit = self.criterion

@@ -1,0 +1,256 @@
+"""``TrainConfig``: every setting of a training run, declared once.
+
+The fields with a flag are ``vslearn train``'s options (with their help and panels); the
+others can be set from a ``--config`` TOML file or the library. The config is stored in
+policy.json and checked on ``--resume``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from vslearn.config import ADVANCED, check_choice, nested, setting
+from vslearn.errors import VslearnError
+from vslearn.rl.discretise import LOST_CODES
+from vslearn.rl.modular import COMPOSITE_SCENARIO
+from vslearn.rl.qlearning import Schedule
+
+ROLES = ("passer", "shooter")
+ENVS = ("sim", "log", "model")
+#: how --init-policy initialises: map its Q onto new models, continue the policy itself, or
+#: continue it on grown models rebased onto its state basis
+INIT_MODES = ("map", "continue", "rebase")
+#: share of the episode budget per phase.
+PHASE_SHARE = {
+    "passer": (("pass", 1.0),),
+    "shooter": (("shoot", 0.6), ("avoid", 0.1), ("composite", 0.3)),
+}
+#: default budgets per env and role (episodes over all phases; log: sweeps per phase)
+DEFAULT_EPISODES = {
+    "sim": {"passer": 2000, "shooter": 4000},
+    "model": {"passer": 3000, "shooter": 4000},
+    "log": {"passer": 300, "shooter": 300},
+}
+#: default bins per state component: distance, image column (both robots aim the ball)
+DEFAULT_BINS = {"passer": [2, 5], "shooter": [2, 5]}
+#: the settings a warm start takes from its --init-policy unless they are given
+INHERITED = ("dims", "bins", "lost_codes", "tilings")
+
+METHOD = f"{ADVANCED}: method"
+WARM = f"{ADVANCED}: warm start"
+EXPERIMENT = f"{ADVANCED}: experiments"
+ENVIRONMENT = f"{ADVANCED}: environment"
+
+
+def parse_bins(bins) -> int | list[int]:
+    """4, [3, 5] or "3,5" -> 4 or [3, 5] (bins per state component; the last repeats)."""
+    if isinstance(bins, str):
+        try:
+            bins = [int(b) for b in bins.split(",") if b.strip()]
+        except ValueError:
+            raise VslearnError(
+                f"--bins must be a count or a comma list of counts, got {bins!r}"
+            ) from None
+    values = [int(bins)] if np.isscalar(bins) else [int(b) for b in bins]
+    if not values or min(values) < 1:
+        raise VslearnError(f"--bins must be >= 1, got {bins!r}")
+    return values[0] if len(values) == 1 else values
+
+
+def _path_text(value) -> str | None:
+    return None if value is None else str(value)
+
+
+@dataclass
+class TrainConfig:
+    """Everything that decides a training run.
+
+    ``None`` in ``episodes`` is the env's and role's default budget; in ``dims``, ``bins``,
+    ``lost_codes``, ``tilings`` and the schedule's ``shaping`` it is the default, or on a warm
+    start (``init_policy``) the policy's own, filled by :func:`vslearn.rl.warm_start.inherit`.
+    """
+
+    SECTION = "train"
+
+    role: str | None = setting(None, "passer or shooter", flag="--role", default_text="required")
+    env: str = setting(
+        "sim",
+        "sim (pymunk world), log (replay --data), model (Dyna rollouts of the models)",
+        flag="--env",
+    )
+    episodes: int | None = setting(
+        None,
+        "episodes over all phases (--env log: sweeps per phase)",
+        flag="--episodes",
+        default_text="sim 2000/4000, model 3000/4000, log 300 (passer/shooter)",
+    )
+    seed: int = setting(0, "random seed: same inputs and seed, same outputs", flag="--seed")
+    dims: int | None = setting(
+        None,
+        "CVA state components used per target",
+        flag="--dims",
+        panel=METHOD,
+        default_text="2, or the --init-policy's",
+    )
+    bins: int | list[int] | None = setting(
+        None,
+        "bins per state component, or a comma list per component, at data quantiles; the "
+        "second count goes to the component that carries the image column",
+        flag="--bins",
+        panel=METHOD,
+        type=str,
+        parse=parse_bins,
+        default_text="2,5, or the --init-policy's",
+    )
+    bin_method: str = "quantile"
+    tilings: int | None = setting(
+        None,
+        "tile coding: T copies of the bins, each shifted by a fraction of a bin; Q is their "
+        "mean (1: plain tabular Q)",
+        flag="--tilings",
+        panel=METHOD,
+        default_text="1, or the --init-policy's",
+    )
+    lost_codes: int | None = setting(
+        None,
+        "codes for a lost target: 3 (unseen, lost on the low / high image side) or 1",
+        flag="--lost-codes",
+        panel=METHOD,
+        default_text="3, or the --init-policy's",
+    )
+    warmup_episodes: int = 20  # random-action episodes per scenario to place the bins (sim)
+    kernel_fraction: float = 0.2
+    kernel_coverage: float = 0.9
+    kernel_min_spread: float = 0.1  # kernel states: Q spread >= this x the largest |reward|
+    area_min_spread: float = setting(
+        0.5,
+        "shooter: a module takes over only where its Q spread at the state is at least this "
+        "times its largest |reward| (0: the kernel distance alone decides)",
+        flag="--area-min-spread",
+        panel=EXPERIMENT,
+    )
+    horizon: int = 40  # model env rollout length
+    eval_points: int = 10  # greedy evaluations per run of an online phase (0: keep the last Q)
+    eval_episodes: int = 50  # episodes per greedy evaluation
+    restarts: int = setting(
+        3,
+        "online: learn each module this many times from its start and keep the best greedy "
+        "snapshot of all the runs (the module phases cost this many times the episodes)",
+        flag="--restarts",
+        panel=EXPERIMENT,
+    )
+    select_episodes: int = 200  # fresh episodes on which each restart's best snapshot is scored
+    split_episodes: int = setting(
+        200,
+        "shooter: keep the modular split only if it scores at least its shoot module alone "
+        "over this many fresh shoot episodes (0: always keep it)",
+        flag="--split-episodes",
+        panel=EXPERIMENT,
+    )
+    init_policy: str | None = setting(
+        None,
+        "initialise the Q tables from this policy folder of the same role (e.g. sim -> real)",
+        flag="--init-policy",
+        panel=WARM,
+        type=Path,
+        parse=_path_text,
+        default_text="none",
+    )
+    init_mode: str = setting(
+        "map",
+        "with --init-policy: map its Q onto the --models' states (from the --data rows), "
+        "continue the policy itself (--models: its own models/ folder), or rebase: continue "
+        "it on the --models whose order grew, expressed in its state basis (needs --data)",
+        flag="--init-mode",
+        panel=WARM,
+    )
+    prior_cap: float | None = setting(
+        None,
+        "with --init-policy: its Q counts as at most this many samples per state-action",
+        flag="--prior-cap",
+        panel=WARM,
+        default_text="its visit counts",
+    )
+    prior_min_count: int = setting(
+        5,
+        "--env log with --init-policy: state-actions with fewer logged transitions keep the "
+        "initial Q",
+        flag="--prior-min-count",
+        panel=WARM,
+    )
+    composite_scenarios: list[str] = field(default_factory=lambda: [COMPOSITE_SCENARIO])
+    world: str = setting(
+        "sim",
+        "world profile for --env sim: sim, real or FILE.toml",
+        flag="--world",
+        panel=ENVIRONMENT,
+    )
+    schedule: Schedule = nested(lambda: Schedule(shaping=None))
+
+    def __post_init__(self) -> None:
+        if self.role is None:
+            raise VslearnError("--role is required: passer or shooter")
+        check_choice(self.role, ROLES, "--role")
+        check_choice(self.env, ENVS, "--env")
+        check_choice(self.init_mode, INIT_MODES, "--init-mode")
+        if self.episodes is None:
+            self.episodes = DEFAULT_EPISODES[self.env][self.role]
+        if int(self.episodes) < 1:
+            raise VslearnError("--episodes must be >= 1")
+        if self.init_policy is None:
+            if self.init_mode in ("continue", "rebase"):
+                raise VslearnError(f"--init-mode {self.init_mode} needs --init-policy")
+            self.fill_defaults()
+        if self.bins is not None:
+            self.bins = parse_bins(self.bins)
+        if self.lost_codes is not None and self.lost_codes not in LOST_CODES:
+            raise VslearnError(f"--lost-codes must be 1 or 3, got {self.lost_codes}")
+        if self.prior_min_count < 1:
+            raise VslearnError(f"--prior-min-count must be >= 1, got {self.prior_min_count}")
+        if self.prior_cap is not None and self.prior_cap < 0:
+            raise VslearnError(f"--prior-cap must be >= 0, got {self.prior_cap}")
+        if not self.area_min_spread >= 0:
+            raise VslearnError(f"--area-min-spread must be >= 0, got {self.area_min_spread}")
+        if int(self.restarts) < 1:
+            raise VslearnError(f"--restarts must be >= 1, got {self.restarts}")
+        if int(self.select_episodes) < 1:
+            raise VslearnError(f"select_episodes must be >= 1, got {self.select_episodes}")
+        if int(self.split_episodes) < 0:
+            raise VslearnError(f"--split-episodes must be >= 0, got {self.split_episodes}")
+        if self.tilings is not None and int(self.tilings) < 1:
+            raise VslearnError(f"--tilings must be >= 1, got {self.tilings}")
+
+    def fill_defaults(self) -> None:
+        """The defaults of the settings a warm start would otherwise take from its policy."""
+        if self.dims is None:
+            self.dims = 2
+        if self.bins is None:
+            self.bins = list(DEFAULT_BINS[self.role])
+        if self.lost_codes is None:
+            self.lost_codes = 3
+        if self.tilings is None:
+            self.tilings = 1
+        if self.schedule.shaping is None:
+            self.schedule = dataclasses.replace(self.schedule, shaping=Schedule().shaping)
+
+    def runs(self, phase: str) -> int:
+        """Independent runs of a phase: ``restarts`` for an online module, else one."""
+        return 1 if self.env == "log" or phase == "composite" else int(self.restarts)
+
+    def phases(self) -> list[tuple[str, int]]:
+        """(phase, episodes) in order; an online module phase counts all its restarts."""
+        if self.env == "log":
+            return [(name, self.episodes) for name, _ in PHASE_SHARE[self.role]]
+        shares = PHASE_SHARE[self.role]
+        counts = [max(1, int(round(self.episodes * s))) for _, s in shares]
+        counts[-1] = max(1, self.episodes - sum(counts[:-1]))
+        return [(name, c * self.runs(name)) for (name, _), c in zip(shares, counts, strict=True)]
+
+    def to_json(self) -> dict:
+        data = asdict(self)
+        data["schedule"] = self.schedule.to_json()
+        return data
