@@ -37,7 +37,7 @@ def shared_data() -> Path:
 @pytest.fixture
 def models(tmp_path):
     """A model folder with every model the passer (l = 2) and the shooter (l = 1) read."""
-    from test_rl_helpers import write_role_models
+    from tests.helpers.rl import write_role_models
 
     folder = tmp_path / "models"
     write_role_models(folder, "passer", l=2)

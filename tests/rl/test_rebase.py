@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_rl_helpers import write_model
 
+from tests.helpers.rl import write_model
 from vslearn.errors import VslearnError
 from vslearn.rl.estimator import StateEstimator, batch_states, load_model
 from vslearn.rl.rebase import rebase_model, save_rebased, similarity_transform

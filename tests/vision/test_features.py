@@ -7,10 +7,10 @@ import math
 import cv2
 import numpy as np
 import pytest
-from drawing import fill, inset  # noqa: F401
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from tests.helpers.drawing import fill, inset  # noqa: F401
 from vslearn.vision.colors import CONTRACT_RGB, load_profile
 from vslearn.vision.features import (
     VECTOR_COLUMNS,

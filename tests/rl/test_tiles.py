@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_rl_helpers import chase_factory, write_feature_table
 
+from tests.helpers.rl import chase_factory, write_feature_table
 from vslearn.errors import BadInput
 from vslearn.logs.artifacts import load_npz, save_npz_atomic
 from vslearn.rl.discretise import Discretiser, TargetBins, fit_edges, tile_shifts

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_rl_helpers import ChaseEnv, write_feature_table, write_role_models
 
+from tests.helpers.rl import ChaseEnv, write_feature_table, write_role_models
 from vslearn.errors import VslearnError
 from vslearn.rl.discretise import Discretiser, TargetBins
 from vslearn.rl.estimator import load_models

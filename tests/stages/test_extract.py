@@ -8,10 +8,10 @@ import cv2
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-from drawing import fill
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from tests.helpers.drawing import fill
 from vslearn.errors import BadInput, VslearnError
 from vslearn.logs.mcap_writer import McapLogWriter
 from vslearn.logs.tables import FEATURE_COLUMNS, read_feature_table

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from test_rl_helpers import chase_factory, write_feature_table, write_role_models
 
+from tests.helpers.rl import chase_factory, write_feature_table, write_role_models
 from vslearn.errors import BadInput, VslearnError
 from vslearn.logs.artifacts import load_npz
 from vslearn.rl.discretise import bins_for_column, bins_list
@@ -469,8 +469,7 @@ def test_restarts_begin_again_from_the_start_q_and_keep_the_best_run(models):
     that went on from the last one would hold the updates of both) and so does its exploration
     schedule; each run's best snapshot then plays the selection episodes and the best run is
     kept (ties: the earlier)."""
-    from test_rl_helpers import ChaseEnv
-
+    from tests.helpers.rl import ChaseEnv
     from vslearn.rl.estimator import load_models
     from vslearn.rl.learner import Progress, train_online
     from vslearn.stages.train import build_modules, role_models, sample_states
@@ -527,8 +526,7 @@ def test_restarts_without_evaluations_rank_each_runs_last_q_and_resume(tmp_path,
 def test_the_split_guard_keeps_the_split_only_if_it_does_not_cost_the_task(tmp_path, models):
     """The whole shooter and its shoot module alone play the same fresh episodes; the split
     is dropped (the kernels go) exactly when the module alone succeeds more often."""
-    from test_rl_helpers import ChaseEnv
-
+    from tests.helpers.rl import ChaseEnv
     from vslearn.rl import learner
     from vslearn.rl.estimator import load_models
     from vslearn.rl.learner import Progress, train_online

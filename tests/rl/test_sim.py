@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 
 import numpy as np
-from test_rl_helpers import write_role_models
 
+from tests.helpers.rl import write_role_models
 from vslearn.rl.evaluation import run_trials
 from vslearn.rl.policy import load_policy
 from vslearn.stages.train import train
