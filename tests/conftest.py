@@ -1,4 +1,5 @@
-"""Shared fixtures: the CLI runner and paths to the real data in ../shared/data."""
+"""Fixtures shared across the folders: the CLI runner, the real data in ../shared/data, and a
+folder of synthetic role models."""
 
 from __future__ import annotations
 
