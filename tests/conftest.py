@@ -1,4 +1,5 @@
-"""Shared fixtures: the CLI runner and paths to the real data in ../shared/data."""
+"""Fixtures shared across the folders: the CLI runner, the real data in ../shared/data, and a
+folder of synthetic role models."""
 
 from __future__ import annotations
 
@@ -37,7 +38,7 @@ def shared_data() -> Path:
 @pytest.fixture
 def models(tmp_path):
     """A model folder with every model the passer (l = 2) and the shooter (l = 1) read."""
-    from test_rl_helpers import write_role_models
+    from tests.helpers.rl import write_role_models
 
     folder = tmp_path / "models"
     write_role_models(folder, "passer", l=2)
