@@ -28,180 +28,25 @@ import numpy as np
 VOLATILE_KEYS = re.compile(r"(wall_time|_time_s$|^time_s$|^seconds$|elapsed|created|timestamp)")
 
 
-def steps(root: Path) -> list[tuple[str, list[str]]]:
-    r = str(root)
-    w = ["--workers", "1"]
-    quick = ["--restarts", "1", "--split-episodes", "0"]  # online runs: one run, no guard
-    return [
-        (
-            "collect",
-            [
-                "collect",
-                "--out",
-                f"{r}/logs",
-                "--episodes",
-                "6",
-                "--seed",
-                "1",
-                "--steps",
-                "60",
-                *w,
-            ],
-        ),
-        ("extract images", ["extract", f"{r}/logs", "--out", f"{r}/features_img.parquet", *w]),
-        (
-            "extract features",
-            ["extract", f"{r}/logs", "--out", f"{r}/features.parquet", "--source", "features", *w],
-        ),
-        (
-            "identify",
-            [
-                "identify",
-                f"{r}/features.parquet",
-                "--out",
-                f"{r}/models",
-                "--lmax",
-                "2",
-                "--nmax",
-                "3",
-                *w,
-            ],
-        ),
-        (
-            "identify generic",
-            [
-                "identify",
-                f"{r}/features.parquet",
-                "--out",
-                f"{r}/generic",
-                "--inputs",
-                "u_v,u_phi",
-                "--outputs",
-                "ball_cx,ball_cy",
-                "--lmax",
-                "2",
-                "--nmax",
-                "3",
-                *w,
-            ],
-        ),
-        (
-            "train passer sim",
-            [
-                "train",
-                "--models",
-                f"{r}/models",
-                "--role",
-                "passer",
-                "--out",
-                f"{r}/passer",
-                "--episodes",
-                "12",
-                "--seed",
-                "1",
-            ],
-        ),
-        (
-            "train shooter sim",
-            [
-                "train",
-                "--models",
-                f"{r}/models",
-                "--role",
-                "shooter",
-                "--out",
-                f"{r}/shooter",
-                "--passer",
-                f"{r}/passer",
-                "--episodes",
-                "12",
-                "--seed",
-                "2",
-            ],
-        ),
-        (
-            "train passer log",
-            [
-                "train",
-                "--models",
-                f"{r}/models",
-                "--role",
-                "passer",
-                "--out",
-                f"{r}/passer_log",
-                "--env",
-                "log",
-                "--data",
-                f"{r}/features.parquet",
-                "--episodes",
-                "3",
-                "--seed",
-                "1",
-            ],
-        ),
-        (
-            "train shooter model",
-            [
-                "train",
-                "--models",
-                f"{r}/models",
-                "--role",
-                "shooter",
-                "--out",
-                f"{r}/shooter_model",
-                "--env",
-                "model",
-                "--data",
-                f"{r}/features.parquet",
-                "--episodes",
-                "12",
-                "--seed",
-                "3",
-            ],
-        ),
-        (
-            "evaluate",
-            [
-                "evaluate",
-                "--passer",
-                f"{r}/passer",
-                "--shooter",
-                f"{r}/shooter",
-                "--out",
-                f"{r}/eval",
-                "--trials",
-                "6",
-                "--seed",
-                "5",
-                *w,
-            ],
-        ),
-        (
-            "transfer",
-            [
-                "transfer",
-                "--models",
-                f"{r}/models",
-                "--passer",
-                f"{r}/passer",
-                "--shooter",
-                f"{r}/shooter",
-                "--out",
-                f"{r}/transfer",
-                "--world",
-                "real",
-                "--trials",
-                "8",
-                "--eval-trials",
-                "4",
-                "--relearn-episodes",
-                "2",
-                "--seed",
-                "4",
-                *w,
-            ],
-        ),
-    ]
+#: the chain, one command a line ({r}: the run's folder); online runs are one run each, with
+#: no split guard, so that the whole chain takes minutes
+STEPS = """
+collect --out {r}/logs --episodes 6 --seed 1 --steps 60 --workers 1
+extract {r}/logs --out {r}/features_img.parquet --workers 1
+extract {r}/logs --out {r}/features.parquet --source features --workers 1
+identify {r}/features.parquet --out {r}/models --lmax 2 --nmax 3 --workers 1
+identify {r}/features.parquet --out {r}/generic --inputs u_v,u_phi --outputs ball_cx,ball_cy --lmax 2 --nmax 3 --workers 1
+train --models {r}/models --role passer --out {r}/passer --episodes 12 --seed 1 --restarts 1 --split-episodes 0
+train --models {r}/models --role shooter --out {r}/shooter --passer {r}/passer --episodes 12 --seed 2 --restarts 1 --split-episodes 0
+train --models {r}/models --role passer --out {r}/passer_log --env log --data {r}/features.parquet --episodes 3 --seed 1
+train --models {r}/models --role shooter --out {r}/shooter_model --env model --data {r}/features.parquet --episodes 12 --seed 3 --restarts 1 --split-episodes 0
+evaluate --passer {r}/passer --shooter {r}/shooter --out {r}/eval --trials 6 --seed 5 --workers 1
+transfer --models {r}/models --passer {r}/passer --shooter {r}/shooter --out {r}/transfer --world real --trials 8 --eval-trials 4 --relearn-episodes 2 --seed 4 --workers 1
+"""
+
+
+def steps(root: Path) -> list[list[str]]:
+    return [line.format(r=root).split() for line in STEPS.strip().splitlines()]
 
 
 def run(root: Path) -> int:
@@ -212,10 +57,11 @@ def run(root: Path) -> int:
         print(f"{root}: not empty", file=sys.stderr)
         return 2
     root.mkdir(parents=True, exist_ok=True)
-    for name, argv in steps(root):
+    for argv in steps(root):
         t0 = time.perf_counter()
         code = cli(argv)
-        print(f"{name:<22} exit {code}  {time.perf_counter() - t0:6.1f} s", file=sys.stderr)
+        name = " ".join(argv[:2])[:40]
+        print(f"{name:<40} exit {code}  {time.perf_counter() - t0:6.1f} s", file=sys.stderr)
         if code != 0:
             return code
     (root / ".golden_root").write_text(str(root))
