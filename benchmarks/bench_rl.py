@@ -49,11 +49,13 @@ def bench_train_log(models_dir: Path, data: Path, sweeps: int = 200) -> dict:
     """``vslearn train --env log`` end to end: Q updates per second of the replay sweeps."""
     import tempfile
 
+    from vslearn.rl.config import TrainConfig
     from vslearn.stages.train import train
 
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
-        s = train(models_dir, "shooter", Path(tmp) / "p", env="log", data=data, episodes=sweeps)
+        config = TrainConfig(role="shooter", env="log", episodes=sweeps)
+        s = train(config, models_dir, Path(tmp) / "p", data=data)
         total = time.perf_counter() - t0
     return {
         "train_log_q_updates": s["q_updates"],
@@ -127,9 +129,12 @@ def study(
     shooter_episodes: int | None,
     model_inputs: list[str] | None = None,
 ) -> dict:
+    from vslearn.rl.config import TrainConfig
     from vslearn.rl.evaluation import run_trials
-    from vslearn.stages.identify import SearchOptions, identify
+    from vslearn.stages.identify import identify
     from vslearn.stages.train import train
+    from vslearn.sysid.config import IdentifyConfig
+    from vslearn.sysid.search import CVASearch
 
     out.mkdir(parents=True, exist_ok=True)
     report: dict = {}
@@ -141,23 +146,16 @@ def study(
     models = out / "models"
     if not models.exists():
         t0 = time.perf_counter()
-        options = SearchOptions(lmax=4, nmax=6)
-        identify([table], models, options=options, workers=1, model_inputs=model_inputs)
+        config = IdentifyConfig(model_inputs=model_inputs, search=CVASearch(lmax=4, nmax=6))
+        identify(config, [table], models, workers=1)
         report["identify_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    report["passer_train"] = train(
-        models, "passer", out / "passer", episodes=passer_episodes, seed=seed
-    )
+    passer = TrainConfig(role="passer", episodes=passer_episodes, seed=seed)
+    report["passer_train"] = train(passer, models, out / "passer")
     report["passer_train"]["total_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    report["shooter_train"] = train(
-        models,
-        "shooter",
-        out / "shooter",
-        episodes=shooter_episodes,
-        passer=out / "passer",
-        seed=seed,
-    )
+    shooter = TrainConfig(role="shooter", episodes=shooter_episodes, seed=seed)
+    report["shooter_train"] = train(shooter, models, out / "shooter", passer=out / "passer")
     report["shooter_train"]["total_s"] = time.perf_counter() - t0
     ev = {}
     for name, p, s in (
@@ -179,12 +177,13 @@ def study(
 
 def retrain_shooter(study_dir: Path, out: Path, seed: int, trials: int = 200) -> dict:
     """Retrain only the shooter (defaults) on a study's models and passer; the study's trials."""
+    from vslearn.rl.config import TrainConfig
     from vslearn.rl.evaluation import run_trials
     from vslearn.rl.policy import load_policy
     from vslearn.stages.train import train
 
     passer = study_dir / "passer"
-    t = train(study_dir / "models", "shooter", out, passer=passer, seed=seed)
+    t = train(TrainConfig(role="shooter", seed=seed), study_dir / "models", out, passer=passer)
     policy = load_policy(out)
     report = {
         "shooter_train": {k: t[k] for k in ("episodes", "steps", "wall_time_s")},
@@ -269,12 +268,13 @@ def module_alone(
     (camera states only), for the play probes of ``model_lookahead.py``."""
     from dataclasses import fields
 
+    from vslearn.rl.config import TrainConfig
     from vslearn.rl.estimator import load_models
     from vslearn.rl.evaluation import run_trials
-    from vslearn.rl.learner import Progress, TrainConfig, _play_greedy, train_online
+    from vslearn.rl.learner import Progress, play_greedy, train_online
     from vslearn.rl.policy import Policy, save_policy
     from vslearn.rl.qlearning import Schedule
-    from vslearn.stages.train import build_modules, make_env, role_models, sample_states
+    from vslearn.rl.setup import build_modules, make_env, role_models, sample_states
 
     role = {"shoot": "shooter", "pass": "passer"}[module]
     models = role_models(load_models(models_dir), role, models_dir)
@@ -295,7 +295,7 @@ def module_alone(
         train_online(env, controller, samples, config, Progress())
         wall = time.perf_counter() - t0
         if truth_states:
-            wins = _play_greedy(env, controller, module, 0, config, trials, 4)[0]
+            wins = play_greedy(env, controller, module, 0, config, trials, 4)[0]
         else:
             policy = Policy(role, models, controller, {"seed": seed})
             ev = run_trials(
@@ -375,7 +375,7 @@ def main(argv=None) -> int:
         )
         settings = {k: getattr(args, k) for k in names if getattr(args, k) is not None}
         if "bins" in settings:
-            from vslearn.stages.train import parse_bins
+            from vslearn.rl.config import parse_bins
 
             settings["bins"] = parse_bins(settings["bins"])
         rows = module_alone(

@@ -41,6 +41,7 @@ class Cli:
     type: Any = None  # what typer parses when the field's own type is not one it reads
     parse: Callable[[Any], Any] | None = None  # the command line's or TOML's value -> field
     default_text: str | None = None  # the default as the help shows it (None: the field's)
+    fallback: Any = None  # what a None default stands for when nothing else fills it
 
 
 def setting(
@@ -52,10 +53,11 @@ def setting(
     type: Any = None,
     parse: Callable[[Any], Any] | None = None,
     default_text: str | None = None,
+    fallback: Any = None,
     default_factory: Callable[[], Any] | Any = MISSING,
 ) -> Any:
     """A dataclass field that is also a command-line option (see :class:`Cli`)."""
-    meta = {"cli": Cli(flag, help, panel, type, parse, default_text)}
+    meta = {"cli": Cli(flag, help, panel, type, parse, default_text, fallback)}
     if default_factory is not MISSING:
         return dataclasses.field(default_factory=default_factory, metadata=meta)
     return dataclasses.field(default=default, metadata=meta)
@@ -89,13 +91,21 @@ class Option:
 
     @property
     def default_text(self) -> str:
-        """The default as a user writes it on the command line."""
+        """The default as the help describes it."""
         if self.cli.default_text is not None:
             return self.cli.default_text
-        return format_value(self.default)
+        return format_value(self.effective_default)
+
+    @property
+    def effective_default(self) -> Any:
+        """The value used when the option is not given and nothing else fills it."""
+        return self.cli.fallback if self.default is None else self.default
 
 
 def format_value(value: Any) -> str:
+    """A value as a user types it: ``2,5``, ``true``, ``-inf``, ``none``."""
+    if value is None:
+        return "none"
     if isinstance(value, bool):
         return str(value).lower()
     if isinstance(value, list | tuple):
@@ -288,12 +298,20 @@ def _rank(first: tuple[str, ...]) -> Callable:
     return key
 
 
+def fallback(cls: type, name: str) -> Any:
+    """The value a setting's None default stands for (declared with the setting)."""
+    return next(f for f in dataclasses.fields(cls) if f.name == name).metadata["cli"].fallback
+
+
 def settings_table(cls: type) -> list[dict[str, str]]:
-    """The options of ``cls`` as rows (flag, default, panel, help): for docs and their tests."""
+    """The options of ``cls`` as rows (flag, default as typed, panel, help): for the docs'
+    tables and the test that keeps them true."""
     return [
         {
             "flag": opt.cli.flag.split("/")[0],
-            "default": opt.default_text,
+            "default": "required"
+            if opt.cli.default_text == "required"
+            else format_value(opt.effective_default),
             "panel": opt.cli.panel,
             "help": opt.cli.help,
         }

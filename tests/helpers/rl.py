@@ -159,3 +159,40 @@ def write_feature_table(
         {k: np.asarray(v) if k not in ("log", "observer", "event") else v for k, v in cols.items()}
     )
     return write_table_atomic(table, path)
+
+
+def train_role(models, role: str, out, **kw):
+    """``vslearn.stages.train.train`` with the config's fields among ``kw`` (and ``shaping``,
+    the schedule's weight) put into a :class:`~vslearn.rl.config.TrainConfig`; the rest are
+    the stage's own arguments (data, passer, resume, stop_after, ...)."""
+    import dataclasses
+
+    from vslearn.rl.config import TrainConfig
+    from vslearn.stages.train import train
+
+    names = {f.name for f in dataclasses.fields(TrainConfig)}
+    settings = {k: kw.pop(k) for k in list(kw) if k in names}
+    if "shaping" in kw:
+        shaping = kw.pop("shaping")
+        if shaping is not None:
+            base = settings.get("schedule") or TrainConfig(role=role).schedule
+            settings["schedule"] = dataclasses.replace(base, shaping=float(shaping))
+    for key in ("init_policy",):
+        if settings.get(key) is not None:
+            settings[key] = str(settings[key])
+    return train(TrainConfig(role=role, **settings), models, out, **kw)
+
+
+def identify_models(inputs, out, search=None, **kw):
+    """``vslearn.stages.identify.identify`` with the config's fields among ``kw`` in an
+    :class:`~vslearn.sysid.config.IdentifyConfig` (``search``: its CVASearch)."""
+    import dataclasses
+
+    from vslearn.stages.identify import identify
+    from vslearn.sysid.config import IdentifyConfig
+    from vslearn.sysid.search import CVASearch
+
+    names = {f.name for f in dataclasses.fields(IdentifyConfig)}
+    settings = {k: kw.pop(k) for k in list(kw) if k in names}
+    config = IdentifyConfig(search=search or CVASearch(), **settings)
+    return identify(config, inputs, out, **kw)

@@ -141,8 +141,9 @@ def test_a_module_is_near_only_where_its_choice_matters_there():
 
 
 def test_composite_learns_only_in_the_relearning_area():
+    from vslearn.rl.config import TrainConfig
     from vslearn.rl.envs import LoggedTransitions
-    from vslearn.rl.learner import Progress, TrainConfig, train_log
+    from vslearn.rl.learner import Progress, train_log
 
     ctl = _shooter_controller()
     ctl.modules[0].q.q[:] = np.arange(9 * 7).reshape(9, 7) / 100.0

@@ -9,15 +9,15 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tests.helpers.rl import ChaseEnv, write_feature_table, write_role_models
+from tests.helpers.rl import ChaseEnv, train_role, write_feature_table, write_role_models
 from vslearn.errors import VslearnError
+from vslearn.rl.config import TrainConfig
 from vslearn.rl.discretise import Discretiser, TargetBins
 from vslearn.rl.estimator import load_models
-from vslearn.rl.learner import TrainConfig, episode_rng, run_episode
+from vslearn.rl.learner import episode_rng, run_episode
 from vslearn.rl.modular import ROLE_MODULES, ModularController, Module
 from vslearn.rl.qlearning import Schedule
 from vslearn.rl.shaping import module_potential
-from vslearn.stages.train import train
 
 
 @pytest.fixture(scope="module")
@@ -128,9 +128,9 @@ def test_log_env_with_shaping_is_recorded_and_deterministic(tmp_path):
     models = write_role_models(tmp_path / "models", "passer", l=1)
     data = write_feature_table(tmp_path / "f.parquet", "passer", episodes=10)
     kw = dict(env="log", data=data, episodes=15, schedule=Schedule(shaping=0.4))
-    a = train(models, "passer", tmp_path / "a", **kw)
-    train(models, "passer", tmp_path / "b", **kw)
-    plain = train(models, "passer", tmp_path / "c", env="log", data=data, episodes=15)
+    a = train_role(models, "passer", tmp_path / "a", **kw)
+    train_role(models, "passer", tmp_path / "b", **kw)
+    plain = train_role(models, "passer", tmp_path / "c", env="log", data=data, episodes=15)
     from vslearn.logs.artifacts import load_npz
 
     qa, qb, qc = (load_npz(tmp_path / n / "policy.npz") for n in "abc")
@@ -164,9 +164,9 @@ def test_a_warm_start_keeps_the_shaping_its_q_was_learned_with(tmp_path):
     models = write_role_models(tmp_path / "models", "passer", l=1)
     data = write_feature_table(tmp_path / "f.parquet", "passer", episodes=10)
     kw = dict(env="log", data=data, episodes=5)
-    train(models, "passer", tmp_path / "sim", shaping=0.5, **kw)
-    train(models, "passer", tmp_path / "warm", init_policy=tmp_path / "sim", **kw)
-    train(models, "passer", tmp_path / "own", init_policy=tmp_path / "sim", shaping=0.0, **kw)
+    train_role(models, "passer", tmp_path / "sim", shaping=0.5, **kw)
+    train_role(models, "passer", tmp_path / "warm", init_policy=tmp_path / "sim", **kw)
+    train_role(models, "passer", tmp_path / "own", init_policy=tmp_path / "sim", shaping=0.0, **kw)
     weight = {
         n: json.loads((tmp_path / n / "policy.json").read_text())["config"]["schedule"]["shaping"]
         for n in ("sim", "warm", "own")

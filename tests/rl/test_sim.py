@@ -6,10 +6,9 @@ import json
 
 import numpy as np
 
-from tests.helpers.rl import write_role_models
+from tests.helpers.rl import train_role, write_role_models
 from vslearn.rl.evaluation import run_trials
 from vslearn.rl.policy import load_policy
-from vslearn.stages.train import train
 
 
 class Forward:
@@ -26,7 +25,7 @@ class Forward:
 def test_sim_training_and_trials(tmp_path):
     models = write_role_models(tmp_path / "models", "passer", l=2)
     write_role_models(models, "shooter", l=1)
-    s = train(
+    s = train_role(
         models,
         "passer",
         tmp_path / "passer",
@@ -50,7 +49,7 @@ def test_sim_training_and_trials(tmp_path):
     assert r1["trials"] == 4 and r1["pass_success"] == sum(r["passed"] for r in r1["rows"])
     assert 0.0 <= r1["pass_rate"] <= 1.0
     # the shooter learns with the passer's policy fixed in the full play
-    s = train(
+    s = train_role(
         models,
         "shooter",
         tmp_path / "shooter",

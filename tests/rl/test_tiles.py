@@ -9,14 +9,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tests.helpers.rl import chase_factory, write_feature_table
+from tests.helpers.rl import chase_factory, train_role, write_feature_table
 from vslearn.errors import BadInput
 from vslearn.logs.artifacts import load_npz, save_npz_atomic
 from vslearn.rl.discretise import Discretiser, TargetBins, fit_edges, tile_shifts
 from vslearn.rl.modular import ModularController, Module, ModuleSpec
 from vslearn.rl.policy import load_policy
 from vslearn.rl.qlearning import QTable, Schedule, batch_update
-from vslearn.stages.train import train
 
 
 @pytest.mark.parametrize("tilings", [2, 5, 8])
@@ -113,8 +112,8 @@ def test_composite_of_tiled_modules_starts_at_the_sum_of_their_q():
 
 def test_a_tiled_shooter_trains_saves_and_acts_as_it_learned(tmp_path, models):
     kw = dict(episodes=90, env_factory=chase_factory, warmup_episodes=4, eval_episodes=5, tilings=3)
-    train(models, "shooter", tmp_path / "a", seed=3, **kw)
-    train(models, "shooter", tmp_path / "b", seed=3, **kw)
+    train_role(models, "shooter", tmp_path / "a", seed=3, **kw)
+    train_role(models, "shooter", tmp_path / "b", seed=3, **kw)
     a, b = load_npz(tmp_path / "a" / "policy.npz"), load_npz(tmp_path / "b" / "policy.npz")
     assert sorted(a) == sorted(b)
     for k in a:  # deterministic per seed
@@ -142,14 +141,14 @@ def test_a_tiled_policy_warm_starts_and_learns_from_a_log(tmp_path, models):
     data = write_feature_table(tmp_path / "f.parquet", "shooter", episodes=30)
     kw = dict(env="log", data=data)
     tiled = dict(episodes=30, tilings=4, checkpoint_every=7, **kw)
-    train(models, "shooter", tmp_path / "sim", **tiled)
-    train(models, "shooter", tmp_path / "cut", stop_after=40, **tiled)
-    train(models, "shooter", tmp_path / "cut", resume=True, **tiled)
+    train_role(models, "shooter", tmp_path / "sim", **tiled)
+    train_role(models, "shooter", tmp_path / "cut", stop_after=40, **tiled)
+    train_role(models, "shooter", tmp_path / "cut", resume=True, **tiled)
     sim, cut = load_npz(tmp_path / "sim" / "policy.npz"), load_npz(tmp_path / "cut" / "policy.npz")
     for k in sim:  # a resumed tiled run ends as the uninterrupted one
         np.testing.assert_array_equal(sim[k], cut[k], err_msg=k)
     assert np.abs(sim["q__shoot"]).max() > 0
-    warm = train(
+    warm = train_role(
         models, "shooter", tmp_path / "warm", episodes=1, init_policy=tmp_path / "sim", **kw
     )
     assert warm["complete"]
@@ -159,7 +158,7 @@ def test_a_tiled_policy_warm_starts_and_learns_from_a_log(tmp_path, models):
 
 def test_a_q_table_that_does_not_fit_its_tilings_is_bad_input(tmp_path, models):
     kw = dict(episodes=30, env_factory=chase_factory, warmup_episodes=3, eval_episodes=3, tilings=2)
-    train(models, "passer", tmp_path / "p", **kw)
+    train_role(models, "passer", tmp_path / "p", **kw)
     arrays = load_npz(tmp_path / "p" / "policy.npz")
     arrays["q__pass"] = arrays["q__pass"][:-1]
     arrays["visits__pass"] = arrays["visits__pass"][:-1]

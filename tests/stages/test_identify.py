@@ -139,10 +139,11 @@ def test_features_mode_json_and_fixed_order(cli, tables, tmp_path):
 
 
 def test_features_mode_recovers_the_known_orders(tables):
-    from vslearn.stages.identify import SearchOptions, fit_series, load_features
+    from vslearn.stages.identify import fit_series, load_features
+    from vslearn.sysid.search import CVASearch
 
     train, _ = tables
-    options = SearchOptions(lmax=6, nmax=6, logdet_stop=-np.inf)
+    options = CVASearch(lmax=6, nmax=6, logdet_stop=-np.inf)
     series = {(s.observer, s.target): s for s in load_features([train])}
     found = {key: fit_series(s, options).best_n_ for key, s in series.items()}
     assert found["shooter", "ball"] == 2 and found["passer", "ball"] == 2
@@ -274,8 +275,9 @@ def test_logs_without_features_are_bad_input(cli, tmp_path):
 def test_features_mode_drops_constant_columns_with_a_warning(tables, tmp_path):
     import pyarrow as pa
 
+    from tests.helpers.rl import identify_models
     from vslearn.logs.tables import read_feature_table
-    from vslearn.stages.identify import SearchOptions, identify
+    from vslearn.sysid.search import CVASearch
 
     train, _ = tables
     table = read_feature_table(train)
@@ -284,10 +286,10 @@ def test_features_mode_drops_constant_columns_with_a_warning(tables, tmp_path):
     table = table.set_column(table.column_names.index("goal_x1"), "goal_x1", pa.array(pinned))
     path = tmp_path / "pinned.parquet"
     write_table_atomic(table, path)
-    identify(
+    identify_models(
         [path],
         tmp_path / "m",
-        options=SearchOptions(l=2, n=2),
+        search=CVASearch(ls=[2], orders=[2]),
         workers=1,
         targets={"shooter": ["goal"]},
     )

@@ -10,13 +10,12 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from tests.helpers.rl import chase_factory, write_feature_table, write_role_models
+from tests.helpers.rl import chase_factory, train_role, write_feature_table, write_role_models
 from vslearn.errors import BadInput, VslearnError
 from vslearn.logs.artifacts import load_npz
+from vslearn.rl.config import TrainConfig
 from vslearn.rl.discretise import bins_for_column, bins_list
-from vslearn.rl.learner import TrainConfig
 from vslearn.rl.policy import load_policy
-from vslearn.stages.train import train
 
 
 def _arrays(folder):
@@ -91,9 +90,9 @@ def test_cli_log_env_writes_the_policy_folder(cli, tmp_path, models):
 
 def test_training_is_deterministic_per_seed(tmp_path, models):
     kw = dict(episodes=120, env_factory=chase_factory, warmup_episodes=4, eval_episodes=5)
-    train(models, "shooter", tmp_path / "a", seed=3, **kw)
-    train(models, "shooter", tmp_path / "b", seed=3, **kw)
-    train(models, "shooter", tmp_path / "c", seed=4, **kw)
+    train_role(models, "shooter", tmp_path / "a", seed=3, **kw)
+    train_role(models, "shooter", tmp_path / "b", seed=3, **kw)
+    train_role(models, "shooter", tmp_path / "c", seed=4, **kw)
     _same_policy(tmp_path / "a", tmp_path / "b")
     qa, qc = _arrays(tmp_path / "a"), _arrays(tmp_path / "c")
     assert not np.array_equal(qa["q__shoot"], qc["q__shoot"])
@@ -111,11 +110,11 @@ def test_resumed_run_ends_with_the_same_policy(tmp_path, models, role, stop):
         checkpoint_every=10,
         eval_episodes=5,
     )
-    train(models, role, tmp_path / "full", **kw)
-    part = train(models, role, tmp_path / "cut", stop_after=stop, **kw)
+    train_role(models, role, tmp_path / "full", **kw)
+    part = train_role(models, role, tmp_path / "cut", stop_after=stop, **kw)
     assert not part["complete"] and (tmp_path / "cut" / "checkpoint" / "state.json").is_file()
     assert not (tmp_path / "cut" / "policy.json").exists()
-    done = train(models, role, tmp_path / "cut", resume=True, **kw)
+    done = train_role(models, role, tmp_path / "cut", resume=True, **kw)
     assert done["complete"]
     first = next(iter(done["phases"].values()))
     assert first["kept_snapshot"] is not None and len(done["greedy_evaluations"]) >= 10
@@ -129,19 +128,19 @@ def test_resume_refuses_other_settings(tmp_path, models):
     kw = dict(
         env_factory=chase_factory, warmup_episodes=3, seed=1, checkpoint_every=5, eval_episodes=5
     )
-    train(models, "passer", tmp_path / "p", episodes=40, stop_after=12, **kw)
+    train_role(models, "passer", tmp_path / "p", episodes=40, stop_after=12, **kw)
     with pytest.raises(VslearnError, match="other settings"):
-        train(models, "passer", tmp_path / "p", episodes=50, resume=True, **kw)
+        train_role(models, "passer", tmp_path / "p", episodes=50, resume=True, **kw)
 
 
 def test_log_env_resume_and_model_env(tmp_path, models):
     data = write_feature_table(tmp_path / "f.parquet", "passer", episodes=30)
     kw = dict(env="log", data=data, episodes=20, checkpoint_every=3)
-    train(models, "passer", tmp_path / "full", **kw)
-    train(models, "passer", tmp_path / "cut", stop_after=7, **kw)
-    train(models, "passer", tmp_path / "cut", resume=True, **kw)
+    train_role(models, "passer", tmp_path / "full", **kw)
+    train_role(models, "passer", tmp_path / "cut", stop_after=7, **kw)
+    train_role(models, "passer", tmp_path / "cut", resume=True, **kw)
     _same_policy(tmp_path / "full", tmp_path / "cut")
-    s = train(
+    s = train_role(
         models,
         "passer",
         tmp_path / "dyna",
@@ -153,7 +152,7 @@ def test_log_env_resume_and_model_env(tmp_path, models):
         select_episodes=5,
     )
     assert s["complete"] and s["steps"] > 0
-    s2 = train(
+    s2 = train_role(
         models,
         "passer",
         tmp_path / "dyna2",
@@ -196,8 +195,8 @@ def test_bad_input_is_one_line_and_exit_2(cli, tmp_path, models):
     assert not out.exists()
     with pytest.raises(BadInput, match="expected passer"):
         data = write_feature_table(tmp_path / "s.parquet", "shooter")
-        train(models, "shooter", tmp_path / "sp", env="log", data=data, episodes=2)
-        train(
+        train_role(models, "shooter", tmp_path / "sp", env="log", data=data, episodes=2)
+        train_role(
             models,
             "shooter",
             tmp_path / "x",
@@ -211,16 +210,16 @@ def test_bad_input_is_one_line_and_exit_2(cli, tmp_path, models):
 def test_init_policy_warm_starts_the_q_tables(tmp_path, models):
     data = write_feature_table(tmp_path / "f.parquet", "passer", episodes=30)
     kw = dict(env="log", data=data)
-    train(models, "passer", tmp_path / "sim", episodes=300, **kw)  # converged: a fixed point
-    train(models, "passer", tmp_path / "warm", episodes=1, init_policy=tmp_path / "sim", **kw)
-    train(models, "passer", tmp_path / "cold", episodes=1, **kw)
+    train_role(models, "passer", tmp_path / "sim", episodes=300, **kw)  # converged: a fixed point
+    train_role(models, "passer", tmp_path / "warm", episodes=1, init_policy=tmp_path / "sim", **kw)
+    train_role(models, "passer", tmp_path / "cold", episodes=1, **kw)
     q_sim, q_warm, q_cold = (_arrays(tmp_path / n)["q__pass"] for n in ("sim", "warm", "cold"))
     np.testing.assert_allclose(q_warm, q_sim, atol=1e-9)  # one more sweep of a fixed point
     assert not np.allclose(q_cold, q_sim)
     doc = json.loads((tmp_path / "warm" / "policy.json").read_text())
     assert doc["config"]["init_policy"] == str(tmp_path / "sim")
     with pytest.raises(BadInput, match="expected shooter"):
-        train(
+        train_role(
             models,
             "shooter",
             tmp_path / "x",
@@ -265,12 +264,12 @@ def test_the_column_count_goes_to_the_component_that_carries_the_image_column(tm
     path.write_text(json.dumps(doc))
     data = write_feature_table(tmp_path / "f.parquet", "passer", episodes=30)
     kw = dict(env="log", data=data, episodes=2, bins=[2, 5])
-    train(models, "passer", tmp_path / "plain", **kw)
-    train(swapped, "passer", tmp_path / "turn", **kw)
+    train_role(models, "passer", tmp_path / "plain", **kw)
+    train_role(swapped, "passer", tmp_path / "turn", **kw)
     assert _bins_by_target(tmp_path / "plain") == {"passer/ball": [2, 5], "passer/shooter": [2, 5]}
     assert _bins_by_target(tmp_path / "turn") == {"passer/ball": [5, 2], "passer/shooter": [2, 5]}
     kw.pop("bins")
-    train(swapped, "passer", tmp_path / "warm", init_policy=tmp_path / "turn", **kw)
+    train_role(swapped, "passer", tmp_path / "warm", init_policy=tmp_path / "turn", **kw)
     assert _bins_by_target(tmp_path / "warm") == _bins_by_target(tmp_path / "turn")
 
 
@@ -278,9 +277,9 @@ def test_continue_mode_goes_on_with_the_policy_itself(tmp_path, models):
     data = write_feature_table(tmp_path / "f.parquet", "shooter", episodes=30)
     other = write_feature_table(tmp_path / "g.parquet", "shooter", episodes=30, seed=9)
     kw = dict(env="log", data=data)
-    train(models, "shooter", tmp_path / "sim", episodes=40, **kw)
+    train_role(models, "shooter", tmp_path / "sim", episodes=40, **kw)
     go_on = dict(env="log", data=other, init_policy=tmp_path / "sim", init_mode="continue")
-    train(tmp_path / "sim" / "models", "shooter", tmp_path / "cont", episodes=3, **go_on)
+    train_role(tmp_path / "sim" / "models", "shooter", tmp_path / "cont", episodes=3, **go_on)
     sim, cont = _arrays(tmp_path / "sim"), _arrays(tmp_path / "cont")
     for name in sim:  # bins and kernels are the policy's own; Q moved by the new data
         if name.startswith(("edges__", "kernel_")):
@@ -288,9 +287,9 @@ def test_continue_mode_goes_on_with_the_policy_itself(tmp_path, models):
     assert sim["q__shoot"].shape == cont["q__shoot"].shape
     assert not np.array_equal(sim["q__shoot"], cont["q__shoot"])
     with pytest.raises(BadInput, match="init-policy; --init-mode continue"):
-        train(_other_models(tmp_path, models), "shooter", tmp_path / "x", episodes=1, **go_on)
+        train_role(_other_models(tmp_path, models), "shooter", tmp_path / "x", episodes=1, **go_on)
     with pytest.raises(VslearnError, match="needs --init-policy"):
-        train(models, "shooter", tmp_path / "y", env="log", data=data, init_mode="continue")
+        train_role(models, "shooter", tmp_path / "y", env="log", data=data, init_mode="continue")
 
 
 def _grown_models(tmp_path, models, name="shooter_ball.json", extra=2, seed=3):
@@ -322,10 +321,10 @@ def test_rebase_mode_goes_on_with_the_policy_on_the_grown_model_in_its_basis(tmp
 
     data = write_feature_table(tmp_path / "f.parquet", "shooter", episodes=30)
     other = write_feature_table(tmp_path / "g.parquet", "shooter", episodes=30, seed=9)
-    train(models, "shooter", tmp_path / "sim", env="log", data=data, episodes=40)
+    train_role(models, "shooter", tmp_path / "sim", env="log", data=data, episodes=40)
     grown = _grown_models(tmp_path, models)
     kw = dict(env="log", data=other, init_policy=tmp_path / "sim", init_mode="rebase")
-    train(grown, "shooter", tmp_path / "rb", episodes=1, **kw)
+    train_role(grown, "shooter", tmp_path / "rb", episodes=1, **kw)
     sim, rb = load_policy(tmp_path / "sim"), load_policy(tmp_path / "rb")
     assert rb.models["shooter/ball"].n == 4
     assert rb.models["shooter/ball"].raw["basis"]["rebased_onto"] == "shooter_ball.json"
@@ -359,11 +358,13 @@ def test_rebase_mode_goes_on_with_the_policy_on_the_grown_model_in_its_basis(tmp
             m_sim.index_batch(rows_sim)[off_edge], m_rb.index_batch(rows_rb)[off_edge]
         )
     with pytest.raises(VslearnError, match="rebase needs --data"):
-        train(grown, "shooter", tmp_path / "x", init_policy=tmp_path / "sim", init_mode="rebase")
+        train_role(
+            grown, "shooter", tmp_path / "x", init_policy=tmp_path / "sim", init_mode="rebase"
+        )
     # a run that fails after the rebase leaves the policy already in --out as it was
     before = {p.name: p.read_bytes() for p in (tmp_path / "sim" / "models").iterdir()}
     with pytest.raises(BadInput, match="expected passer"):
-        train(grown, "shooter", tmp_path / "sim", passer=tmp_path / "rb", episodes=1, **kw)
+        train_role(grown, "shooter", tmp_path / "sim", passer=tmp_path / "rb", episodes=1, **kw)
     assert {p.name: p.read_bytes() for p in (tmp_path / "sim" / "models").iterdir()} == before
     load_policy(tmp_path / "sim")
 
@@ -374,15 +375,15 @@ def test_resumed_warm_start_ends_with_the_same_policy(tmp_path, models, mode):
     resumed run equals a whole one."""
     data = write_feature_table(tmp_path / "f.parquet", "shooter", episodes=30)
     other = write_feature_table(tmp_path / "g.parquet", "shooter", episodes=30, seed=9)
-    train(models, "shooter", tmp_path / "sim", env="log", data=data, episodes=40)
+    train_role(models, "shooter", tmp_path / "sim", env="log", data=data, episodes=40)
     folder = {"continue": tmp_path / "sim" / "models", "map": models}.get(mode)
     folder = folder or _grown_models(tmp_path, models)
     kw = dict(env="log", data=other, episodes=6, checkpoint_every=2, init_mode=mode)
     kw["init_policy"] = tmp_path / "sim"
-    train(folder, "shooter", tmp_path / "full", **kw)
-    part = train(folder, "shooter", tmp_path / "cut", stop_after=7, **kw)
+    train_role(folder, "shooter", tmp_path / "full", **kw)
+    part = train_role(folder, "shooter", tmp_path / "cut", stop_after=7, **kw)
     assert not part["complete"]
-    assert train(folder, "shooter", tmp_path / "cut", resume=True, **kw)["complete"]
+    assert train_role(folder, "shooter", tmp_path / "cut", resume=True, **kw)["complete"]
     _same_policy(tmp_path / "full", tmp_path / "cut")
 
 
@@ -401,8 +402,8 @@ def _other_models(tmp_path, models):
 
 def test_warm_started_online_run_counts_its_starting_q_as_a_snapshot(tmp_path, models):
     kw = dict(env_factory=chase_factory, warmup_episodes=4, seed=2, eval_episodes=5)
-    train(models, "passer", tmp_path / "sim", episodes=60, **kw)
-    train(models, "passer", tmp_path / "warm", episodes=30, init_policy=tmp_path / "sim", **kw)
+    train_role(models, "passer", tmp_path / "sim", episodes=60, **kw)
+    train_role(models, "passer", tmp_path / "warm", episodes=30, init_policy=tmp_path / "sim", **kw)
     evals = json.loads((tmp_path / "warm" / "policy.json").read_text())["training"][
         "greedy_evaluations"
     ]
@@ -472,7 +473,7 @@ def test_restarts_begin_again_from_the_start_q_and_keep_the_best_run(models):
     from tests.helpers.rl import ChaseEnv
     from vslearn.rl.estimator import load_models
     from vslearn.rl.learner import Progress, train_online
-    from vslearn.stages.train import build_modules, role_models, sample_states
+    from vslearn.rl.setup import build_modules, role_models, sample_states
 
     config = TrainConfig(role="passer", episodes=40, seed=3, restarts=3, eval_points=1)
     config.warmup_episodes, config.eval_episodes, config.select_episodes = 4, 6, 10
@@ -515,11 +516,11 @@ def test_restarts_without_evaluations_rank_each_runs_last_q_and_resume(tmp_path,
         select_episodes=8,
         checkpoint_every=5,
     )
-    full = train(models, "passer", tmp_path / "full", **kw)
+    full = train_role(models, "passer", tmp_path / "full", **kw)
     assert [s["run"] for s in full["restart_selection"]] == [0, 1]
     assert full["phases"]["pass"]["kept_snapshot"]["run"] in (0, 1)
-    train(models, "passer", tmp_path / "cut", stop_after=23, **kw)  # inside the second run
-    train(models, "passer", tmp_path / "cut", resume=True, **kw)
+    train_role(models, "passer", tmp_path / "cut", stop_after=23, **kw)  # inside the second run
+    train_role(models, "passer", tmp_path / "cut", resume=True, **kw)
     _same_policy(tmp_path / "full", tmp_path / "cut")
 
 
@@ -530,7 +531,7 @@ def test_the_split_guard_keeps_the_split_only_if_it_does_not_cost_the_task(tmp_p
     from vslearn.rl import learner
     from vslearn.rl.estimator import load_models
     from vslearn.rl.learner import Progress, train_online
-    from vslearn.stages.train import build_modules, role_models, sample_states
+    from vslearn.rl.setup import build_modules, role_models, sample_states
 
     loaded = role_models(load_models(models), "shooter", models)
     outcomes = {}
@@ -611,7 +612,7 @@ def test_log_env_curve_return_is_per_logged_episode(tmp_path, models):
     returns = {}
     for name, data in (("once", once), ("twice", twice)):
         out = tmp_path / name
-        train(models, "shooter", out, env="log", data=data, episodes=3, shaping=0.0)
+        train_role(models, "shooter", out, env="log", data=data, episodes=3, shaping=0.0)
         meta = json.loads((out / "policy.json").read_text())
         returns[name] = meta["training"]["phases"]["shoot"]["final_mean_return"]
     rows = table.to_pylist()

@@ -13,10 +13,10 @@ import pytest
 @pytest.fixture(scope="module")
 def sim_results(tmp_path_factory):
     """Models and policies from simulation, made through the real chain on a tiny budget."""
+    from tests.helpers.rl import identify_models, train_role
     from vslearn.stages.collect import CollectConfig, collect
     from vslearn.stages.extract import extract
-    from vslearn.stages.identify import SearchOptions, identify
-    from vslearn.stages.train import train
+    from vslearn.sysid.search import CVASearch
 
     root = tmp_path_factory.mktemp("sim")
     collect(
@@ -24,15 +24,17 @@ def sim_results(tmp_path_factory):
         workers=1,
     )
     extract([root / "logs"], root / "features.parquet", source="features", executor="local")
-    identify(
+    identify_models(
         [root / "features.parquet"],
         root / "models",
-        options=SearchOptions(lmax=2, nmax=3),
+        search=CVASearch(lmax=2, nmax=3),
         workers=1,
     )
     data = root / "features.parquet"
-    train(root / "models", "passer", root / "passer", env="log", data=data, episodes=3, seed=1)
-    train(root / "models", "shooter", root / "shooter", env="log", data=data, episodes=3, seed=1)
+    train_role(root / "models", "passer", root / "passer", env="log", data=data, episodes=3, seed=1)
+    train_role(
+        root / "models", "shooter", root / "shooter", env="log", data=data, episodes=3, seed=1
+    )
     return root
 
 
@@ -225,10 +227,10 @@ TINY += ["--task-trials", "0", "--relearn-episodes", "2", "--workers", "1"]
 def _train_and_transfer(cli, models, data, root, *args, **train_kw):
     """Both robots trained briefly on ``data`` with ``models`` (``--env log``), then a tiny
     ``vslearn transfer`` of them (with ``args``) into ``root / "transfer"``; its folder."""
-    from vslearn.stages.train import train
+    from tests.helpers.rl import train_role
 
     for role in ("passer", "shooter"):
-        train(models, role, root / role, env="log", data=data, episodes=3, seed=1, **train_kw)
+        train_role(models, role, root / role, env="log", data=data, episodes=3, seed=1, **train_kw)
     out = root / "transfer"
     code, _, err = cli(
         "transfer", "--models", models, "--passer", root / "passer", "--shooter",
@@ -254,12 +256,13 @@ def test_transfer_carries_tile_coded_policies_through(cli, sim_results, tmp_path
 def test_transfer_re_identifies_with_the_simulation_models_inputs(cli, sim_results, tmp_path):
     """Simulation models identified with ``u_turn`` give target-world models with it too, and
     the policies that read them re-learn and load."""
+    from tests.helpers.rl import identify_models
     from vslearn.rl.policy import load_policy
-    from vslearn.stages.identify import SearchOptions, identify
+    from vslearn.sysid.search import CVASearch
 
     data, models = sim_results / "features.parquet", tmp_path / "models"
     turn = ["u_v", "u_phi", "u_turn"]
-    identify([data], models, options=SearchOptions(lmax=2, nmax=3), workers=1, model_inputs=turn)
+    identify_models([data], models, search=CVASearch(lmax=2, nmax=3), workers=1, model_inputs=turn)
     out = _train_and_transfer(cli, models, data, tmp_path)
     real = sorted((out / "models").glob("*_*.json"))
     assert real and all(json.loads(p.read_text())["inputs"] == turn for p in real)
@@ -271,11 +274,12 @@ def test_a_robot_whose_model_order_grew_goes_on_in_the_simulation_basis(cli, sim
     """Simulation models capped at n = 2 and a re-identification allowed n = 4: the grown
     models are rebased onto the simulation states (the policy's bins and Q read them), the
     other targets keep the simulation models."""
+    from tests.helpers.rl import identify_models
     from vslearn.rl.policy import load_policy
-    from vslearn.stages.identify import SearchOptions, identify
+    from vslearn.sysid.search import CVASearch
 
     data, models = sim_results / "features.parquet", tmp_path / "models"
-    identify([data], models, options=SearchOptions(lmax=2, nmax=2), workers=1)
+    identify_models([data], models, search=CVASearch(lmax=2, nmax=2), workers=1)
     out = _train_and_transfer(cli, models, data, tmp_path, "--nmax", "4", "--json")
     summary = json.loads((out / "summary.json").read_text())
     grown = {k for plan in summary["relearn"].values() for k in plan["grew"]}

@@ -7,13 +7,14 @@ policy.json and checked on ``--resume``.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from vslearn.config import ADVANCED, check_choice, nested, setting
+from vslearn.config import ADVANCED, check_choice, fallback, nested, setting
 from vslearn.errors import VslearnError
 from vslearn.rl.discretise import LOST_CODES
 from vslearn.rl.modular import COMPOSITE_SCENARIO
@@ -35,8 +36,6 @@ DEFAULT_EPISODES = {
     "model": {"passer": 3000, "shooter": 4000},
     "log": {"passer": 300, "shooter": 300},
 }
-#: default bins per state component: distance, image column (both robots aim the ball)
-DEFAULT_BINS = {"passer": [2, 5], "shooter": [2, 5]}
 #: the settings a warm start takes from its --init-policy unless they are given
 INHERITED = ("dims", "bins", "lost_codes", "tilings")
 
@@ -95,6 +94,7 @@ class TrainConfig:
         flag="--dims",
         panel=METHOD,
         default_text="2, or the --init-policy's",
+        fallback=2,
     )
     bins: int | list[int] | None = setting(
         None,
@@ -105,6 +105,7 @@ class TrainConfig:
         type=str,
         parse=parse_bins,
         default_text="2,5, or the --init-policy's",
+        fallback=[2, 5],  # distance, image column: both robots aim the ball
     )
     bin_method: str = "quantile"
     tilings: int | None = setting(
@@ -114,6 +115,7 @@ class TrainConfig:
         flag="--tilings",
         panel=METHOD,
         default_text="1, or the --init-policy's",
+        fallback=1,
     )
     lost_codes: int | None = setting(
         None,
@@ -121,6 +123,7 @@ class TrainConfig:
         flag="--lost-codes",
         panel=METHOD,
         default_text="3, or the --init-policy's",
+        fallback=3,
     )
     warmup_episodes: int = 20  # random-action episodes per scenario to place the bins (sim)
     kernel_fraction: float = 0.2
@@ -226,14 +229,9 @@ class TrainConfig:
 
     def fill_defaults(self) -> None:
         """The defaults of the settings a warm start would otherwise take from its policy."""
-        if self.dims is None:
-            self.dims = 2
-        if self.bins is None:
-            self.bins = list(DEFAULT_BINS[self.role])
-        if self.lost_codes is None:
-            self.lost_codes = 3
-        if self.tilings is None:
-            self.tilings = 1
+        for name in INHERITED:
+            if getattr(self, name) is None:
+                setattr(self, name, copy.copy(fallback(TrainConfig, name)))
         if self.schedule.shaping is None:
             self.schedule = dataclasses.replace(self.schedule, shaping=Schedule().shaping)
 

@@ -99,6 +99,87 @@ def build_kernels(
     controller.init_composite()
 
 
+class ModuleEpisode:
+    """How an episode of one module's own phase sees, acts, learns and succeeds."""
+
+    def __init__(self, controller: ModularController, phase: str):
+        self.module = next(m for m in controller.modules if m.spec.name == phase)
+
+    def observe(self, states):
+        """The decision state; a held action ends when it changes."""
+        return self.module.index(states)
+
+    @staticmethod
+    def changed(obs, obs2) -> bool:
+        return obs2 != obs
+
+    def act(self, obs, rng, epsilon: float) -> int:
+        return self.module.q.act(obs, rng, epsilon)
+
+    def reward(self, res) -> float:
+        return self.module.spec.reward(res.events)
+
+    @staticmethod
+    def learns(obs) -> bool:
+        return True
+
+    @staticmethod
+    def relearning(obs) -> bool:
+        return False
+
+    def value(self, obs) -> float:
+        return float(self.module.q.value(obs))
+
+    def update(self, obs, a: int, target: float, sched) -> None:
+        self.module.q.update(obs, a, target, sched)
+
+    def succeeded(self, seen: set[str]) -> bool:
+        return self.module.spec.succeeded(seen)
+
+
+class CompositeEpisode:
+    """How an episode of the composite phase (the full play) sees, acts, learns and succeeds:
+    a module acts greedily in its own area; the composite Q acts and learns in the
+    re-learning area."""
+
+    def __init__(self, controller: ModularController):
+        self.controller = controller
+
+    def observe(self, states):
+        """(area, composite state, module states)."""
+        idx = self.controller.module_indices(states)
+        return self.controller.classify(states, idx), self.controller.composite_index(idx), idx
+
+    @staticmethod
+    def changed(obs, obs2) -> bool:
+        return obs2[:2] != obs[:2]
+
+    def act(self, obs, rng, epsilon: float) -> int:
+        area, c, idx = obs
+        if area == RELEARN:
+            return self.controller.composite.act(c, rng, epsilon)
+        return self.controller.modules[area].q.greedy(idx[area], rng)
+
+    @staticmethod
+    def reward(res) -> float:
+        return res.reward
+
+    @staticmethod
+    def learns(obs) -> bool:
+        return obs[0] == RELEARN
+
+    relearning = learns
+
+    def value(self, obs) -> float:
+        return self.controller.value(obs[0], obs[2])
+
+    def update(self, obs, a: int, target: float, sched) -> None:
+        self.controller.composite.update(obs[1], a, target, sched)
+
+    def succeeded(self, seen: set[str]) -> bool:
+        return ("goal" if self.controller.modules[0].spec.success == "goal" else "pass") in seen
+
+
 def run_episode(
     env,
     controller: ModularController,
@@ -117,11 +198,12 @@ def run_episode(
     composite phase: the composite state or its area) changes, the episode ends, or
     ``hold_max`` steps; the held span is one SMDP transition.
     """
+    view = (
+        CompositeEpisode(controller) if phase == "composite" else ModuleEpisode(controller, phase)
+    )
     sched = config.schedule
     gamma = sched.gamma
     hold_max = max(1, int(sched.hold_max))
-    composite = phase == "composite"
-    module = None if composite else next(m for m in controller.modules if m.spec.name == phase)
     scenario = scenario or _phase_scenario(controller, phase)
     states = env.reset(scenario, int(rng.integers(2**31 - 1)))
     shaper = _potential(env, controller, phase, sched) if learn else None
@@ -129,28 +211,15 @@ def run_episode(
     trajectory = []
     ret, steps, relearn, updates = 0.0, 0, 0, 0
     seen: set[str] = set()
-    if composite:
-        idx = controller.module_indices(states)
-        area = controller.classify(states, idx)
-        key = (area, controller.composite_index(idx))
-    else:
-        key = module.index(states)
+    obs = view.observe(states)
     done = False
     while not done and steps < MAX_EPISODE_STEPS:
-        if composite:
-            c = key[1]
-            if area == RELEARN:
-                a = controller.composite.act(c, rng, epsilon)
-            else:
-                a = controller.modules[area].q.greedy(idx[area], rng)
-        else:
-            s = key
-            a = module.q.act(s, rng, epsilon)
+        a = view.act(obs, rng, epsilon)
         g, disc, k = 0.0, 1.0, 0
         while True:
             res = env.step(a)
             seen.update(res.events)
-            r = res.reward if composite else module.spec.reward(res.events)
+            r = view.reward(res)
             ret += r
             if shaper is not None:  # F = gamma Phi(o') - Phi(o), Phi = 0 at a terminal state
                 phi2 = 0.0 if res.done and not res.truncated else shaper(env.outputs())
@@ -160,62 +229,33 @@ def run_episode(
             disc *= gamma
             k += 1
             steps += 1
-            if composite:
-                idx2 = controller.module_indices(res.states)
-                area2 = controller.classify(res.states, idx2)
-                key2 = (area2, controller.composite_index(idx2))
-            else:
-                key2 = module.index(res.states)
-            if res.done or key2 != key or k >= hold_max or steps >= MAX_EPISODE_STEPS:
+            obs2 = view.observe(res.states)
+            if res.done or view.changed(obs, obs2) or k >= hold_max or steps >= MAX_EPISODE_STEPS:
                 break
         done = res.done
         terminal = res.done and not res.truncated
-        if not learn:
-            if composite:
-                relearn += k if area == RELEARN else 0
-                idx, area = idx2, area2
-            key = key2
-            continue
-        if composite:
-            if area == RELEARN:
-                relearn += k
-                target = g + (0.0 if terminal else disc * controller.value(area2, idx2))
-                controller.composite.update(c, a, target, sched)
-                trajectory.append((c, a, g, disc, area2, idx2, terminal))
-                updates += 1
-            idx, area = idx2, area2
-        else:
-            target = g + (0.0 if terminal else disc * float(module.q.value(key2)))
-            module.q.update(s, a, target, sched)
-            trajectory.append((s, a, g, disc, key2, terminal))
+        relearn += k if view.relearning(obs) else 0
+        if learn and view.learns(obs):
+            target = g + (0.0 if terminal else disc * view.value(obs2))
+            view.update(obs, a, target, sched)
+            trajectory.append((obs, a, g, disc, obs2, terminal))
             updates += 1
-        key = key2
+        obs = obs2
     if sched.replay_backward and learn:
         lam = float(sched.lam)
         ret_next = None  # the lambda-return from the next decision (None after the last one)
-        for item in reversed(trajectory):
-            if composite:
-                c, a, g, disc, area2, idx2, terminal = item
-                boot = 0.0 if terminal else controller.value(area2, idx2)
-            else:
-                s, a, g, disc, s2, terminal = item
-                boot = 0.0 if terminal else float(module.q.value(s2))
+        for obs, a, g, disc, obs2, terminal in reversed(trajectory):
+            boot = 0.0 if terminal else view.value(obs2)
             if ret_next is not None:
                 boot = (1.0 - lam) * boot + lam * ret_next
             target = g + disc * boot
-            (controller.composite if composite else module.q).update(
-                c if composite else s, a, target, sched
-            )
+            view.update(obs, a, target, sched)
             ret_next = target
             updates += 1
-    if composite:
-        success = ("goal" if controller.modules[0].spec.success == "goal" else "pass") in seen
-    else:
-        success = module.spec.succeeded(seen)
     return {
         "phase": phase,
         "return": ret,
-        "success": bool(success),
+        "success": bool(view.succeeded(seen)),
         "steps": steps,
         "epsilon": epsilon,
         "relearn_fraction": relearn / max(steps, 1),
@@ -328,7 +368,7 @@ def _split_guard(env, controller: ModularController, config: TrainConfig, progre
     task = controller.modules[0].spec
     counts = {}
     for name, phase in (("with_split", "composite"), ("module_alone", task.name)):
-        wins, steps = _play_greedy(
+        wins, steps = play_greedy(
             env,
             controller,
             phase,
@@ -351,7 +391,7 @@ def _split_guard(env, controller: ModularController, config: TrainConfig, progre
         controller.kernels = None
 
 
-def _play_greedy(env, controller, phase, pi, config, episodes: int, block: int, scenario=None):
+def play_greedy(env, controller, phase, pi, config, episodes: int, block: int, scenario=None):
     """(successes, steps) of ``episodes`` greedy episodes without learning; ``block`` picks
     the seeds (1: the in-run evaluations, 2: the restarts' selection, 3: the split guard),
     never a training one; ``scenario`` overrides the phase's own."""
@@ -387,7 +427,7 @@ def _select_run(env, controller, phase, pi, runs, config: TrainConfig, progress)
     for run in range(runs):
         q, visits = progress.best_q[_run_key(phase, run)]
         table.q[:], table.visits[:] = q, visits
-        wins, steps = _play_greedy(env, controller, phase, pi, config, config.select_episodes, 2)
+        wins, steps = play_greedy(env, controller, phase, pi, config, config.select_episodes, 2)
         score = wins / config.select_episodes
         progress.steps += steps
         progress.selections.append({"phase": phase, "run": run, "success_rate": score})
@@ -450,7 +490,7 @@ def _greedy_evaluation(
     the best of its ``eval_points`` snapshots (ties: the later one) instead of the last. The
     episodes are the same for every restart of the phase, so their scores compare.
     """
-    wins, steps = _play_greedy(env, controller, phase, pi, config, config.eval_episodes, 1)
+    wins, steps = play_greedy(env, controller, phase, pi, config, config.eval_episodes, 1)
     score = wins / config.eval_episodes
     progress.steps += steps
     progress.evals.append(

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from vslearn.actions import MODEL_INPUTS
 from vslearn.config import ADVANCED, nested, setting
 from vslearn.errors import VslearnError
 from vslearn.sysid.search import CVASearch
@@ -86,7 +87,7 @@ class IdentifyConfig:
         panel=FEATURES,
         type=str,
         parse=parse_columns,
-        default_text="u_v,u_phi",
+        fallback=list(MODEL_INPUTS),
     )
     search: CVASearch = nested(CVASearch)
 

@@ -1,0 +1,69 @@
+"""The docs' tables of options state the code's defaults (read from the configs)."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import pytest
+
+from vslearn.config import settings_table
+from vslearn.rl.config import TrainConfig
+from vslearn.stages.transfer import TransferConfig
+from vslearn.sysid.config import IdentifyConfig
+
+DOCS = Path(__file__).resolve().parents[1] / "docs"
+
+
+def option_tables(text: str) -> list[dict[str, str]]:
+    """Every ``| option | default | ... |`` table of a page, as flag -> default cell."""
+    tables, current = [], None
+    for line in text.splitlines():
+        cells = (
+            [c.strip() for c in line.strip().strip("|").split("|")] if line.startswith("|") else []
+        )
+        if cells[:2] == ["option", "default"]:
+            current = {}
+            tables.append(current)
+        elif current is not None and cells and not set(cells[0]) <= set("-: "):
+            current[cells[0].strip("`").split("/")[0]] = cells[1].strip("`")
+        elif not cells:
+            current = None
+    return tables
+
+
+def same_default(doc: str, code: str) -> bool:
+    try:
+        return float(doc) == float(code)
+    except ValueError:
+        return doc == code
+
+
+@pytest.mark.parametrize(
+    "page, config",
+    [
+        ("learning.md", TrainConfig),
+        ("identify.md", IdentifyConfig),
+        ("evaluate.md", TransferConfig),
+    ],
+)
+def test_the_docs_table_of_options_gives_every_setting_with_its_default(page, config):
+    rows = settings_table(config)
+    tables = option_tables((DOCS / page).read_text())
+    table = next((t for t in tables if all(r["flag"] in t for r in rows)), None)
+    missing = [r["flag"] for r in rows if not any(r["flag"] in t for t in tables)]
+    assert table is not None, (
+        f"docs/{page} has no table of every {config.__name__} option: {missing}"
+    )
+    wrong = {
+        r["flag"]: (table[r["flag"]], r["default"])
+        for r in rows
+        if not same_default(table[r["flag"]], r["default"])
+    }
+    assert not wrong, f"docs/{page}: (documented, code) defaults differ: {wrong}"
+
+
+def test_option_tables_are_read_as_written():
+    text = "| option | default | meaning |\n|---|---|---|\n| `--a/--no-a` | `2,5` | x |\n\nafter"
+    assert option_tables(text) == [{"--a": "2,5"}]
+    assert re.fullmatch(r"\d", "3") and same_default("0", "0.0") and not same_default("2", "2,5")
