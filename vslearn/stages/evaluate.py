@@ -171,7 +171,7 @@ def evaluate(
     summary["scenario"] = scenario
     summary["seed"] = seed
     summary["agents"] = agents
-    from vslearn.stages.evaluate_report import write_report
+    from vslearn.report.evaluate import write_report
 
     write_report(out, rows, summary, training or [])
     write_table_atomic(rows_table(rows), out / "results.parquet")
