@@ -29,7 +29,9 @@ states dict beside the state, under ``side_key(key)``, for the discretiser's los
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import copy
+from dataclasses import dataclass
+from operator import attrgetter
 from pathlib import Path
 
 import numpy as np
@@ -37,34 +39,87 @@ import numpy as np
 from vslearn.actions import command_inputs
 from vslearn.errors import BadInput
 from vslearn.features import features_to_row
-from vslearn.logs.artifacts import read_versioned_json
 from vslearn.rl.discretise import side_key
+from vslearn.sysid import model_file
+from vslearn.sysid.cva import CVA
 
 UNSEEN, LOW, HIGH = 0, 1, 2
 
 
-@dataclass(frozen=True)
-class CvaModel:
-    """The numeric content of one model file (scaled units, as in the contract)."""
+#: the view's names of the CVA's fitted attributes (the model file's field names)
+_FIELDS = {
+    "l": "l",
+    "n": "n_",
+    "inputs": "inputs_",
+    "outputs": "outputs_",
+    "input_mean": "input_mean_",
+    "input_scale": "input_scale_",
+    "output_mean": "output_mean_",
+    "output_scale": "output_scale_",
+    "past_mean": "past_mean_",
+    "state_projection": "state_projection_",
+    "A": "A_",
+    "B": "B_",
+    "C": "C_",
+    "D": "D_",
+    "path": "path_",
+    "raw": "raw_",
+}
 
-    observer: str
-    target: str
-    inputs: list[str]
-    outputs: list[str]
-    l: int  # noqa: E741 - the paper's name
-    n: int
-    input_mean: np.ndarray
-    input_scale: np.ndarray
-    output_mean: np.ndarray
-    output_scale: np.ndarray
-    past_mean: np.ndarray
-    state_projection: np.ndarray
-    A: np.ndarray
-    B: np.ndarray
-    C: np.ndarray
-    D: np.ndarray
-    path: str = ""
-    raw: dict = field(default_factory=dict, repr=False, compare=False)
+
+def _field(name: str) -> property:
+    return property(attrgetter(f"cva.{_FIELDS[name]}"), doc=f"``cva.{_FIELDS[name]}``")
+
+
+@dataclass(frozen=True, init=False, eq=False)
+class CvaModel:
+    """A read-only view of one model file's :class:`~vslearn.sysid.cva.CVA` under the
+    contract's names (scaled units): nothing is copied out of it.
+
+    ``CvaModel(cva, A=..., path=...)`` (and so :func:`dataclasses.replace`) views a copy of
+    ``cva`` with those fields changed, the CVA itself is never changed.
+    """
+
+    cva: CVA
+
+    def __init__(self, cva: CVA, **changes):
+        if changes:
+            cva = copy.copy(cva)
+            for name, value in changes.items():
+                if name in ("observer", "target"):
+                    cva.info_ = {**cva.info_, name: value}
+                elif name in _FIELDS:
+                    setattr(cva, _FIELDS[name], value)
+                else:
+                    raise TypeError(f"CvaModel has no field {name!r}")
+            if "n" in changes:
+                cva.n = cva.n_
+        object.__setattr__(self, "cva", cva)
+
+    l = _field("l")  # noqa: E741 - the paper's name
+    n = _field("n")
+    inputs = _field("inputs")
+    outputs = _field("outputs")
+    input_mean = _field("input_mean")
+    input_scale = _field("input_scale")
+    output_mean = _field("output_mean")
+    output_scale = _field("output_scale")
+    past_mean = _field("past_mean")
+    state_projection = _field("state_projection")
+    A = _field("A")
+    B = _field("B")
+    C = _field("C")
+    D = _field("D")
+    path = _field("path")
+    raw = _field("raw")
+
+    @property
+    def observer(self) -> str:
+        return str(self.cva.info_.get("observer"))
+
+    @property
+    def target(self) -> str:
+        return str(self.cva.info_.get("target"))
 
     @property
     def key(self) -> str:
@@ -80,37 +135,10 @@ class CvaModel:
 
 
 def load_model(path: str | Path) -> CvaModel:
-    """Read and check one model file: the contract check is the identifier's own
-    (:func:`vslearn.sysid.model_file.model_from_dict`: format, fields, every shape, finite values,
-    positive scales); this keeps the numbers the run-time estimator needs."""
-    from vslearn.sysid.model_file import FAMILY, model_from_dict
-
-    path = Path(path)
-    data = read_versioned_json(path, FAMILY, (1,))
-    cva = model_from_dict(data, path)
-    info = cva.info_
-    if cva.l < 1 or not cva.outputs_:
-        raise BadInput(path, f"model file has l={cva.l}, {len(cva.outputs_)} outputs")
-    return CvaModel(
-        observer=str(info.get("observer")),
-        target=str(info.get("target")),
-        inputs=[str(c) for c in cva.inputs_],
-        outputs=[str(c) for c in cva.outputs_],
-        l=int(cva.l),
-        n=int(cva.n_),
-        input_mean=cva.input_mean_,
-        input_scale=cva.input_scale_,
-        output_mean=cva.output_mean_,
-        output_scale=cva.output_scale_,
-        past_mean=cva.past_mean_,
-        state_projection=cva.state_projection_,
-        A=cva.A_,
-        B=cva.B_,
-        C=cva.C_,
-        D=cva.D_,
-        path=str(path),
-        raw=data,
-    )
+    """One model file as the run-time estimator reads it: the view of
+    :func:`vslearn.sysid.model_file.load_model` (which checks the format, the fields, every
+    shape, finite values and positive scales)."""
+    return CvaModel(model_file.load_model(path))
 
 
 def load_models(folder: str | Path) -> dict[str, CvaModel]:
@@ -119,9 +147,7 @@ def load_models(folder: str | Path) -> dict[str, CvaModel]:
     if not folder.is_dir():
         raise BadInput(folder, "no such folder (expected the model folder written by identify)")
     models: dict[str, CvaModel] = {}
-    for path in sorted(folder.glob("*.json")):
-        if not _is_model(path):
-            continue
+    for path in model_file.model_paths(folder):
         model = load_model(path)
         if model.key in models:
             raise BadInput(
@@ -131,16 +157,6 @@ def load_models(folder: str | Path) -> dict[str, CvaModel]:
     if not models:
         raise BadInput(folder, "no vslearn.cva/1 model files in this folder")
     return models
-
-
-def _is_model(path: Path) -> bool:
-    import json
-
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return False
-    return isinstance(data, dict) and str(data.get("format", "")).startswith("vslearn.cva/")
 
 
 class StateEstimator:

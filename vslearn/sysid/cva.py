@@ -19,13 +19,17 @@ images of the same Gram matrix, so one SVD per l gives the models of every order
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
-from vslearn.errors import VslearnError
+from vslearn.errors import BadInput, VslearnError
+from vslearn.logs.artifacts import write_json_atomic
 from vslearn.sysid import linalg, windows
 from vslearn.sysid.channels import DegenerateChannelError, mean_scale, screen
 
+#: the model file's format (:mod:`vslearn.sysid.model_file` reads it)
+FORMAT = "vslearn.cva/1"
 CRITERIA = ("aic", "bic")
 FUTURE_INPUTS = ("remove", "ignore")
 
@@ -67,6 +71,29 @@ def _block(start: int, rows: int, w: int, first: int, count: int) -> np.ndarray:
     return np.array(
         [(start + i) * w + first + c for i in range(rows) for c in range(count)], dtype=np.int64
     )
+
+
+def _matrix(data: dict, key: str, shape: tuple[int, ...], path) -> np.ndarray:
+    """Field ``key`` of a model document as a finite float array of ``shape``."""
+    try:
+        value = np.array(data[key], dtype=np.float64)
+    except KeyError:
+        raise BadInput(path, f"model file has no {key!r}") from None
+    except (TypeError, ValueError):
+        raise BadInput(path, f"{key!r} is not a numeric array") from None
+    if value.size == 0:
+        value = value.reshape(shape)
+    if value.shape != shape:
+        raise BadInput(path, f"{key!r} has shape {value.shape}, expected {shape}")
+    if not np.isfinite(value).all():
+        raise BadInput(path, f"{key!r} holds non-finite values")
+    return value
+
+
+def _number(data: dict, key: str) -> float:
+    """An optional number of a model document (NaN when absent or null)."""
+    value = data.get(key)
+    return float(value if value is not None else np.nan)
 
 
 @dataclass
@@ -308,6 +335,8 @@ class CVA:
     ``state_projection_``, ``past_mean_``, ``input_mean_``, ``input_scale_``,
     ``output_mean_``, ``output_scale_``, ``log_det_R_``, ``aic_``, ``bic_``, ``n_``, ``k_``,
     ``n_windows_``, ``n_windows_dropped_``, ``n_samples_``, ``canonical_correlations_``.
+    A model read from a document (:meth:`from_dict`, :func:`vslearn.sysid.load_model`) also
+    has ``raw_`` (the document) and ``path_`` (the file read, "" for a dict).
     """
 
     def __init__(
@@ -472,16 +501,111 @@ class CVA:
         self._check()
         return np.linalg.eigvals(self.A_)
 
-    # ---------------------------------------------------------------- files
+    # ---------------------------------------------------------------- the model file's dict
     def to_dict(self, observer: str | None = None, target: str | None = None) -> dict:
-        from vslearn.sysid.model_file import model_to_dict
+        """The ``vslearn.cva/1`` document: the contract fields first, then extras (criterion
+        values, R, canonical correlations)."""
+        self._check()
+        info = dict(getattr(self, "info_", {}))
+        l = self.state_projection_.shape[1] // (self.m_ + self.q_)  # noqa: E741
+        return {
+            "format": FORMAT,
+            "observer": observer if observer is not None else info.get("observer"),
+            "target": target if target is not None else info.get("target"),
+            "inputs": list(self.inputs_),
+            "outputs": list(self.outputs_),
+            "l": int(l),
+            "k": int(self.k_),
+            "n": int(self.n_),
+            "log_det_R": float(self.log_det_R_),
+            "aic": float(self.aic_),
+            "n_samples": int(self.n_samples_),
+            "n_windows": int(self.n_windows_),
+            "input_mean": self.input_mean_,
+            "input_scale": self.input_scale_,
+            "output_mean": self.output_mean_,
+            "output_scale": self.output_scale_,
+            "past_mean": self.past_mean_,
+            "state_projection": self.state_projection_,
+            "A": self.A_,
+            "B": self.B_,
+            "C": self.C_,
+            "D": self.D_,
+            "search": [
+                {
+                    "l": int(r["l"]),
+                    "n": int(r["n"]),
+                    "log_det_R": float(r["log_det_R"]),
+                    "aic": float(r["aic"]),
+                    "bic": float(r.get("bic", np.nan)),
+                }
+                for r in self.search_
+            ],
+            # extras (allowed by the contract: extend only by adding)
+            "bic": float(self.bic_),
+            "criterion": info.get("criterion", getattr(self, "criterion", "aic")),
+            "n_windows_dropped": int(self.n_windows_dropped_),
+            "future_inputs": self.future_inputs_,
+            "R": self.R_,
+            "canonical_correlations": self.canonical_correlations_,
+            **{k: v for k, v in info.items() if k not in ("observer", "target", "criterion")},
+        }
 
-        return model_to_dict(self, observer=observer, target=target)
+    @classmethod
+    def from_dict(cls, data: dict, path: str | Path = "<model>") -> CVA:
+        """A fitted model from a ``vslearn.cva/1`` document (BadInput naming ``path`` on a
+        missing field, a wrong shape, a non-finite value or a scale that is not positive).
+        ``raw_`` keeps the document itself, ``path_`` is "" (:func:`load_model` sets it)."""
+        try:
+            inputs = [str(c) for c in data["inputs"]]
+            outputs = [str(c) for c in data["outputs"]]
+            l, k, n = int(data["l"]), int(data["k"]), int(data["n"])  # noqa: E741
+        except (KeyError, TypeError, ValueError) as exc:
+            raise BadInput(path, f"model file lacks or mistypes a required field ({exc})") from None
+        m, q = len(inputs), len(outputs)
+        model = cls(l=l, k=k, n=n)
+        model.k_, model.n_ = k, n
+        model.inputs_, model.outputs_ = inputs, outputs
+        model.input_mean_ = _matrix(data, "input_mean", (m,), path)
+        model.input_scale_ = _matrix(data, "input_scale", (m,), path)
+        model.output_mean_ = _matrix(data, "output_mean", (q,), path)
+        model.output_scale_ = _matrix(data, "output_scale", (q,), path)
+        model.past_mean_ = _matrix(data, "past_mean", (l * (m + q),), path)
+        model.state_projection_ = _matrix(data, "state_projection", (n, l * (m + q)), path)
+        model.A_ = _matrix(data, "A", (n, n), path)
+        model.B_ = _matrix(data, "B", (n, m), path)
+        model.C_ = _matrix(data, "C", (q, n), path)
+        model.D_ = _matrix(data, "D", (q, m), path)
+        if np.any(model.input_scale_ <= 0) or np.any(model.output_scale_ <= 0):
+            raise BadInput(path, "input_scale/output_scale must be positive")
+        model.R_ = (
+            np.array(data["R"], dtype=np.float64)
+            if data.get("R") is not None
+            else np.full((q, q), np.nan)
+        )
+        model.log_det_R_ = _number(data, "log_det_R")
+        model.aic_ = _number(data, "aic")
+        model.bic_ = _number(data, "bic")
+        model.n_samples_ = int(data.get("n_samples", 0))
+        model.n_windows_ = int(data.get("n_windows", 0))
+        model.n_windows_dropped_ = int(data.get("n_windows_dropped", 0))
+        model.future_inputs_ = data.get("future_inputs", "remove")
+        model.canonical_correlations_ = np.array(
+            [] if data.get("canonical_correlations") is None else data["canonical_correlations"],
+            dtype=np.float64,
+        )
+        model.search_ = list(data.get("search", []))
+        model.info_ = {"observer": data.get("observer"), "target": data.get("target")}
+        if data.get("criterion"):
+            model.info_["criterion"] = data["criterion"]
+        if l < 1 or not outputs:
+            raise BadInput(path, f"model file has l={l}, {q} outputs")
+        model.raw_, model.path_ = data, ""
+        return model
 
-    def save(self, path, observer: str | None = None, target: str | None = None):
-        from vslearn.sysid.model_file import save_model
-
-        return save_model(self, path, observer=observer, target=target)
+    def save(self, path, observer: str | None = None, target: str | None = None) -> Path:
+        """Write :meth:`to_dict` as a model file (atomically); read it with :func:`load_model`."""
+        return write_json_atomic(path, self.to_dict(observer=observer, target=target))
 
     def __repr__(self) -> str:
         fitted = f", n_={self.n_}" if hasattr(self, "n_") else ""
