@@ -18,11 +18,11 @@ from vslearn.logs.tables import ROLES as _ROLES
 
 def make_agent(spec, role: str):
     """A Policy, a policy folder, a behaviour name or object, or None -> an agent (or None)."""
+    from vslearn.rl.policy import load_policy  # and the world's "policy" behaviour
+
     if spec is None:
         return None
     if isinstance(spec, str | Path) and Path(spec).is_dir():
-        from vslearn.rl.policy import load_policy
-
         policy = load_policy(spec)
         if policy.role != role:
             from vslearn.errors import BadInput
@@ -51,10 +51,10 @@ def run_trials(
     ``epsilon`` > 0 makes policies explore semi-uniformly (random action with that
     probability), as in the paper's data collection for transfer.
     """
-    from vslearn.world import SoccerWorld, load_profile
+    from vslearn.world import SoccerWorld, load_world_profile
 
     agents = {"passer": make_agent(passer, "passer"), "shooter": make_agent(shooter, "shooter")}
-    profile = world if not isinstance(world, str | Path) else load_profile(str(world))
+    profile = world if not isinstance(world, str | Path) else load_world_profile(str(world))
     sim = SoccerWorld(profile, seed=0, images=False)
     rows = [play_trial(sim, agents, scenario, seed, i, epsilon) for i in range(int(trials))]
     out = {**summarise(rows, str(getattr(profile, "name", world))), "scenario": scenario}

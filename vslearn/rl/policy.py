@@ -14,6 +14,8 @@ A policy folder holds:
   the tilings' rows stacked in ``q__``/``visits__``), ``kernel_mean__<module>``,
   ``kernel_cov__<module>``, ``q__composite``, ``visits__composite``;
 - ``models/``: the model files; ``curves.parquet`` and ``curves.png``: learning curves.
+
+Importing this module registers :class:`PolicyBehaviour` as the world's behaviour ``policy``.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ from vslearn.rl.discretise import Discretiser, TargetBins
 from vslearn.rl.estimator import CvaModel, StateEstimator, load_model, observe
 from vslearn.rl.modular import Kernel, ModularController, Module, ModuleSpec
 from vslearn.rl.qlearning import QTable
+from vslearn.world.behaviours import Behaviour, register_behaviour
 
 POLICY_FORMAT = "vslearn.policy/1"
 
@@ -189,7 +192,7 @@ class Policy:
     ``act(observation)`` takes the robot's Observation (or its features JSON dict), updates the
     state estimators with the previous action and returns an action index (0..6). Call
     ``reset()`` at the start of every episode. Greedy by default (exact ties broken with
-    ``rng``, or the policy's own generator seeded at every reset); ``epsilon`` > 0 with an
+    ``rng``, or the policy's own generator ``ties``, seeded at every reset); ``epsilon`` > 0 with an
     ``rng`` gives semi-uniform exploration (the paper's 80 % learned / 20 % random).
     """
 
@@ -219,7 +222,7 @@ class Policy:
             est.reset()
         self._u_prev = None
         self.last_area = None
-        self._ties = np.random.default_rng(int(self.meta.get("seed", 0) or 0))
+        self.ties = np.random.default_rng(int(self.meta.get("seed", 0) or 0))
 
     def states(self, observation) -> dict[str, np.ndarray | None]:
         return observe(self.estimators, self._u_prev, observation)
@@ -228,12 +231,17 @@ class Policy:
         states = self.states(observation)
         # greedy; exact ties (states never rewarded) broken at random, as in training, so a
         # robot never freezes on "stop" just because it is action 0
-        a, area, _ = self.controller.act(states, rng if rng is not None else self._ties, 0.0)
+        a, area, _ = self.controller.act(states, rng if rng is not None else self.ties, 0.0)
         if rng is not None and epsilon > 0 and rng.random() < epsilon:
             a = int(rng.integers(self.controller.modules[0].q.q.shape[1]))
         self.last_area = area
-        self._u_prev = action_command(a)
+        self.played(a)
         return int(a)
+
+    def played(self, action: int) -> None:
+        """Record the action carried out: the next :meth:`states` feed the estimators its
+        command (for an ``act`` of a subclass)."""
+        self._u_prev = action_command(action)
 
 
 def load_policy(folder: str | Path) -> Policy:
@@ -259,3 +267,35 @@ def load_policy(folder: str | Path) -> Policy:
         models[model.key] = model
     controller = build_controller(role, meta, arrays, folder / "policy.json")
     return Policy(role, models, controller, meta, str(folder))
+
+
+class PolicyBehaviour(Behaviour):
+    """A learned policy folder (``vslearn train``) driving its robot from the camera features,
+    with semi-uniform exploration: a random action with probability ``epsilon`` (the paper's
+    data collection for transfer uses 0.2). The world's behaviour ``policy``, registered on
+    importing this module."""
+
+    name = "policy"
+
+    def __init__(self, role: str, path: str | None = None, epsilon: float = 0.0):
+        super().__init__(role)
+        if path is None:
+            raise ValueError("the policy behaviour needs the policy folder (path=...)")
+        if not 0.0 <= epsilon <= 1.0:
+            raise ValueError("epsilon must be in [0, 1]")
+        self.policy = load_policy(path)
+        if self.policy.role != role:
+            raise BadInput(path, f"is a {self.policy.role} policy, not a {role} policy")
+        self.path, self.epsilon = str(path), float(epsilon)
+
+    def reset(self) -> None:
+        self.policy.reset()
+
+    def act(self, observation, rng: np.random.Generator) -> int:
+        return int(self.policy.act(observation, rng, self.epsilon))
+
+    def describe(self) -> dict:
+        return {**super().describe(), "path": self.path, "epsilon": self.epsilon}
+
+
+register_behaviour("policy", PolicyBehaviour)

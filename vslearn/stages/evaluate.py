@@ -48,9 +48,9 @@ class TrialSpec:
 
 def run_trial_chunk(spec: TrialSpec) -> list[dict]:
     """Play ``spec.trials`` (a worker task)."""
-    from vslearn.world import SoccerWorld, load_profile
+    from vslearn.world import SoccerWorld, load_world_profile
 
-    profile = load_profile(spec.world)
+    profile = load_world_profile(spec.world)
     agents = {role: make_agent(s, role) for role, s in spec.agents.items()}
     rows = []
     plain = SoccerWorld(profile, seed=0, images=False, max_steps=spec.max_steps)
@@ -80,6 +80,7 @@ def check_agent(spec: str | None, role: str) -> str | None:
         if policy.role != role:
             raise BadInput(path, f"is a {policy.role} policy, given as --{role}")
         return str(path)
+    import vslearn.rl.policy  # noqa: F401 - registers the "policy" behaviour
     from vslearn.world.behaviours import BEHAVIOURS
 
     if spec not in BEHAVIOURS:
@@ -147,9 +148,9 @@ def evaluate(
     workers: int | None = None,
 ) -> dict:
     """Play the trials, write results.parquet, summary.json and report.md (+ PNGs) to ``out``."""
-    from vslearn.world import load_profile
+    from vslearn.world import load_world_profile
 
-    profile = load_profile(world)  # fail early on an unknown world
+    profile = load_world_profile(world)  # fail early on an unknown world
     agents = {
         "passer": check_agent(passer, "passer") or check_agent(baseline, "passer"),
         "shooter": check_agent(shooter, "shooter") or check_agent(baseline, "shooter"),

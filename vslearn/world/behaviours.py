@@ -9,7 +9,9 @@
   target is the shooter; the shooter's is the goal, and the shooter waits until the ball
   comes within ``wait_distance``.
 - ``scripted``: the kicker with the role's target (the baseline of train/evaluate).
-- ``policy``: a learned policy folder, with semi-uniform exploration (``epsilon``).
+- ``policy``: a learned policy folder, with semi-uniform exploration (``epsilon``); the RL
+  side registers it (:class:`vslearn.rl.policy.PolicyBehaviour`, on importing that module):
+  the world knows nothing of learning.
 
 Scripted behaviours read ``observation.truth`` (the world state): they are baselines, not
 learners. A learner's behaviour (``policy``) reads ``observation.features``; more can be
@@ -195,37 +197,6 @@ class Kicker(Behaviour):
         return {**super().describe(), "target": self.target, "wait_distance": self.wait_distance}
 
 
-class PolicyBehaviour(Behaviour):
-    """A learned policy folder (``vslearn train``) driving its robot from the camera features,
-    with semi-uniform exploration: a random action with probability ``epsilon`` (the paper's
-    data collection for transfer uses 0.2)."""
-
-    name = "policy"
-
-    def __init__(self, role: str, path: str | None = None, epsilon: float = 0.0):
-        super().__init__(role)
-        from vslearn.errors import BadInput
-        from vslearn.rl.policy import load_policy
-
-        if path is None:
-            raise ValueError("the policy behaviour needs the policy folder (path=...)")
-        if not 0.0 <= epsilon <= 1.0:
-            raise ValueError("epsilon must be in [0, 1]")
-        self.policy = load_policy(path)
-        if self.policy.role != role:
-            raise BadInput(path, f"is a {self.policy.role} policy, not a {role} policy")
-        self.path, self.epsilon = str(path), float(epsilon)
-
-    def reset(self) -> None:
-        self.policy.reset()
-
-    def act(self, observation, rng: np.random.Generator) -> int:
-        return int(self.policy.act(observation, rng, self.epsilon))
-
-    def describe(self) -> dict:
-        return {**super().describe(), "path": self.path, "epsilon": self.epsilon}
-
-
 BehaviourFactory = Callable[..., Behaviour]
 BEHAVIOURS: dict[str, BehaviourFactory] = {
     "random": RandomBehaviour,
@@ -233,7 +204,6 @@ BEHAVIOURS: dict[str, BehaviourFactory] = {
     "chaser": Chaser,
     "kicker": Kicker,
     "scripted": Kicker,
-    "policy": PolicyBehaviour,
 }
 
 
