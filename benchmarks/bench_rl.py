@@ -210,8 +210,8 @@ def truth_state_env(role: str, models: dict, config):
     from vslearn.rl.envs import SimEnv
 
     class TruthStateEnv(SimEnv):
-        def _states(self, observation, u_prev):
-            states = super()._states(observation, u_prev)  # keeps the estimators (shaping) going
+        def observe_states(self, observation, u_prev):
+            states = super().observe_states(observation, u_prev)  # keeps the estimators (shaping) going
             truth = self.world.truth
             me = truth[self.role]
             for key, model in self.models.items():

@@ -67,7 +67,7 @@ class ProbePolicy(Policy):
 
     def act(self, observation, rng=None, epsilon: float = 0.0) -> int:
         states = self.states(observation)
-        rng = rng if rng is not None else self._ties
+        rng = rng if rng is not None else self.ties
         row = np.asarray(self.module.q.q[self.module.index(states)], dtype=np.float64)
         in_view = all(states.get(k) is not None for k in self.module.keys)
         if self.kind == "softmax":
@@ -80,7 +80,7 @@ class ProbePolicy(Policy):
                 score = ahead + self.mix * row
             best = np.flatnonzero(score >= score.max() - 1e-12)
             a = int(best[0]) if len(best) == 1 else int(rng.choice(best))
-        self._u_prev = action_command(a)
+        self.played(a)
         return a
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from vslearn.cli import run
-from vslearn.features import TARGET_KEYS
+from vslearn.feature_rows import TARGET_KEYS
 from vslearn.logs.readers import open_log
 
 ROLES = ("shooter", "passer")

@@ -463,7 +463,7 @@ _num = st.floats(-1e4, 1e4, allow_nan=False)
 def test_logged_features_become_the_same_columns_as_the_foundation_converter(
     ball, robot, goal_visible, corners
 ):
-    from vslearn.features import TARGET_KEYS, features_to_row
+    from vslearn.feature_rows import TARGET_KEYS, features_to_row
 
     goal = dict(zip(TARGET_KEYS["goal"], corners, strict=True)) if goal_visible else {}
     feats = {"ball": ball, "goal": {"visible": goal_visible, **goal}, "robot": robot}

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vslearn.errors import BadInput
-from vslearn.features import TARGET_KEYS, features_to_row, row_to_features
+from vslearn.feature_rows import TARGET_KEYS, features_to_row, row_to_features
 from vslearn.logs.artifacts import load_npz, read_versioned_json, save_npz_atomic, write_json_atomic
 from vslearn.logs.tables import (
     FEATURE_COLUMNS,

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from vslearn.logs.tables import FEATURE_COLUMNS, TARGET_FEATURES, target_columns
-from vslearn.rl.envs import StepResult
+from vslearn.rl.envs import EnvStep as StepResult
 
 
 def write_model(

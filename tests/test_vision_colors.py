@@ -9,7 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from vslearn.errors import BadInput, VslearnError
-from vslearn.vision.colors import CONTRACT_RGB, HsvRange, list_profiles, load_profile
+from vslearn.vision.colors import CONTRACT_RGB, HsvRange, list_profiles
+from vslearn.vision.colors import load_color_profile as load_profile
 from vslearn.vision.segment import target_mask, to_hsv
 
 TARGETS = ("ball", "goal", "shooter", "passer")

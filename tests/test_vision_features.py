@@ -11,7 +11,8 @@ from drawing import fill, inset  # noqa: F401
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from vslearn.vision.colors import CONTRACT_RGB, load_profile
+from vslearn.vision.colors import CONTRACT_RGB
+from vslearn.vision.colors import load_color_profile as load_profile
 from vslearn.vision.features import (
     VECTOR_COLUMNS,
     FeatureExtractor,

@@ -6,7 +6,8 @@ from hypothesis import strategies as st
 
 from vslearn.cli import run
 from vslearn.errors import BadInput, VslearnError
-from vslearn.world import list_profiles, load_profile
+from vslearn.world import list_profiles
+from vslearn.world import load_world_profile as load_profile
 from vslearn.world.profiles import WorldProfile, profile_from_dict
 
 

@@ -54,7 +54,7 @@ def parse_events(text) -> list[str]:
 
 
 @dataclass
-class StepResult:
+class EnvStep:
     states: dict[str, np.ndarray | None]
     reward: float  # the learner's own reward from the environment
     events: list[str]
@@ -75,11 +75,11 @@ class SimEnv:
         partner=None,
         partner_scenarios: tuple[str, ...] = ("pass_shoot",),
     ):
-        from vslearn.world import SoccerWorld, load_profile
+        from vslearn.world import SoccerWorld, load_world_profile
 
         self.role = role
         self.other = other_role(role)
-        self.world = SoccerWorld(load_profile(world), seed=0, images=False)
+        self.world = SoccerWorld(load_world_profile(world), seed=0, images=False)
         self.models = {k: m for k, m in models.items() if m.observer == role}
         self.estimators = {k: StateEstimator(m) for k, m in self.models.items()}
         self.partner = partner  # a Policy (or anything with reset()/act(obs)); None: stands still
@@ -87,7 +87,9 @@ class SimEnv:
         self._active = None
         self._obs = None
 
-    def _states(self, observation, u_prev) -> dict[str, np.ndarray | None]:
+    def observe_states(self, observation, u_prev) -> dict[str, np.ndarray | None]:
+        """The states dict of the robot's observation after the command ``u_prev`` (None at
+        the episode start); a subclass may give other states (benchmarks/bench_rl.py)."""
         return observe(self.estimators, u_prev, observation)
 
     def reset(self, scenario: str, seed: int) -> dict[str, np.ndarray | None]:
@@ -97,19 +99,19 @@ class SimEnv:
         self._active = self.partner if scenario in self.partner_scenarios else None
         if self._active is not None:
             self._active.reset()
-        return self._states(self._obs[self.role], None)
+        return self.observe_states(self._obs[self.role], None)
 
     def outputs(self) -> dict[str, np.ndarray | None]:
         """The newest model outputs per key (None: not in view), for reward shaping."""
         return {k: est.output() for k, est in self.estimators.items()}
 
-    def step(self, action: int) -> StepResult:
+    def step(self, action: int) -> EnvStep:
         other = self._active.act(self._obs[self.other]) if self._active is not None else 0
         step = self.world.step({self.role: int(action), self.other: int(other)})
         self._obs = step.observations
-        states = self._states(self._obs[self.role], action_command(action))
+        states = self.observe_states(self._obs[self.role], action_command(action))
         events = list(step.events)
-        return StepResult(
+        return EnvStep(
             states,
             float(step.rewards[self.role]),
             events,
@@ -302,7 +304,7 @@ class ModelEnv:
 
     outputs = SimEnv.outputs
 
-    def step(self, action: int) -> StepResult:
+    def step(self, action: int) -> EnvStep:
         s_idx = self.disc.index_one(self._states)
         flat = s_idx * len(ACTIONS) + int(action)
         events = [
@@ -317,4 +319,4 @@ class ModelEnv:
         self._t += 1
         truncated = not end and self._t >= self.horizon
         reward = sum(self._reward_of[e] for e in events if e in self._own)
-        return StepResult(dict(self._states), float(reward), events, end or truncated, truncated)
+        return EnvStep(dict(self._states), float(reward), events, end or truncated, truncated)

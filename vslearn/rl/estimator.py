@@ -38,7 +38,7 @@ import numpy as np
 
 from vslearn.actions import command_inputs
 from vslearn.errors import BadInput
-from vslearn.features import features_to_row
+from vslearn.feature_rows import features_to_row
 from vslearn.rl.discretise import side_key
 from vslearn.sysid import model_file
 from vslearn.sysid.cva import CVA

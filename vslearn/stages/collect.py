@@ -116,8 +116,9 @@ def _episode_seeds(seed: int, index: int):
     }
 
 
-def run_episode(task: dict[str, Any]) -> dict[str, Any]:
+def collect_episode(task: dict[str, Any]) -> dict[str, Any]:
     """Run and log one episode (a top-level function: picklable for the executors)."""
+    import vslearn.rl.policy  # noqa: F401 - registers the "policy" behaviour (in a worker too)
     from vslearn.logs.mcap_writer import McapLogWriter
     from vslearn.world import SoccerWorld, make_behaviour
     from vslearn.world.profiles import profile_from_dict
@@ -262,8 +263,9 @@ def collect(
     workers: int | None = None,
 ) -> dict[str, Any]:
     """Run the episodes that are missing in ``config.out`` and return the run summary."""
+    import vslearn.rl.policy  # noqa: F401 - registers the "policy" behaviour
     from vslearn.parallel import get_executor
-    from vslearn.world import SCENARIOS, load_profile, make_behaviour
+    from vslearn.world import SCENARIOS, load_world_profile, make_behaviour
     from vslearn.world.behaviours import BEHAVIOURS
 
     if config.episodes < 1:
@@ -288,7 +290,7 @@ def collect(
     out = Path(config.out)
     if out.exists() and not out.is_dir():
         raise BadInput(out, "exists and is not a folder")
-    profile = load_profile(config.world)
+    profile = load_world_profile(config.world)
     for role, folder in config.policies:  # load once here: a bad policy fails before any episode
         make_behaviour("policy", role, path=folder, epsilon=config.epsilon)
     fingerprint = config.fingerprint(profile.to_dict() | {"source": ""})
@@ -310,7 +312,7 @@ def collect(
     out.mkdir(parents=True, exist_ok=True)
     if todo:
         with get_executor(executor, scheduler=scheduler, workers=workers) as ex:
-            for result in ex.map(run_episode, todo, description="collecting episodes"):
+            for result in ex.map(collect_episode, todo, description="collecting episodes"):
                 results[result["episode"]] = result
     episodes = [results[i] for i in range(config.episodes)]
     return summarise(episodes, config, profile.name)

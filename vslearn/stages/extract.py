@@ -367,9 +367,9 @@ def extract(
         raise VslearnError(f"--out {out}: expected a .parquet file name")
     profile = None
     if source == "images":
-        from vslearn.vision.colors import load_profile
+        from vslearn.vision.colors import load_color_profile
 
-        profile = load_profile(colors)
+        profile = load_color_profile(colors)
     if not inputs:
         raise VslearnError("no inputs given")
     paths: list[Path] = []

@@ -116,7 +116,7 @@ def _check(cfg: TransferConfig) -> None:
     if cfg.relearn_env == "sim" and _is_log_folder(cfg.world):
         raise VslearnError("--relearn-env sim needs a world profile, not a folder of logs")
     if not _is_log_folder(cfg.world):
-        from vslearn.world import load_profile
+        from vslearn.world import load_world_profile as load_profile
 
         load_profile(cfg.world)
 

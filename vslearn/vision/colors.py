@@ -32,7 +32,7 @@ import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
-from vslearn.colours import CONTRACT_RGB  # noqa: F401 - re-exported: the colours our logs use
+from vslearn.contract_colors import CONTRACT_RGB  # noqa: F401 - re-exported: the colours our logs use
 from vslearn.errors import BadInput, VslearnError
 
 DATA_DIR = Path(__file__).resolve().parents[1] / "data" / "colors"
@@ -186,7 +186,7 @@ def list_profiles() -> list[str]:
     return sorted(p.stem for p in DATA_DIR.glob("*.toml"))
 
 
-def load_profile(spec: str | Path | None = None) -> ColorProfile:
+def load_color_profile(spec: str | Path | None = None) -> ColorProfile:
     """A shipped profile by name (default ``sim``) or a user TOML file by path."""
     spec = DEFAULT_PROFILE if spec is None else spec
     text_spec = str(spec)

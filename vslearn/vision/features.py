@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from vslearn.logs.tables import BALL_FEATURES, GOAL_FEATURES, ROBOT_FEATURES, TARGET_FEATURES
-from vslearn.vision.colors import ColorProfile, load_profile
+from vslearn.vision.colors import ColorProfile, load_color_profile
 from vslearn.vision.segment import Blob, Segmenter, field_region, find_blob
 
 #: The 20 feature columns in table order; :meth:`FeatureExtractor.vector` fills them.
@@ -190,13 +190,13 @@ def robot_features(blob: Blob) -> tuple[float, float, float, float, float]:
 class FeatureExtractor:
     """Fig. 6 features of frames seen by one observer with one colour profile.
 
-    >>> fx = FeatureExtractor(load_profile("sim"), observer="shooter")   # doctest: +SKIP
+    >>> fx = FeatureExtractor(load_color_profile("sim"), observer="shooter")   # doctest: +SKIP
     >>> fx(rgb)["ball"]                                                    # doctest: +SKIP
     {'visible': True, 'area': 50.0, 'cx': 80.0, 'cy': 60.0, 'r': 3.99}
     """
 
     def __init__(self, profile: ColorProfile | str | None = None, observer: str = "camera"):
-        self.profile = profile if isinstance(profile, ColorProfile) else load_profile(profile)
+        self.profile = profile if isinstance(profile, ColorProfile) else load_color_profile(profile)
         self.observer = observer
         self.segmenter = Segmenter(self.profile)
         self.ranges = {
@@ -248,7 +248,7 @@ class FeatureExtractor:
         )
 
     def __call__(self, rgb: np.ndarray) -> dict[str, dict]:
-        """The features in the JSON form of vslearn.features (``/ROBOT/camera/features``)."""
+        """The features in the JSON form of vslearn.feature_rows (``/ROBOT/camera/features``)."""
         return vector_to_features(self.vector(rgb))
 
 

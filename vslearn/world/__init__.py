@@ -5,7 +5,7 @@ Heavy (pymunk, OpenCV): the CLI imports it only inside the commands that need it
 
 from vslearn.world import gym_env  # noqa: E402,F401  (registers the Gymnasium ids)
 from vslearn.world.behaviours import BEHAVIOURS, Behaviour, make_behaviour, register_behaviour
-from vslearn.world.profiles import ROLES, WorldProfile, list_profiles, load_profile
+from vslearn.world.profiles import ROLES, WorldProfile, list_profiles, load_world_profile
 from vslearn.world.scenarios import SCENARIOS
 from vslearn.world.world import DT, EVENTS, Observation, SoccerWorld, StepResult
 
@@ -21,7 +21,7 @@ __all__ = [
     "StepResult",
     "WorldProfile",
     "list_profiles",
-    "load_profile",
+    "load_world_profile",
     "make_behaviour",
     "register_behaviour",
 ]

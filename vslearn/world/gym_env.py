@@ -20,9 +20,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from vslearn.features import TARGET_KEYS
+from vslearn.feature_rows import TARGET_KEYS
 from vslearn.world.behaviours import make_behaviour
-from vslearn.world.profiles import WorldProfile, load_profile
+from vslearn.world.profiles import WorldProfile, load_world_profile
 from vslearn.world.world import SoccerWorld
 
 SENTINEL = -1.0
@@ -61,7 +61,7 @@ class SoccerEnv(gym.Env):
             raise ValueError("role must be passer or shooter")
         self.role, self.other_role = role, ("shooter" if role == "passer" else "passer")
         self.scenario = scenario
-        self.profile = world if isinstance(world, WorldProfile) else load_profile(world)
+        self.profile = world if isinstance(world, WorldProfile) else load_world_profile(world)
         self.render_mode = render_mode
         self._world = SoccerWorld(self.profile, seed=0, images=False, max_steps=max_steps)
         self._other = make_behaviour(other, self.other_role)

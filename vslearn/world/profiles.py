@@ -198,7 +198,7 @@ def list_profiles() -> list[dict[str, str]]:
     return out
 
 
-def load_profile(spec: str | Path) -> WorldProfile:
+def load_world_profile(spec: str | Path) -> WorldProfile:
     """``"sim"``, ``"real"`` (shipped) or a path to a TOML file -> WorldProfile."""
     if isinstance(spec, WorldProfile):
         return spec

@@ -16,7 +16,7 @@ import math
 import cv2
 import numpy as np
 
-from vslearn.colours import CONTRACT_RGB
+from vslearn.contract_colors import CONTRACT_RGB
 from vslearn.world.camera import N_CIRCLE, NEAR, Camera
 from vslearn.world.profiles import NoiseParams, WorldProfile
 

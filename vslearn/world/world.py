@@ -17,7 +17,7 @@ import numpy as np
 from vslearn.actions import ACTIONS, N_ACTIONS
 from vslearn.world.camera import Camera, view_features
 from vslearn.world.physics import Field
-from vslearn.world.profiles import ROLES, WorldProfile, load_profile
+from vslearn.world.profiles import ROLES, WorldProfile, load_world_profile
 from vslearn.world.render import COLOURS, CameraRenderer, top_view
 from vslearn.world.scenarios import SCENARIOS, start_configuration
 
@@ -69,7 +69,7 @@ class SoccerWorld:
         images: bool = False,
         max_steps: int | None = None,
     ):
-        self.profile = profile if isinstance(profile, WorldProfile) else load_profile(profile)
+        self.profile = profile if isinstance(profile, WorldProfile) else load_world_profile(profile)
         self.images = bool(images)
         self.dt = DT
         self._max_steps_override = max_steps
