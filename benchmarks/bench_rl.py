@@ -211,7 +211,8 @@ def truth_state_env(role: str, models: dict, config):
 
     class TruthStateEnv(SimEnv):
         def observe_states(self, observation, u_prev):
-            states = super().observe_states(observation, u_prev)  # keeps the estimators (shaping) going
+            # keeps the estimators (shaping) going
+            states = super().observe_states(observation, u_prev)
             truth = self.world.truth
             me = truth[self.role]
             for key, model in self.models.items():

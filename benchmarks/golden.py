@@ -32,33 +32,174 @@ def steps(root: Path) -> list[tuple[str, list[str]]]:
     r = str(root)
     w = ["--workers", "1"]
     return [
-        ("collect", ["collect", "--out", f"{r}/logs", "--episodes", "6", "--seed", "1",
-                     "--steps", "60", *w]),
+        (
+            "collect",
+            [
+                "collect",
+                "--out",
+                f"{r}/logs",
+                "--episodes",
+                "6",
+                "--seed",
+                "1",
+                "--steps",
+                "60",
+                *w,
+            ],
+        ),
         ("extract images", ["extract", f"{r}/logs", "--out", f"{r}/features_img.parquet", *w]),
-        ("extract features", ["extract", f"{r}/logs", "--out", f"{r}/features.parquet",
-                              "--source", "features", *w]),
-        ("identify", ["identify", f"{r}/features.parquet", "--out", f"{r}/models",
-                      "--lmax", "2", "--nmax", "3", *w]),
-        ("identify generic", ["identify", f"{r}/features.parquet", "--out", f"{r}/generic",
-                              "--inputs", "u_v,u_phi", "--outputs",
-                              "ball_cx,ball_cy", "--lmax", "2", "--nmax", "3", *w]),
-        ("train passer sim", ["train", "--models", f"{r}/models", "--role", "passer",
-                              "--out", f"{r}/passer", "--episodes", "12", "--seed", "1"]),
-        ("train shooter sim", ["train", "--models", f"{r}/models", "--role", "shooter",
-                               "--out", f"{r}/shooter", "--passer", f"{r}/passer",
-                               "--episodes", "12", "--seed", "2"]),
-        ("train passer log", ["train", "--models", f"{r}/models", "--role", "passer",
-                              "--out", f"{r}/passer_log", "--env", "log", "--data",
-                              f"{r}/features.parquet", "--episodes", "3", "--seed", "1"]),
-        ("train shooter model", ["train", "--models", f"{r}/models", "--role", "shooter",
-                                 "--out", f"{r}/shooter_model", "--env", "model", "--data",
-                                 f"{r}/features.parquet", "--episodes", "12", "--seed", "3"]),
-        ("evaluate", ["evaluate", "--passer", f"{r}/passer", "--shooter", f"{r}/shooter",
-                      "--out", f"{r}/eval", "--trials", "6", "--seed", "5", *w]),
-        ("transfer", ["transfer", "--models", f"{r}/models", "--passer", f"{r}/passer",
-                      "--shooter", f"{r}/shooter", "--out", f"{r}/transfer", "--world", "real",
-                      "--trials", "8", "--eval-trials", "4", "--relearn-episodes", "2",
-                      "--seed", "4", *w]),
+        (
+            "extract features",
+            ["extract", f"{r}/logs", "--out", f"{r}/features.parquet", "--source", "features", *w],
+        ),
+        (
+            "identify",
+            [
+                "identify",
+                f"{r}/features.parquet",
+                "--out",
+                f"{r}/models",
+                "--lmax",
+                "2",
+                "--nmax",
+                "3",
+                *w,
+            ],
+        ),
+        (
+            "identify generic",
+            [
+                "identify",
+                f"{r}/features.parquet",
+                "--out",
+                f"{r}/generic",
+                "--inputs",
+                "u_v,u_phi",
+                "--outputs",
+                "ball_cx,ball_cy",
+                "--lmax",
+                "2",
+                "--nmax",
+                "3",
+                *w,
+            ],
+        ),
+        (
+            "train passer sim",
+            [
+                "train",
+                "--models",
+                f"{r}/models",
+                "--role",
+                "passer",
+                "--out",
+                f"{r}/passer",
+                "--episodes",
+                "12",
+                "--seed",
+                "1",
+            ],
+        ),
+        (
+            "train shooter sim",
+            [
+                "train",
+                "--models",
+                f"{r}/models",
+                "--role",
+                "shooter",
+                "--out",
+                f"{r}/shooter",
+                "--passer",
+                f"{r}/passer",
+                "--episodes",
+                "12",
+                "--seed",
+                "2",
+            ],
+        ),
+        (
+            "train passer log",
+            [
+                "train",
+                "--models",
+                f"{r}/models",
+                "--role",
+                "passer",
+                "--out",
+                f"{r}/passer_log",
+                "--env",
+                "log",
+                "--data",
+                f"{r}/features.parquet",
+                "--episodes",
+                "3",
+                "--seed",
+                "1",
+            ],
+        ),
+        (
+            "train shooter model",
+            [
+                "train",
+                "--models",
+                f"{r}/models",
+                "--role",
+                "shooter",
+                "--out",
+                f"{r}/shooter_model",
+                "--env",
+                "model",
+                "--data",
+                f"{r}/features.parquet",
+                "--episodes",
+                "12",
+                "--seed",
+                "3",
+            ],
+        ),
+        (
+            "evaluate",
+            [
+                "evaluate",
+                "--passer",
+                f"{r}/passer",
+                "--shooter",
+                f"{r}/shooter",
+                "--out",
+                f"{r}/eval",
+                "--trials",
+                "6",
+                "--seed",
+                "5",
+                *w,
+            ],
+        ),
+        (
+            "transfer",
+            [
+                "transfer",
+                "--models",
+                f"{r}/models",
+                "--passer",
+                f"{r}/passer",
+                "--shooter",
+                f"{r}/shooter",
+                "--out",
+                f"{r}/transfer",
+                "--world",
+                "real",
+                "--trials",
+                "8",
+                "--eval-trials",
+                "4",
+                "--relearn-episodes",
+                "2",
+                "--seed",
+                "4",
+                *w,
+            ],
+        ),
     ]
 
 
@@ -82,9 +223,7 @@ def run(root: Path) -> int:
 
 def _clean_json(obj, root: str):
     if isinstance(obj, dict):
-        return {
-            k: _clean_json(v, root) for k, v in obj.items() if not VOLATILE_KEYS.search(str(k))
-        }
+        return {k: _clean_json(v, root) for k, v in obj.items() if not VOLATILE_KEYS.search(str(k))}
     if isinstance(obj, list):
         return [_clean_json(v, root) for v in obj]
     if isinstance(obj, str):
@@ -142,10 +281,18 @@ def compare_file(a: Path, b: Path, root_a: str, root_b: str) -> tuple[str, str]:
         import pyarrow.parquet as pq
 
         ta, tb = pq.read_table(a), pq.read_table(b)
-        ma = {k: v.decode().replace(root_a, "<ROOT>") for k, v in (ta.schema.metadata or {}).items()}
-        mb = {k: v.decode().replace(root_b, "<ROOT>") for k, v in (tb.schema.metadata or {}).items()}
-        ja = {k: _clean_json(json.loads(v), "<ROOT>") if v[:1] in "[{" else v for k, v in ma.items()}
-        jb = {k: _clean_json(json.loads(v), "<ROOT>") if v[:1] in "[{" else v for k, v in mb.items()}
+        ma = {
+            k: v.decode().replace(root_a, "<ROOT>") for k, v in (ta.schema.metadata or {}).items()
+        }
+        mb = {
+            k: v.decode().replace(root_b, "<ROOT>") for k, v in (tb.schema.metadata or {}).items()
+        }
+        ja = {
+            k: _clean_json(json.loads(v), "<ROOT>") if v[:1] in "[{" else v for k, v in ma.items()
+        }
+        jb = {
+            k: _clean_json(json.loads(v), "<ROOT>") if v[:1] in "[{" else v for k, v in mb.items()
+        }
         d = _first_diff(ja, jb, "metadata")
         if d:
             return "DIFFERENT", d
