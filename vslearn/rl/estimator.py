@@ -15,12 +15,12 @@ rolling ball is seen where it is now, not 0.1 s ago; the action's effect is what
 "Target lost": the state is ``None`` when the target is not in the current frame (not
 visible, or a feature not finite); the discretiser maps it to the target's "lost" codes
 (with the side it was last seen on, below). With ``fill=True`` (the default) a target that
-has just (re)appeared has a state at once: the lag slots older than the current run of visible frames (a gap, or before the
-episode start) hold the oldest frame of the run (zero-order hold backwards), and inputs
-before the episode start are the data mean (u~ = 0). With ``fill=False`` the state is
-defined only after l consecutive visible frames (strict: no made-up history). The default
-is measured in docs/learning.md: with l = 4 the strict rule leaves the passer's ball
-"lost" in most steps of random play.
+has just (re)appeared has a state at once: the lag slots older than the current run of
+visible frames (a gap, or before the episode start) hold the oldest frame of the run
+(zero-order hold backwards), and inputs before the episode start are the data mean
+(u~ = 0). With ``fill=False`` the state is defined only after l consecutive visible frames
+(strict: no made-up history), which with l = 4 leaves the passer's ball "lost" in most
+steps of random play.
 
 Each estimator also remembers on which side of the image column the target was last seen
 (0 not yet this episode, 1 cx below its data mean, 2 above); :func:`observe` puts it in the

@@ -4,10 +4,9 @@
 
 The learning rate decays per state-action pair with its number of updates,
 alpha = max(alpha_min, alpha0 / (1 + visits / alpha_tau)); the default (alpha0 = 1,
-alpha_tau = 1, alpha_min = 0.01) makes Q(x, u) the running average of its targets. On the
-aliased states of the task this was much steadier than a rate that starts lower (alpha0 =
-0.5, alpha_tau = 20); a floor of 0.05 is measured in docs/learning.md (better shoot module,
-policies that transfer worse). Exploration is epsilon-greedy with epsilon decaying linearly over a
+alpha_tau = 1, alpha_min = 0.01) makes Q(x, u) the running average of its targets, which
+is steadier on the aliased states of the task than a rate that starts lower (docs/learning.md
+gives the figures). Exploration is epsilon-greedy with epsilon decaying linearly over a
 phase, or semi-uniform as in the paper's section 6.2 (a random action with a fixed
 probability, 20 % there, the greedy one otherwise).
 

@@ -16,10 +16,10 @@ robot still learns from what it sees:
 - ``near(a)``: how large target a (the ball) is in the image, (1 + tanh(z_r)) / 2 with z_r
   its image radius standardised by the model's output scale: on the line, nearer is better.
 
-The product matters: a sum of the two terms, measured first, also paid for coming near a
-ball that is off the line, and a robot that drives at such a ball pushes it wide.
+The product matters: a sum of the two terms would also pay for coming near a ball that is
+off the line, and a robot that drives at such a ball pushes it wide.
 
-A module without a shaping pair (``avoid``) is not shaped. Measured in docs/learning.md.
+A module without a shaping pair (``avoid``) is not shaped (docs/learning.md: the figures).
 """
 
 from __future__ import annotations

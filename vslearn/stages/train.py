@@ -65,40 +65,18 @@ def train(
         start, model_set = WarmStart.load(config, model_set, models, data, log)
         config = inherit(config, start.policy)
     partner = _partner(passer, config)
-    dataset = None
-    if config.env in ("log", "model"):
-        from vslearn.rl.envs import logged_transitions
-
-        dataset = logged_transitions(data, role, model_set)
-    env = None
-    if config.env == "sim" and env_factory is not None:
-        env = env_factory(role, model_set, config)
-    elif config.env in ("sim", "model"):
-        env = make_env(config.env, role, model_set, config, partner=partner, data=dataset)
-    if env is not None and not hasattr(env, "outputs") and config.schedule.shaping > 0:
-        # a world without camera outputs cannot be shaped: say so in policy.json
-        config.schedule = dataclasses.replace(config.schedule, shaping=0.0)
+    env, dataset, config = _environment(config, model_set, data, partner, env_factory)
 
     ckpt = out / CHECKPOINT_DIR
-    loaded = None
-    if resume and (ckpt / "state.json").is_file():
-        loaded = load_checkpoint(ckpt, config)
-        log(f"train: resuming from {ckpt} at episode {len(loaded[2].rows)}")
-    elif resume:
-        log(f"train: nothing to resume in {ckpt}; starting")
     if start is not None:
         start.use_rows(data, dataset, role, config.init_policy)
-    if loaded is not None:
-        controller, samples, progress = loaded
+    if resume and (ckpt / "state.json").is_file():
+        controller, samples, progress = load_checkpoint(ckpt, config)
+        log(f"train: resuming from {ckpt} at episode {len(progress.rows)}")
     else:
-        if dataset is not None:
-            samples = {sc: dataset.states for sc in scenarios(role)}
-        else:
-            log(
-                f"train: sampling states with random actions ({config.warmup_episodes} "
-                "episodes per scenario)"
-            )
-            samples = sample_states(env, role, model_set, config)
+        if resume:
+            log(f"train: nothing to resume in {ckpt}; starting")
+        samples = _samples(config, model_set, env, dataset)
         build = lambda: build_modules(role, samples, config, model_set)  # noqa: E731
         controller = build() if start is None else start.controller(build, model_set, log)
         progress = Progress()
@@ -161,6 +139,36 @@ def train(
         "format": POLICY_FORMAT,
         **training,
     }
+
+
+def _environment(config: TrainConfig, models: dict, data, partner, env_factory):
+    """(online env or None, logged transitions or None, config): the config loses its
+    shaping in a world without camera outputs, so that policy.json says so."""
+    dataset = env = None
+    if config.env in ("log", "model"):
+        from vslearn.rl.envs import logged_transitions
+
+        dataset = logged_transitions(data, config.role, models)
+    if config.env == "sim" and env_factory is not None:
+        env = env_factory(config.role, models, config)
+    elif config.env in ("sim", "model"):
+        env = make_env(config.env, config.role, models, config, partner=partner, data=dataset)
+    if env is not None and not hasattr(env, "outputs") and config.schedule.shaping > 0:
+        config = dataclasses.replace(
+            config, schedule=dataclasses.replace(config.schedule, shaping=0.0)
+        )
+    return env, dataset, config
+
+
+def _samples(config: TrainConfig, models: dict, env, dataset) -> dict:
+    """The states the bins and kernels are placed on: the logged rows, or random play."""
+    if dataset is not None:
+        return {sc: dataset.states for sc in scenarios(config.role)}
+    log(
+        f"train: sampling states with random actions ({config.warmup_episodes} "
+        "episodes per scenario)"
+    )
+    return sample_states(env, config.role, models, config)
 
 
 def _partner(passer, config: TrainConfig):

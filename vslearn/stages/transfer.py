@@ -270,11 +270,9 @@ def transfer(
     workers: int | None = None,
 ) -> dict:
     """Run the whole schedule into ``cfg.out``; returns the summary (also summary.json)."""
-    from vslearn.rl.config import TrainConfig
     from vslearn.stages.evaluate import SUMMARY_KEYS
     from vslearn.stages.extract import extract
     from vslearn.stages.identify import identify
-    from vslearn.stages.train import train
     from vslearn.sysid.config import IdentifyConfig
     from vslearn.sysid.search import CVASearch
 
@@ -318,12 +316,38 @@ def transfer(
         workers=workers,
     )
     log("transfer: 3/4 re-learning the passer, then the shooter")
-    policies = {}
-    summary["relearn"] = {}
+    policies, summary["relearn"] = relearn(cfg, out, models_real, features, real_world)
+    rows1 = table1(list(model_docs(Path(cfg.models))), list(model_docs(models_real)))
+    swap = model_swap(models_real, features)
+    if real_world and cfg.select_trials > 0:
+        log(f"transfer: choosing per robot, {cfg.select_trials} greedy trials of each pair")
+        policies, summary["selection"] = select_policies(
+            cfg, policies, out / "select", executor, scheduler, workers
+        )
+    if real_world:
+        log(f"transfer: 4/4 evaluating {after_label(summary)}")
+        engine = (executor, scheduler, workers)
+        after = play_robots(cfg, out / "evaluate", policies, cfg.eval_trials, cfg.seed + 1, *engine)
+        summary["after"] = {k: after[k] for k in SUMMARY_KEYS}
+        n_task = cfg.eval_trials if cfg.task_trials is None else cfg.task_trials
+        if n_task > 0:
+            log(f"transfer: each robot at its own task, {n_task} greedy trials before and after")
+            summary["tasks"] = task_rates(cfg, out / "tasks", policies, n_task, *engine)
+    write_tables(out, rows1, summary, swap)
+    write_json_atomic(out / "summary.json", summary)
+    return summary
+
+
+def relearn(cfg: TransferConfig, out: Path, models_real: Path, features: Path, real_world: bool):
+    """Step 3: the passer, then the shooter, each by its :func:`relearn_plan`; returns the
+    policy folders and the plans."""
+    from vslearn.rl.config import TrainConfig
+    from vslearn.stages.train import train
+
+    policies, plans = {}, {}
     for role in ("passer", "shooter"):
         policies[role] = out / role
-        plan = relearn_plan(getattr(cfg, role), models_real)
-        summary["relearn"][role] = plan
+        plan = plans[role] = relearn_plan(getattr(cfg, role), models_real)
         log(
             f"transfer: {role}: "
             + (
@@ -351,25 +375,7 @@ def transfer(
             data=features if cfg.relearn_env != "sim" or plan["grew"] else None,
             passer=policies["passer"] if role == "shooter" else None,
         )
-    rows1 = table1(list(model_docs(Path(cfg.models))), list(model_docs(models_real)))
-    swap = model_swap(models_real, features)
-    if real_world and cfg.select_trials > 0:
-        log(f"transfer: choosing per robot, {cfg.select_trials} greedy trials of each pair")
-        policies, summary["selection"] = select_policies(
-            cfg, policies, out / "select", executor, scheduler, workers
-        )
-    if real_world:
-        log(f"transfer: 4/4 evaluating {after_label(summary)}")
-        engine = (executor, scheduler, workers)
-        after = play_robots(cfg, out / "evaluate", policies, cfg.eval_trials, cfg.seed + 1, *engine)
-        summary["after"] = {k: after[k] for k in SUMMARY_KEYS}
-        n_task = cfg.eval_trials if cfg.task_trials is None else cfg.task_trials
-        if n_task > 0:
-            log(f"transfer: each robot at its own task, {n_task} greedy trials before and after")
-            summary["tasks"] = task_rates(cfg, out / "tasks", policies, n_task, *engine)
-    write_tables(out, rows1, summary, swap)
-    write_json_atomic(out / "summary.json", summary)
-    return summary
+    return policies, plans
 
 
 #: the success each robot is judged by when the pairs are compared
