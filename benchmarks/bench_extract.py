@@ -70,7 +70,7 @@ def bench_decoded(n: int) -> None:
 
 def bench_end_to_end(episodes: int) -> None:
     from vslearn.parallel import get_executor
-    from vslearn.stages.extract import extract
+    from vslearn.stages.extract import ExtractConfig, extract
 
     print("== end to end from MCAP (one worker)")
     with tempfile.TemporaryDirectory() as tmp:
@@ -98,7 +98,12 @@ def bench_end_to_end(episodes: int) -> None:
         for source in ("images", "features"):
             with get_executor("local", workers=1) as ex:
                 start = time.perf_counter()
-                s = extract([logs], Path(tmp) / f"{source}.parquet", source=source, executor=ex)
+                s = extract(
+                    ExtractConfig(source=source),
+                    [logs],
+                    Path(tmp) / f"{source}.parquet",
+                    executor=ex,
+                )
                 dt = time.perf_counter() - start
             raw = s["rows"] * 160 * 120 * 3 / 1e6  # the rgb8 frames the file holds, decoded
             frames = (

@@ -98,7 +98,7 @@ def simulate_table(path: Path, episodes: int, seed: int = 0) -> Path:
     ``random`` behaviour for both robots, a third of the episodes in each scenario, no images),
     then ``vslearn extract --source features``."""
     from vslearn.stages.collect import CollectConfig, collect
-    from vslearn.stages.extract import extract
+    from vslearn.stages.extract import ExtractConfig, extract
 
     logs = path.parent / "random_logs"
     folders = []
@@ -116,7 +116,7 @@ def simulate_table(path: Path, episodes: int, seed: int = 0) -> Path:
             )
         )
         folders.append(folder)
-    extract(folders, path, source="features")
+    extract(ExtractConfig(source="features"), folders, path)
     return path
 
 

@@ -4,7 +4,7 @@
                                           [--colors sim] [--logs DIR ...] [--seed 11]
 
 For each world it runs ``vslearn collect`` (random behaviour, images on) into a temporary
-folder, then ``extract(source="images")`` and ``extract(source="features")`` on the same logs,
+folder, then ``extract`` with ``source="images"`` and ``source="features"`` on the same logs,
 joins the two tables on (log, observer, step) and prints per target: visibility agreement,
 median (and 90th percentile) centre error in pixels, median relative area error, and the
 median error of the shape features (ball radius, goal corners, robot height/width).
@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from vslearn.logs.tables import read_feature_table
-from vslearn.stages.extract import extract
+from vslearn.stages.extract import ExtractConfig, extract
 
 CLEAN_REAL = 'name = "real-clean"\nbase = "real"\n\n[noise]\nfeature_sigma = 0.0\n'
 
@@ -137,8 +137,8 @@ def main() -> None:
                 runs.append((world, [logs], args.colors or ("sim" if world == "sim" else "real")))
         for world, logs, colors in runs:
             img, feat = tmp / f"{world}-img.parquet", tmp / f"{world}-feat.parquet"
-            s = extract(logs, img, source="images", colors=colors)
-            extract(logs, feat, source="features")
+            s = extract(ExtractConfig(source="images", colors=colors), logs, img)
+            extract(ExtractConfig(source="features"), logs, feat)
             res = compare(img, feat)
             print(
                 f"\n== world {world}, colours {colors}: {res['frames']} frames "

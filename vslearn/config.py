@@ -291,7 +291,7 @@ def _rank(first: tuple[str, ...]) -> Callable:
         info = p.default
         flags = getattr(info, "param_decls", None) or ()
         panel = getattr(info, "rich_help_panel", None)
-        flag = next((f for f in flags if f.startswith("--")), "")
+        flag = next((f.split("/")[0] for f in flags if f.startswith("--")), "")
         place = first.index(flag) if flag in first else len(first)
         return (panel != RUN_PANEL, place)
 

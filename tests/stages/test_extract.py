@@ -16,7 +16,7 @@ from vslearn.errors import BadInput, VslearnError
 from vslearn.logs.mcap_writer import McapLogWriter
 from vslearn.logs.tables import FEATURE_COLUMNS, read_feature_table
 from vslearn.stages import extract as extract_mod
-from vslearn.stages.extract import default_observer, extract, parse_camera_topics
+from vslearn.stages.extract import ExtractConfig, default_observer, extract, parse_camera_topics
 from vslearn.vision.colors import CONTRACT_RGB
 
 W, H = 160, 120
@@ -134,7 +134,7 @@ def test_our_log_images_one_row_per_observer_per_step(tmp_path, cli):
 def test_features_source_is_the_logged_geometry(tmp_path):
     log = write_log(tmp_path / "ep.mcap", steps=4, images=False)
     out = tmp_path / "f.parquet"
-    summary = extract([log], out, source="features")
+    summary = extract(ExtractConfig(source="features"), [log], out)
     assert summary["rows"] == 8 and summary["colors"] is None and summary["source"] == "features"
     _, c = _rows(out)
     for i, (obs, k) in enumerate(zip(c["observer"], c["step"], strict=True)):
@@ -145,14 +145,14 @@ def test_features_source_is_the_logged_geometry(tmp_path):
             assert math.isnan(c["robot_area"][i]) and math.isnan(c["robot_w"][i])
     # a log without images cannot be read for pixels: one clear line, exit 2
     with pytest.raises(BadInput, match="no camera image topics.*try --source features"):
-        extract([log], tmp_path / "g.parquet")
+        extract(ExtractConfig(), [log], tmp_path / "g.parquet")
     assert not (tmp_path / "g.parquet").exists()
 
 
 def test_images_and_features_agree(tmp_path):
     log = write_log(tmp_path / "ep.mcap", steps=5)
-    extract([log], tmp_path / "img.parquet")
-    extract([log], tmp_path / "geo.parquet", source="features")
+    extract(ExtractConfig(), [log], tmp_path / "img.parquet")
+    extract(ExtractConfig(source="features"), [log], tmp_path / "geo.parquet")
     _, a = _rows(tmp_path / "img.parquet")
     _, b = _rows(tmp_path / "geo.parquet")
     assert list(zip(a["observer"], a["step"], strict=True)) == list(
@@ -195,7 +195,7 @@ def test_foreign_topic_mapping_and_multiple_logs_in_input_order(tmp_path, cli):
         0.0
     }  # a foreign log has no commands or rewards
     # without the mapping the topic name is the observer
-    summary = extract([tmp_path / "b_first.mcap"], tmp_path / "u.parquet")
+    summary = extract(ExtractConfig(), [tmp_path / "b_first.mcap"], tmp_path / "u.parquet")
     assert summary["observers"] == ["front_cam/image_raw"]
 
 
@@ -206,18 +206,18 @@ def test_image_folder_frames_in_file_name_order(tmp_path):
         img, _ = scene(k * 10, "shooter")
         cv2.imwrite(str(folder / f"img_{k:03d}.png"), img[:, :, ::-1])
     out = tmp_path / "f.parquet"
-    summary = extract([folder], out, camera_topics={"/image": "passer"})
+    summary = extract(ExtractConfig(camera_topics={"/image": "passer"}), [folder], out)
     _, c = _rows(out)
     assert summary["logs"] == 1 and c["step"] == [0, 1, 2] and set(c["observer"]) == {"passer"}
     assert np.diff(c["ball_cx"]) == pytest.approx([10, 10], abs=0.3)
-    assert extract([folder], tmp_path / "g.parquet")["observers"] == ["camera"]
+    assert extract(ExtractConfig(), [folder], tmp_path / "g.parquet")["observers"] == ["camera"]
 
 
 def test_streamed_in_batches_gives_the_same_table(tmp_path, monkeypatch):
     log = write_log(tmp_path / "ep.mcap", steps=10)
-    extract([log], tmp_path / "one.parquet")
+    extract(ExtractConfig(), [log], tmp_path / "one.parquet")
     monkeypatch.setattr(extract_mod, "BATCH_ROWS", 3)
-    extract([log], tmp_path / "many.parquet")
+    extract(ExtractConfig(), [log], tmp_path / "many.parquet")
     assert pq.ParquetFile(tmp_path / "many.parquet").num_row_groups >= 7
     assert_same_table(tmp_path / "many.parquet", tmp_path / "one.parquet")
 
@@ -241,8 +241,13 @@ def test_parallel_run_equals_serial_run(tmp_path):
     from vslearn.parallel import get_executor
 
     logs = [write_log(tmp_path / f"ep{i}.mcap", steps=3 + i, episode=i) for i in range(3)]
-    extract(logs, tmp_path / "serial.parquet", executor=get_executor("local", workers=1))
-    extract(logs, tmp_path / "parallel.parquet", executor="local")
+    extract(
+        ExtractConfig(),
+        logs,
+        tmp_path / "serial.parquet",
+        executor=get_executor("local", workers=1),
+    )
+    extract(ExtractConfig(), logs, tmp_path / "parallel.parquet", executor="local")
     assert_same_table(tmp_path / "serial.parquet", tmp_path / "parallel.parquet")
     episodes = read_feature_table(tmp_path / "parallel.parquet").column("episode").to_pylist()
     assert episodes == [0] * 6 + [1] * 8 + [2] * 10  # input order kept
@@ -330,14 +335,14 @@ def test_usage_errors(tmp_path, cli):
     code, _, err = cli("extract", log, "--out", tmp_path / "o.csv")
     assert code == 2 and ".parquet" in err
     with pytest.raises(VslearnError):
-        extract([], tmp_path / "o.parquet")
+        extract(ExtractConfig(), [], tmp_path / "o.parquet")
 
 
 def test_user_colour_file_applies(tmp_path):
     log = write_log(tmp_path / "ep.mcap", steps=2)
     colours = tmp_path / "ball_only.toml"
     colours.write_text("[ball]\nhsv_min = [0, 120, 60]\nhsv_max = [26, 255, 255]\n")
-    summary = extract([log], tmp_path / "o.parquet", colors=str(colours))
+    summary = extract(ExtractConfig(colors=str(colours)), [log], tmp_path / "o.parquet")
     assert summary["colors"] == "ball_only"
     assert summary["visible"] == {"ball": 1.0, "goal": 0.0, "robot": 0.0}
 
@@ -431,7 +436,7 @@ def test_command_is_the_latest_at_or_before_each_frame(tmp_path_factory, frames,
         for t, v in cmds:
             w.write_json("/shooter/cmd", t, {"v": v, "phi": 0})
     out = path.with_suffix(".parquet")
-    extract([path], out, source="features", executor="local")
+    extract(ExtractConfig(source="features"), [path], out, executor="local")
     got = read_feature_table(out).column("u_v").to_pylist()
     expected = []
     for t in frames:

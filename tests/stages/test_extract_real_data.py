@@ -7,14 +7,14 @@ import pytest
 
 from vslearn.logs.readers import open_log
 from vslearn.logs.tables import read_feature_table
-from vslearn.stages.extract import extract
+from vslearn.stages.extract import ExtractConfig, extract
 
 
 def test_msl_ball_centre_inside_the_labelled_box(shared_data, tmp_path):
     """The image folder goes through the whole pipeline; rows are frames in file-name order."""
     folder = shared_data / "robocup-msl"
     out = tmp_path / "msl.parquet"
-    summary = extract([folder], out, colors="msl")
+    summary = extract(ExtractConfig(colors="msl"), [folder], out)
     table = read_feature_table(out)
     files = open_log(folder).files
     assert summary["rows"] == len(files) == 48

@@ -430,7 +430,7 @@ def test_logged_outcome_is_credited_to_the_action_that_led_to_it(tmp_path):
     from vslearn.rl.envs import logged_transitions
     from vslearn.rl.estimator import load_models
     from vslearn.stages.collect import CollectConfig, collect
-    from vslearn.stages.extract import extract
+    from vslearn.stages.extract import ExtractConfig, extract
 
     seed = next(
         s
@@ -447,7 +447,12 @@ def test_logged_outcome_is_credited_to_the_action_that_led_to_it(tmp_path):
             workers=1,
         )["goals"]
     )
-    extract([tmp_path / f"l{seed}"], tmp_path / "f.parquet", source="features", executor="local")
+    extract(
+        ExtractConfig(source="features"),
+        [tmp_path / f"l{seed}"],
+        tmp_path / "f.parquet",
+        executor="local",
+    )
     import pyarrow.parquet as pq
 
     rows = [

@@ -15,7 +15,7 @@ def sim_results(tmp_path_factory):
     """Models and policies from simulation, made through the real chain on a tiny budget."""
     from tests.helpers.rl import identify_models, train_role
     from vslearn.stages.collect import CollectConfig, collect
-    from vslearn.stages.extract import extract
+    from vslearn.stages.extract import ExtractConfig, extract
     from vslearn.sysid.search import CVASearch
 
     root = tmp_path_factory.mktemp("sim")
@@ -23,7 +23,12 @@ def sim_results(tmp_path_factory):
         CollectConfig(out=str(root / "logs"), episodes=12, images=False, seed=3, steps=80),
         workers=1,
     )
-    extract([root / "logs"], root / "features.parquet", source="features", executor="local")
+    extract(
+        ExtractConfig(source="features"),
+        [root / "logs"],
+        root / "features.parquet",
+        executor="local",
+    )
     identify_models(
         [root / "features.parquet"],
         root / "models",

@@ -198,7 +198,8 @@ class TrainConfig:
         if self.role is None:
             raise VslearnError("--role is required: passer or shooter")
         check_choice(self.role, ROLES, "--role")
-        check_choice(self.env, ENVS, "--env")
+        if self.env not in ENVS:
+            raise VslearnError(f"--env must be one of {', '.join(ENVS)}, got {self.env!r}")
         check_choice(self.init_mode, INIT_MODES, "--init-mode")
         if self.episodes is None:
             self.episodes = DEFAULT_EPISODES[self.env][self.role]

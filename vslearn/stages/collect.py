@@ -20,6 +20,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from vslearn.config import ADVANCED, setting
 from vslearn.errors import BadInput, VslearnError
 
 FORMAT = "vslearn.episode/1"
@@ -28,20 +29,92 @@ ROLES = ("shooter", "passer")
 SCENARIO_CHOICES = ("pass", "shoot", "pass_shoot")
 
 
+PLAYERS = f"{ADVANCED}: players"
+
+
+def policy_pairs(value) -> tuple[tuple[str, str], ...]:
+    """``--policy DIR`` (repeated) -> ((role, folder), ...) read from each policy; a config
+    file may give the pairs themselves."""
+    items = list(value or ())
+    if items and all(isinstance(v, list | tuple) and len(v) == 2 for v in items):
+        return tuple(sorted((str(r), str(f)) for r, f in items))
+    return resolve_policies(items)
+
+
 @dataclass(frozen=True)
 class CollectConfig:
-    out: str
-    episodes: int = 10
-    world: str = "sim"
-    behaviour: str = "random"
-    passer_behaviour: str | None = None
-    shooter_behaviour: str | None = None
-    scenario: str = "pass_shoot"
-    images: bool = True
-    seed: int = 0
-    steps: int | None = None
-    policies: tuple[tuple[str, str], ...] = ()  # (role, policy folder): that robot plays it
-    epsilon: float = 0.0
+    """What ``vslearn collect`` runs (stored with each episode's task)."""
+
+    SECTION = "collect"
+
+    out: str | None = setting(
+        None,
+        "folder for episode_00000.mcap, ... (a rerun skips complete episodes)",
+        flag="--out",
+        type=Path,
+        parse=str,
+        default_text="required",
+    )
+    episodes: int = setting(10, "number of episodes", flag="--episodes")
+    world: str = setting("sim", "world profile: sim, real or FILE.toml", flag="--world")
+    behaviour: str = setting(
+        "random",
+        "random, stationary, scripted, chaser or kicker (both robots)",
+        flag="--behaviour",
+    )
+    passer_behaviour: str | None = setting(
+        None,
+        "the passer's behaviour",
+        flag="--passer-behaviour",
+        panel=PLAYERS,
+        default_text="--behaviour",
+    )
+    shooter_behaviour: str | None = setting(
+        None,
+        "the shooter's behaviour",
+        flag="--shooter-behaviour",
+        panel=PLAYERS,
+        default_text="--behaviour",
+    )
+    scenario: str = setting("pass_shoot", "pass, shoot or pass_shoot", flag="--scenario")
+    images: bool = setting(True, "log the camera frames", flag="--images/--no-images")
+    seed: int = setting(0, "random seed: same inputs and seed, same outputs", flag="--seed")
+    steps: int | None = setting(
+        None,
+        "maximum steps per episode",
+        flag="--steps",
+        panel=PLAYERS,
+        default_text="the scenario's",
+    )
+    policies: tuple[tuple[str, str], ...] = setting(
+        (),
+        "a policy folder (vslearn train): its robot plays it; repeat for both",
+        flag="--policy",
+        panel=PLAYERS,
+        type=list[Path],
+        parse=policy_pairs,
+        default_text="none",
+    )  # (role, policy folder): that robot plays it
+    epsilon: float = setting(
+        0.0,
+        "with --policy: a random action with this probability (the paper: 0.2)",
+        flag="--epsilon",
+        panel=PLAYERS,
+    )
+
+    def __post_init__(self) -> None:
+        if self.episodes < 1:
+            raise VslearnError("--episodes must be at least 1")
+        if self.steps is not None and self.steps < 1:
+            raise VslearnError("--steps must be at least 1")
+        if not 0.0 <= self.epsilon <= 1.0:
+            raise VslearnError("--epsilon must be in [0, 1]")
+        if self.epsilon > 0 and not self.policies:
+            raise VslearnError("--epsilon goes with --policy")
+        if self.scenario not in SCENARIO_CHOICES:
+            raise VslearnError(
+                f"unknown scenario {self.scenario!r} (choose from {', '.join(SCENARIO_CHOICES)})"
+            )
 
     def behaviours(self) -> dict[str, str]:
         chosen = {
@@ -265,21 +338,11 @@ def collect(
     """Run the episodes that are missing in ``config.out`` and return the run summary."""
     import vslearn.rl.policy  # noqa: F401 - registers the "policy" behaviour
     from vslearn.parallel import get_executor
-    from vslearn.world import SCENARIOS, load_world_profile, make_behaviour
+    from vslearn.world import load_world_profile, make_behaviour
     from vslearn.world.behaviours import BEHAVIOURS
 
-    if config.episodes < 1:
-        raise VslearnError("--episodes must be at least 1")
-    if config.steps is not None and config.steps < 1:
-        raise VslearnError("--steps must be at least 1")
-    if not 0.0 <= config.epsilon <= 1.0:
-        raise VslearnError("--epsilon must be in [0, 1]")
-    if config.epsilon > 0 and not config.policies:
-        raise VslearnError("--epsilon goes with --policy")
-    if config.scenario not in SCENARIOS:
-        raise VslearnError(
-            f"unknown scenario {config.scenario!r} (choose from {', '.join(SCENARIOS)})"
-        )
+    if config.out is None:
+        raise VslearnError("--out DIR is required")
     for role, name in config.behaviours().items():
         if name == "policy" and not config.behaviour_options(role):
             raise VslearnError(f"the {role}'s policy behaviour needs --policy DIR")

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
+from vslearn.config import ADVANCED, setting
 from vslearn.errors import BadInput, VslearnError
 from vslearn.logs.artifacts import write_json_atomic
 from vslearn.logs.tables import write_table_atomic
@@ -30,6 +31,7 @@ SUMMARY_KEYS = (
     "shoot_rate",
 )
 DEFAULT_BASELINE = "scripted"
+REPORT = f"{ADVANCED}: report"
 
 
 @dataclass
@@ -132,22 +134,60 @@ def rows_table(rows: list[dict]) -> pa.Table:
     return pa.table({k: [r[k] for r in rows] for k in keys})
 
 
+@dataclass(frozen=True)
+class EvaluateConfig:
+    """The trials ``vslearn evaluate`` plays."""
+
+    SECTION = "evaluate"
+
+    passer: str | None = setting(
+        None,
+        "passer policy folder (or a behaviour name)",
+        flag="--passer",
+        default_text="--baseline",
+    )
+    shooter: str | None = setting(
+        None,
+        "shooter policy folder (or a behaviour name)",
+        flag="--shooter",
+        default_text="--baseline",
+    )
+    world: str = setting("sim", "sim, real or a profile FILE.toml", flag="--world")
+    trials: int = setting(100, "number of trials", flag="--trials")
+    seed: int = setting(0, "random seed: same inputs and seed, same outputs", flag="--seed")
+    scenario: str = setting("pass_shoot", "pass, shoot or pass_shoot", flag="--scenario")
+    baseline: str = setting(
+        DEFAULT_BASELINE,
+        "behaviour of a role without a policy",
+        flag="--baseline",
+        panel=REPORT,
+    )
+    samples: int = setting(
+        1,
+        "trials filmed for the report (top view, camera strips)",
+        flag="--samples",
+        panel=REPORT,
+    )
+
+    def __post_init__(self) -> None:
+        if self.trials < 1:
+            raise VslearnError("--trials must be at least 1")
+
+
 def evaluate(
+    config: EvaluateConfig,
     out: str | Path,
-    passer: str | None = None,
-    shooter: str | None = None,
-    world: str = "sim",
-    trials: int = 100,
-    seed: int = 0,
-    scenario: str = "pass_shoot",
-    baseline: str = DEFAULT_BASELINE,
+    *,
     training: list[str | Path] | None = None,
-    samples: int = 1,
     executor: str = "local",
     scheduler: str | None = None,
     workers: int | None = None,
 ) -> dict:
-    """Play the trials, write results.parquet, summary.json and report.md (+ PNGs) to ``out``."""
+    """Play the trials, write results.parquet, summary.json and report.md (+ PNGs) to ``out``;
+    ``training``: training folders whose learning curves go in the report."""
+    c = config
+    passer, shooter, world, trials, seed = c.passer, c.shooter, c.world, c.trials, c.seed
+    scenario, baseline, samples = c.scenario, c.baseline, c.samples
     from vslearn.world import load_world_profile
 
     profile = load_world_profile(world)  # fail early on an unknown world

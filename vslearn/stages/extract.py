@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from vslearn.config import setting
 from vslearn.errors import BadInput, VslearnError
 from vslearn.logs.readers import IMAGE_FILE_TYPE, IMAGE_FOLDER_TOPIC, find_inputs, open_log
 from vslearn.logs.ros_msgs import IMAGE_TYPES
@@ -337,31 +338,58 @@ def _run_task(task: _Task) -> dict:
 
 
 # --------------------------------------------------------------------------- entry point
-def extract(
-    inputs: list[Path],
-    out: Path,
-    source: str = "images",
-    colors: str | None = None,
-    camera_topics: dict[str, str] | None = None,
-    executor=None,
-    skip_bad: bool = False,
-) -> dict:
+@dataclass(frozen=True)
+class ExtractConfig:
+    """How ``vslearn extract`` reads the frames."""
+
+    SECTION = "extract"
+
+    source: str = setting(
+        "images",
+        "images (colour segmentation of the frames) or features (the logged geometry)",
+        flag="--source",
+    )
+    camera_topics: dict[str, str] | None = setting(
+        None,
+        "TOPIC=OBSERVER (repeatable): which camera topics to read and whose they are",
+        flag="--camera-topic",
+        type=list[str],
+        parse=lambda v: dict(v) if isinstance(v, dict) else parse_camera_topics(v),
+        default_text="every camera topic, named after it",
+    )
+    colors: str | None = setting(
+        None,
+        "colour profile: a shipped name (sim, real, msl) or a FILE.toml",
+        flag="--colors",
+        fallback="sim",
+    )
+    skip_bad: bool = setting(
+        False,
+        "skip unreadable inputs (counted in the summary) instead of stopping",
+        flag="--skip-bad",
+    )
+
+    def __post_init__(self) -> None:
+        if self.source not in SOURCES:
+            raise VslearnError(
+                f"unknown --source {self.source!r} (choose from {', '.join(SOURCES)})"
+            )
+
+
+def extract(config: ExtractConfig, inputs: list[Path], out: Path, *, executor=None) -> dict:
     """Extract the feature table of ``inputs`` (logs, bags, image folders, or folders of them).
 
-    ``source``: "images" (colour segmentation of the frames with the ``colors`` profile, a
-    shipped name or a TOML path; default ``sim``) or "features" (the logged geometry).
-    ``camera_topics``: {topic: observer} for foreign logs. ``executor``: None (local processes),
-    "local", "dask", or an object from :func:`vslearn.parallel.get_executor` (not closed here).
-    ``skip_bad``: bad inputs are skipped and counted instead of stopping the run.
-    Returns a summary dict; raises BadInput/VslearnError (no output written) on bad input.
+    ``executor``: None (local processes), "local", "dask", or an object from
+    :func:`vslearn.parallel.get_executor` (not closed here). Returns a summary dict; raises
+    BadInput/VslearnError (no output written) on bad input.
     """
     from vslearn.logs.readers import LOG_SUFFIXES
     from vslearn.logs.tables import FeatureTableWriter
     from vslearn.parallel import get_executor
 
     started = time.perf_counter()
-    if source not in SOURCES:
-        raise VslearnError(f"unknown --source {source!r} (choose from {', '.join(SOURCES)})")
+    source, colors = config.source, config.colors
+    camera_topics, skip_bad = config.camera_topics, config.skip_bad
     out = Path(out)
     if out.suffix != ".parquet":
         raise VslearnError(f"--out {out}: expected a .parquet file name")

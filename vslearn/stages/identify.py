@@ -185,7 +185,7 @@ def _extract(logs: list[Path], tmpdir: Path) -> Path:
 
     out = tmpdir / "features.parquet"
     log(f"identify: extracting features from {len(logs)} input(s)")
-    extract_stage.extract(inputs=logs, out=out, source="features")
+    extract_stage.extract(extract_stage.ExtractConfig(source="features"), logs, out)
     return out
 
 

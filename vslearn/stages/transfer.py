@@ -271,7 +271,7 @@ def transfer(
 ) -> dict:
     """Run the whole schedule into ``cfg.out``; returns the summary (also summary.json)."""
     from vslearn.stages.evaluate import SUMMARY_KEYS
-    from vslearn.stages.extract import extract
+    from vslearn.stages.extract import ExtractConfig, extract
     from vslearn.stages.identify import identify
     from vslearn.sysid.config import IdentifyConfig
     from vslearn.sysid.search import CVASearch
@@ -302,7 +302,7 @@ def transfer(
     else:
         logs = [Path(cfg.world)]
     features = out / "features.parquet"
-    extract(logs, features, source="features", executor=executor)
+    extract(ExtractConfig(source="features"), logs, features, executor=executor)
     log(f"transfer: 2/4 re-identifying the local predictive models (l <= {lmax}, n <= {nmax})")
     models_real = out / "models"
     identify(
@@ -393,21 +393,18 @@ def play_robots(
 ):
     """Greedy trials of the given policy folders (role -> folder) in the target world, in
     ``scenario`` (default: the transfer's); a role not given stands still."""
-    from vslearn.stages.evaluate import evaluate
+    from vslearn.stages.evaluate import EvaluateConfig, evaluate
 
     executor, scheduler, workers = engine
-    return evaluate(
-        out,
+    config = EvaluateConfig(
         world=cfg.world,
         trials=trials,
         seed=seed,
         scenario=scenario or cfg.scenario,
         baseline="stationary",
-        executor=executor,
-        scheduler=scheduler,
-        workers=workers,
         **{role: str(folder) for role, folder in robots.items()},
     )
+    return evaluate(config, out, executor=executor, scheduler=scheduler, workers=workers)
 
 
 def task_rates(cfg: TransferConfig, out: Path, deployed: dict, trials: int, *engine) -> dict:
