@@ -1,8 +1,8 @@
 """Speed of the identify stage: the l/AIC search against SIPPY's CVA (IC='AIC', orders 1-10).
 
-    /work/venv/bin/python benchmarks/bench_identify.py --samples 10000 100000 --q 4 11
-    /work/venv/bin/python benchmarks/bench_identify.py --samples 1000000 --q 4 --sippy-max 1000000 --repeat 1
-    /work/venv/bin/python benchmarks/bench_identify.py --order-recovery
+    python benchmarks/bench_identify.py --samples 10000 100000 --q 4 11
+    python benchmarks/bench_identify.py --samples 1000000 --q 4 --sippy-max 1000000 --repeat 1
+    python benchmarks/bench_identify.py --order-recovery
 
 Data: a random stable system of order 6 with m = 2 ternary inputs (like the robot actions)
 and q outputs, state and output noise; a held-out record from the same system. Timed, whole

@@ -3,7 +3,7 @@ same bodies, and MCAP bytes per episode. One core, one process, all in the same 
 Rates are per CPU-second of this process (time.process_time), so that other jobs on a
 shared machine do not deflate them; "s/ep" of the MCAP rows is wall time.
 
-    /work/venv/bin/python benchmarks/bench_world.py [--steps 3000]
+    python benchmarks/bench_world.py [--steps 3000]
 """
 
 from __future__ import annotations

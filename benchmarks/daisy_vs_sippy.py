@@ -1,7 +1,7 @@
 """DaISy real data: vslearn's CVA (l/AIC search) against SIPPY's CVA at the same order and horizon.
 
-    /work/venv/bin/python benchmarks/daisy_vs_sippy.py                      # the paper's rules
-    /work/venv/bin/python benchmarks/daisy_vs_sippy.py --logdet-stop=-inf   # rule (b) only
+    python benchmarks/daisy_vs_sippy.py --data DAISY_DIR                      # the paper's rules
+    python benchmarks/daisy_vs_sippy.py --data DAISY_DIR --logdet-stop=-inf   # rule (b) only
 
 Each set is split in time: the first 2/3 identify, the last 1/3 validate. vslearn runs
 the paper's search (l <= 10, n <= 10, AIC, k = l; rule (a) with threshold 0 on log|R|
@@ -28,8 +28,6 @@ import numpy as np
 
 from vslearn.sysid import CVASearch, fit_percent
 
-DAISY = Path(__file__).resolve().parents[2] / "shared" / "data" / "daisy"
-
 #: set -> (file, input columns, output columns), from each SOURCE.txt
 SETS = {
     "dryer": ("dryer/dryer.dat", [0], [1]),
@@ -47,9 +45,9 @@ SETS = {
 }
 
 
-def load(name: str):
+def load(name: str, daisy: Path):
     file, ucols, ycols = SETS[name]
-    data = np.loadtxt(DAISY / file)
+    data = np.loadtxt(daisy / file)
     return data[:, ucols], data[:, ycols]
 
 
@@ -90,8 +88,8 @@ def mean_fit(y, y_hat, start):
     return float(np.mean(fit_percent(y[start:], y_hat[start:])))
 
 
-def run(name: str, logdet_stop: float = 0.0, k: int | None = None) -> dict:
-    u, y = load(name)
+def run(name: str, daisy: Path, logdet_stop: float = 0.0, k: int | None = None) -> dict:
+    u, y = load(name, daisy)
     ui, yi, uv, yv = split(u, y)
     t0 = time.perf_counter()
     search = CVASearch(lmax=10, nmax=10, logdet_stop=logdet_stop, k=k).fit(ui, yi)
@@ -157,6 +155,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
+    ap.add_argument(
+        "--data",
+        type=Path,
+        required=True,
+        help="the folder of the DaISy sets (KU Leuven), one sub-folder per set",
+    )
     ap.add_argument("--sets", nargs="+", default=list(SETS))
     ap.add_argument("--markdown", type=Path, help="also write the table to this file")
     ap.add_argument(
@@ -169,7 +173,7 @@ def main() -> None:
     args = ap.parse_args()
     rows = []
     for name in args.sets:
-        row = run(name, args.logdet_stop, args.k)
+        row = run(name, args.data, args.logdet_stop, args.k)
         rows.append(row)
         print(
             f"{name:<18} l={row['l']:>2} n={row['n']:>2}  ours 1-step {row['ours_one']:6.1f} "

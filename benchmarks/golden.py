@@ -2,9 +2,9 @@
 
 A refactoring must not change a result. Run this before and after it and compare:
 
-    python benchmarks/golden.py run /tmp/golden_before      # at the old commit
-    python benchmarks/golden.py run /tmp/golden_after       # at the new one
-    python benchmarks/golden.py compare /tmp/golden_before /tmp/golden_after
+    python benchmarks/golden.py run before/      # at the old commit
+    python benchmarks/golden.py run after/       # at the new one
+    python benchmarks/golden.py compare before/ after/
 
 ``run`` drives the public CLI (collect with images, extract from images and from the logged
 geometry, identify, a short train of each role in the world, from the log and on the models,

@@ -1,7 +1,7 @@
 """The world figures of docs/world.md (like the paper's Fig. 7): a top view of one scripted
 pass-then-shoot episode with the paths, and a strip of each robot's camera frames.
 
-    /work/venv/bin/python benchmarks/make_figures.py [--out docs/img] [--seed 0]
+    python benchmarks/make_figures.py [--out docs/img] [--seed 0]
 
 Runs scripted pass_shoot episodes from --seed on until one has both a pass and a goal.
 """

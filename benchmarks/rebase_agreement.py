@@ -8,7 +8,7 @@ rebased policy (bins moved by the intercept) on the rebased states. Printed: the
 notes (R^2 per simulation component) and per module the share of rows in the same state and
 with the same greedy action. ``--no-intercept`` drops the fit's intercept, for comparison.
 
-    python benchmarks/rebase_agreement.py --transfer /tmp/trt2 --policy /tmp/study2/shooter
+    python benchmarks/rebase_agreement.py --transfer TRANSFER_DIR --policy STUDY_DIR/shooter
 """
 
 from __future__ import annotations

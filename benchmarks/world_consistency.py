@@ -1,7 +1,7 @@
 """How well the rendered camera frames agree with the analytic features (sim profile):
 a plain colour mask per target against the logged geometry.
 
-    /work/venv/bin/python benchmarks/world_consistency.py [--episodes 30] [--world sim]
+    python benchmarks/world_consistency.py [--episodes 30] [--world sim]
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Fixtures shared across the folders: the CLI runner, the real data in ../shared/data, and a
+"""Fixtures shared across the folders: the CLI runner, the real recordings in tests/data, and a
 folder of synthetic role models."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ import pytest
 
 os.environ.setdefault("VSLEARN_QUIET", "1")
 
-REPO = Path(__file__).resolve().parents[1]
-SHARED_DATA = REPO.parent / "shared" / "data"
+#: real recordings shipped with the tests (tests/data/README.md: sources and licences)
+DATA = Path(__file__).resolve().parent / "data"
 
 
 @pytest.fixture
@@ -29,10 +29,9 @@ def cli(capsys):
 
 
 @pytest.fixture
-def shared_data() -> Path:
-    if not SHARED_DATA.is_dir():
-        pytest.fail(f"the shared real data is missing at {SHARED_DATA}")
-    return SHARED_DATA
+def real_data() -> Path:
+    """The folder of real recordings (robocup-msl/, rosbag1/)."""
+    return DATA
 
 
 @pytest.fixture

@@ -25,14 +25,14 @@ def test_version(cli):
     assert code == 0 and out.startswith("vslearn ")
 
 
-def test_info_lists_compressed_image_topic_of_real_bags(cli, shared_data):
+def test_info_lists_compressed_image_topic_of_real_bags(cli, real_data):
     expected = {
         "aruco_images.bag": "1280x960",
         "aruco_marker.bag": "1280x720",
         "fiducial_board_611.bag": "1280x720",
     }
     for name, size in expected.items():
-        code, out, err = cli("info", shared_data / "rosbag1" / name)
+        code, out, err = cli("info", real_data / "rosbag1" / name)
         assert code == 0, err
         line = next(line for line in out.splitlines() if "CompressedImage" in line)
         assert line.rstrip().endswith(size)

@@ -166,9 +166,9 @@ def test_image_folder_in_file_name_order(tmp_path):
     assert [m.t_ns for m in got] == [0, 100_000_000, 200_000_000]
 
 
-def test_real_ros1_bags_decode_their_jpeg(shared_data):
+def test_real_ros1_bags_decode_their_jpeg(real_data):
     sizes = {}
-    for bag in sorted((shared_data / "rosbag1").glob("*.bag")):
+    for bag in sorted((real_data / "rosbag1").glob("*.bag")):
         log = open_log(bag)
         images = [m for m in log.messages() if m.is_image]
         assert len(images) == 1

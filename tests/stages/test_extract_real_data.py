@@ -10,9 +10,9 @@ from vslearn.logs.tables import read_feature_table
 from vslearn.stages.extract import ExtractConfig, extract
 
 
-def test_msl_ball_centre_inside_the_labelled_box(shared_data, tmp_path):
+def test_msl_ball_centre_inside_the_labelled_box(real_data, tmp_path):
     """The image folder goes through the whole pipeline; rows are frames in file-name order."""
-    folder = shared_data / "robocup-msl"
+    folder = real_data / "robocup-msl"
     out = tmp_path / "msl.parquet"
     summary = extract(ExtractConfig(colors="msl"), [folder], out)
     table = read_feature_table(out)
@@ -42,8 +42,8 @@ def test_msl_ball_centre_inside_the_labelled_box(shared_data, tmp_path):
 
 
 @pytest.mark.parametrize("name", ["aruco_images.bag", "aruco_marker.bag", "fiducial_board_611.bag"])
-def test_each_ros1_bag_is_read(shared_data, tmp_path, cli, name):
-    bag = shared_data / "rosbag1" / name
+def test_each_ros1_bag_is_read(real_data, tmp_path, cli, name):
+    bag = real_data / "rosbag1" / name
     out = tmp_path / "bag.parquet"
     code, stdout, err = cli("extract", bag, "--out", out)
     assert code == 0, err

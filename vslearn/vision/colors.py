@@ -23,7 +23,7 @@ kernel sizes, 0 = off). Unknown keys are rejected so that a typo never silently 
 Shipped profiles live in ``vslearn/data/colors/NAME.toml``: ``sim`` (the contract colours
 of our rendered world, the default), ``real`` (the same colours with wider ranges and
 cleaning, for the world's ``real`` profile and real cameras painted in those colours) and
-``msl`` (the yellow ball of the RoboCup MSL frames in ../shared/data/robocup-msl).
+``msl`` (the yellow ball of the RoboCup MSL frames in tests/data/robocup-msl).
 """
 
 from __future__ import annotations
