@@ -31,7 +31,7 @@ from pathlib import Path
 
 from vslearn.config import ADVANCED, check_choice, setting
 from vslearn.errors import BadInput, VslearnError
-from vslearn.logs.artifacts import read_json, write_json_atomic
+from vslearn.logs.artifacts import write_json_atomic
 from vslearn.progress import log
 from vslearn.report.transfer import OWN_TASKS, after_label, model_swap, table1, write_tables
 
@@ -189,12 +189,11 @@ def _check(cfg: TransferConfig) -> None:
         load_profile(cfg.world)
 
 
-def model_docs(folder: Path):
-    """The model files' contents in a folder (other JSON files are passed over)."""
-    for path in sorted(folder.glob("*.json")):
-        data = read_json(path)
-        if isinstance(data, dict) and str(data.get("format", "")).startswith("vslearn.cva/"):
-            yield data
+def model_docs(folder: Path) -> list[dict]:
+    """The documents of a folder's model files, read (and checked) by the one reader."""
+    from vslearn.sysid.model_file import load_models
+
+    return [model.raw_ for model in load_models(folder)]
 
 
 def search_range(models: str | Path) -> tuple[int, int]:
@@ -317,7 +316,7 @@ def transfer(
     )
     log("transfer: 3/4 re-learning the passer, then the shooter")
     policies, summary["relearn"] = relearn(cfg, out, models_real, features, real_world)
-    rows1 = table1(list(model_docs(Path(cfg.models))), list(model_docs(models_real)))
+    rows1 = table1(model_docs(Path(cfg.models)), model_docs(models_real))
     swap = model_swap(models_real, features)
     if real_world and cfg.select_trials > 0:
         log(f"transfer: choosing per robot, {cfg.select_trials} greedy trials of each pair")
