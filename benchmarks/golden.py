@@ -65,21 +65,25 @@ def run(root: Path) -> int:
         if code != 0:
             return code
     (root / ".golden_root").write_text(str(root))
+    # where the code ran from: a shipped world profile's path names the checkout
+    (root / ".golden_code").write_text(str(Path(__file__).resolve().parents[1]))
     return 0
 
 
-def _clean_json(obj, root: str):
+def _clean_json(obj, root: list):
     if isinstance(obj, dict):
         return {k: _clean_json(v, root) for k, v in obj.items() if not VOLATILE_KEYS.search(str(k))}
     if isinstance(obj, list):
         return [_clean_json(v, root) for v in obj]
     if isinstance(obj, str):
-        return obj.replace(root, "<ROOT>")
+        for path, name in root:
+            obj = obj.replace(path, name)
+        return obj
     return obj
 
 
-def _clean_text(text: str, root: str) -> str:
-    text = text.replace(root, "<ROOT>")
+def _clean_text(text: str, root) -> str:
+    text = _clean_json(text, root)
     # wall times in reports ("12.3 s", "took 4 min")
     return re.sub(r"\d+(\.\d+)? ?(s|min)\b", "<T>", text)
 
@@ -106,7 +110,57 @@ def _first_diff(a, b, path="") -> str:
     return "" if a == b else f"{path}: {a!r} vs {b!r}"
 
 
-def compare_file(a: Path, b: Path, root_a: str, root_b: str) -> tuple[str, str]:
+def _same_column(x, y) -> bool:
+    """Equal values, NaN equal to NaN (a feature not seen is NaN in both)."""
+    if x.type != y.type:
+        return False
+    if str(x.type) in ("float", "double", "halffloat"):
+        return np.array_equal(
+            x.to_numpy(zero_copy_only=False), y.to_numpy(zero_copy_only=False), equal_nan=True
+        )
+    return x.equals(y)
+
+
+def _parquet_metadata(table, root: list) -> dict:
+    """A table's schema metadata, JSON values parsed, paths cleaned."""
+    out = {}
+    for k, v in (table.schema.metadata or {}).items():
+        text = v.decode()
+        out[k.decode()] = _clean_json(json.loads(text) if text[:1] in "[{" else text, root)
+    return out
+
+
+def _mcap_records(path: Path, root: list) -> list:
+    """An MCAP file's metadata and messages (topic, times, payload), paths cleaned."""
+    from mcap.reader import make_reader
+
+    def clean(data: bytes) -> bytes:
+        text = data.decode("utf-8", "surrogateescape")
+        return _clean_json(text, root).encode("utf-8", "surrogateescape")
+
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        out: list = []
+        for m in reader.iter_metadata():
+            meta = {k: clean(v.encode()) for k, v in m.metadata.items()}
+            if b"policy" in meta.get("behaviours", b""):
+                # the fingerprint hashes the policy folders, whose policy.json holds wall times
+                meta.pop("fingerprint", None)
+            out.append(("metadata", m.name, meta))
+        for schema, channel, message in reader.iter_messages():
+            out.append(
+                (
+                    channel.topic,
+                    schema.name if schema else None,
+                    message.log_time,
+                    message.publish_time,
+                    clean(message.data),
+                )
+            )
+    return out
+
+
+def compare_file(a: Path, b: Path, root_a: list, root_b: list) -> tuple[str, str]:
     raw_a, raw_b = a.read_bytes(), b.read_bytes()
     if raw_a == raw_b:
         return "identical", ""
@@ -128,30 +182,30 @@ def compare_file(a: Path, b: Path, root_a: str, root_b: str) -> tuple[str, str]:
         import pyarrow.parquet as pq
 
         ta, tb = pq.read_table(a), pq.read_table(b)
-        ma = {
-            k: v.decode().replace(root_a, "<ROOT>") for k, v in (ta.schema.metadata or {}).items()
-        }
-        mb = {
-            k: v.decode().replace(root_b, "<ROOT>") for k, v in (tb.schema.metadata or {}).items()
-        }
-        ja = {
-            k: _clean_json(json.loads(v), "<ROOT>") if v[:1] in "[{" else v for k, v in ma.items()
-        }
-        jb = {
-            k: _clean_json(json.loads(v), "<ROOT>") if v[:1] in "[{" else v for k, v in mb.items()
-        }
+        ja = _parquet_metadata(ta, root_a)
+        jb = _parquet_metadata(tb, root_b)
         d = _first_diff(ja, jb, "metadata")
         if d:
             return "DIFFERENT", d
-        cols = [c for c in ta.column_names if c not in ("source", "file", "path")]
-        if ta.column_names != tb.column_names or not ta.select(cols).equals(tb.select(cols)):
-            return "DIFFERENT", "table values"
-        for c in set(ta.column_names) - set(cols):
-            va = [str(v).replace(root_a, "<ROOT>") for v in ta.column(c).to_pylist()]
-            vb = [str(v).replace(root_b, "<ROOT>") for v in tb.column(c).to_pylist()]
-            if va != vb:
+        if ta.column_names != tb.column_names or ta.num_rows != tb.num_rows:
+            return "DIFFERENT", "columns or rows"
+        for c in ta.column_names:
+            if ta.column(c).type == "string":
+                va = [_clean_json(v, root_a) for v in ta.column(c).to_pylist()]
+                vb = [_clean_json(v, root_b) for v in tb.column(c).to_pylist()]
+                if va != vb:
+                    return "DIFFERENT", f"column {c}"
+            elif not _same_column(ta.column(c), tb.column(c)):
                 return "DIFFERENT", f"column {c}"
         return "same", ""
+    if suffix == ".mcap":
+        ra, rb = _mcap_records(a, root_a), _mcap_records(b, root_b)
+        if ra == rb:
+            return "same", ""
+        for i, (x, y) in enumerate(zip(ra, rb, strict=False)):
+            if x != y:
+                return "DIFFERENT", f"record {i}: {str(x)[:80]} vs {str(y)[:80]}"
+        return "DIFFERENT", f"{len(ra)} vs {len(rb)} records"
     if suffix in (".md", ".txt", ".csv", ".toml"):
         ta, tb = _clean_text(raw_a.decode(), root_a), _clean_text(raw_b.decode(), root_b)
         if ta == tb:
@@ -164,11 +218,19 @@ def compare_file(a: Path, b: Path, root_a: str, root_b: str) -> tuple[str, str]:
     return "DIFFERENT", f"{len(raw_a)} vs {len(raw_b)} bytes"
 
 
+def _roots(run: Path) -> list[tuple[str, str]]:
+    """The run's own folder and its code checkout, and what they are replaced by."""
+    out = [((run / ".golden_root").read_text(), "<ROOT>")]
+    if (run / ".golden_code").is_file():
+        out.append(((run / ".golden_code").read_text(), "<CODE>"))
+    return out
+
+
 def compare(a: Path, b: Path) -> int:
-    root_a = (a / ".golden_root").read_text()
-    root_b = (b / ".golden_root").read_text()
-    files_a = {p.relative_to(a) for p in a.rglob("*") if p.is_file()} - {Path(".golden_root")}
-    files_b = {p.relative_to(b) for p in b.rglob("*") if p.is_file()} - {Path(".golden_root")}
+    root_a, root_b = _roots(a), _roots(b)
+    hidden = {Path(".golden_root"), Path(".golden_code")}
+    files_a = {p.relative_to(a) for p in a.rglob("*") if p.is_file()} - hidden
+    files_b = {p.relative_to(b) for p in b.rglob("*") if p.is_file()} - hidden
     counts: dict[str, int] = {}
     bad = 0
     for rel in sorted(files_a | files_b):
