@@ -63,6 +63,16 @@ def setting(
     return dataclasses.field(default=default, metadata=meta)
 
 
+def seed_setting() -> Any:
+    """``--seed``, the same on every command."""
+    return setting(0, "random seed: same inputs and seed, same outputs", flag="--seed")
+
+
+def scenario_setting(panel: str = RUN_PANEL) -> Any:
+    """``--scenario``: which of the world's scenarios the episodes play."""
+    return setting("pass_shoot", "pass, shoot or pass_shoot", flag="--scenario", panel=panel)
+
+
 def nested(factory: Callable[[], Any]) -> Any:
     """A field holding another config dataclass whose settings are options too."""
     return dataclasses.field(default_factory=factory, metadata={"nested": True})

@@ -33,7 +33,6 @@ SchedulerOpt = typer.Option(
 WorkersOpt = typer.Option(
     None, "--workers", help="worker processes (default: all cores)", rich_help_panel=EXECUTION
 )
-SeedOpt = typer.Option(0, "--seed", help="random seed: same inputs and seed, same outputs")
 JsonOpt = typer.Option(
     False, "--json", help="print machine-readable JSON on stdout", rich_help_panel="Run"
 )

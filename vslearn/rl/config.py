@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vslearn.config import ADVANCED, check_choice, fallback, nested, setting
+from vslearn.config import ADVANCED, check_choice, fallback, nested, seed_setting, setting
 from vslearn.errors import VslearnError
 from vslearn.rl.discretise import LOST_CODES
 from vslearn.rl.modular import COMPOSITE_SCENARIO
@@ -87,7 +87,7 @@ class TrainConfig:
         flag="--episodes",
         default_text="sim 2000/4000, model 3000/4000, log 300 (passer/shooter)",
     )
-    seed: int = setting(0, "random seed: same inputs and seed, same outputs", flag="--seed")
+    seed: int = seed_setting()
     dims: int | None = setting(
         None,
         "CVA state components used per target",

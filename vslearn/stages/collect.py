@@ -20,7 +20,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from vslearn.config import ADVANCED, setting
+from vslearn.config import ADVANCED, scenario_setting, seed_setting, setting
 from vslearn.errors import BadInput, VslearnError
 
 FORMAT = "vslearn.episode/1"
@@ -76,9 +76,9 @@ class CollectConfig:
         panel=PLAYERS,
         default_text="--behaviour",
     )
-    scenario: str = setting("pass_shoot", "pass, shoot or pass_shoot", flag="--scenario")
+    scenario: str = scenario_setting()
     images: bool = setting(True, "log the camera frames", flag="--images/--no-images")
-    seed: int = setting(0, "random seed: same inputs and seed, same outputs", flag="--seed")
+    seed: int = seed_setting()
     steps: int | None = setting(
         None,
         "maximum steps per episode",

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from vslearn.config import ADVANCED, setting
+from vslearn.config import ADVANCED, scenario_setting, seed_setting, setting
 from vslearn.errors import BadInput, VslearnError
 from vslearn.logs.artifacts import write_json_atomic
 from vslearn.logs.tables import write_table_atomic
@@ -154,8 +154,8 @@ class EvaluateConfig:
     )
     world: str = setting("sim", "sim, real or a profile FILE.toml", flag="--world")
     trials: int = setting(100, "number of trials", flag="--trials")
-    seed: int = setting(0, "random seed: same inputs and seed, same outputs", flag="--seed")
-    scenario: str = setting("pass_shoot", "pass, shoot or pass_shoot", flag="--scenario")
+    seed: int = seed_setting()
+    scenario: str = scenario_setting()
     baseline: str = setting(
         DEFAULT_BASELINE,
         "behaviour of a role without a policy",

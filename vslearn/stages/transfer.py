@@ -29,7 +29,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from vslearn.config import ADVANCED, check_choice, setting
+from vslearn.config import ADVANCED, check_choice, scenario_setting, seed_setting, setting
 from vslearn.errors import BadInput, VslearnError
 from vslearn.logs.artifacts import write_json_atomic
 from vslearn.progress import log
@@ -94,10 +94,8 @@ class TransferConfig:
     epsilon: float = setting(
         0.2, "share of random actions while collecting", flag="--epsilon", panel=RELEARN
     )
-    seed: int = setting(0, "random seed: same inputs and seed, same outputs", flag="--seed")
-    scenario: str = setting(
-        "pass_shoot", "pass, shoot or pass_shoot", flag="--scenario", panel=RELEARN
-    )
+    seed: int = seed_setting()
+    scenario: str = scenario_setting(RELEARN)
     relearn_env: str = setting(
         "log",
         "log (replay the new data), model, or sim (online in the target world)",
