@@ -103,6 +103,7 @@ def describe_json(path: Path) -> dict[str, Any]:
     if not isinstance(data, dict) or "format" not in data:
         raise BadInput(path, "not a vslearn model or policy file (no 'format' field)")
     fmt = str(data["format"])
+    _check_contents(path, fmt.split("/")[0])
     out: dict[str, Any] = {"path": str(path), "kind": fmt}
     keys = {
         "vslearn.cva": [
@@ -125,3 +126,16 @@ def describe_json(path: Path) -> dict[str, Any]:
         if key in data:
             out[key] = data[key]
     return out
+
+
+def _check_contents(path: Path, family: str) -> None:
+    """A model or policy file is read by the same reader ``train`` uses, so ``info`` rejects
+    (exit 2) what the other commands would reject."""
+    if family == "vslearn.cva":
+        from vslearn.sysid.model_file import load_model
+
+        load_model(path)
+    elif family == "vslearn.policy":
+        from vslearn.rl.policy import load_policy
+
+        load_policy(path.parent)
