@@ -228,6 +228,16 @@ def _parsed(cls: type, values: dict, source: Any) -> dict:
     return kw
 
 
+def metavar(annotation: Any) -> str:
+    """What the help shows in place of a type label: the kind of value to type, nothing for a
+    switch."""
+    if annotation is bool:
+        return ""
+    if typing.get_origin(annotation) is list:
+        return metavar(typing.get_args(annotation)[0]) + "..."
+    return {int: "N", float: "X", Path: "PATH"}.get(annotation, "TEXT")
+
+
 def _help(opt: Option) -> str:
     # rich markup would read "[default: 2]" as a tag: escape the bracket
     note = "required" if opt.cli.default_text == "required" else f"default: {opt.default_text}"
@@ -248,6 +258,10 @@ def with_config(cls: type, *, param: str = "config", first: tuple[str, ...] = ()
         sig = inspect.signature(fn)
         own = [p.replace(kind=inspect.Parameter.KEYWORD_ONLY) for p in sig.parameters.values()]
         own = [p for p in own if p.name != param]
+        hints = typing.get_type_hints(fn)
+        for p in own:  # the command's own options show a value's kind, not a type label
+            if isinstance(p.default, typer.models.OptionInfo) and p.default.metavar is None:
+                p.default.metavar = metavar(_plain(hints.get(p.name, str)))
         generated = [
             inspect.Parameter(
                 f"cfg__{opt.name}",
@@ -259,6 +273,7 @@ def with_config(cls: type, *, param: str = "config", first: tuple[str, ...] = ()
                     help=_help(opt),
                     rich_help_panel=opt.cli.panel,
                     show_default=False,
+                    metavar=metavar(opt.annotation),
                 ),
             )
             for opt in options
@@ -274,6 +289,7 @@ def with_config(cls: type, *, param: str = "config", first: tuple[str, ...] = ()
                 + getattr(cls, "SECTION", cls.__name__.lower())
                 + "] table, or the whole file); options typed here override it",
                 rich_help_panel=RUN_PANEL,
+                metavar="FILE",
             ),
         )
 
