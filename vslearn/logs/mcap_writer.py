@@ -73,7 +73,14 @@ class McapLogWriter:
         self._ctx = atomic_path(self.path)
         self._tmp = self._ctx.__enter__()
         self._fh = open(self._tmp, "wb")
-        self._writer = Writer(self._fh, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        # chunk and summary CRCs are on by default; the data section CRC (header, metadata,
+        # chunk headers, message indexes) is asked for so that every byte but the magic is covered
+        self._writer = Writer(
+            self._fh,
+            chunk_size=chunk_size,
+            compression=CompressionType.ZSTD,
+            enable_data_crcs=True,
+        )
         self._writer.start(profile="ros2", library="vslearn")
         self._json_schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}

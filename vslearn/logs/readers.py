@@ -17,6 +17,7 @@ import numpy as np
 
 from vslearn.errors import BadInput
 from vslearn.logs.images import IMAGE_SUFFIXES, decode_image_message, read_image_file
+from vslearn.logs.integrity import verify_mcap_sections
 from vslearn.logs.ros_msgs import IMAGE_TYPES, normalise_msgtype
 
 IMAGE_FOLDER_TOPIC = "/image"
@@ -68,7 +69,11 @@ class LogReader:
 
 # --------------------------------------------------------------------------- MCAP
 class McapLog(LogReader):
-    """An MCAP file: ours (ros2 Image + JSON channels) or foreign (ros2msg / json)."""
+    """An MCAP file: ours (ros2 Image + JSON channels) or foreign (ros2msg / json).
+
+    Every CRC the file carries is checked: the summary and data section CRCs on opening,
+    each chunk's CRC when its messages are read. A mismatch is BadInput ("corrupted: ...").
+    """
 
     def __init__(self, path: Path):
         super().__init__(Path(path), "mcap")
@@ -80,8 +85,9 @@ class McapLog(LogReader):
                 magic = fh.read(8)
                 if magic != b"\x89MCAP0\r\n":
                     raise BadInput(self.path, "not an MCAP file (bad magic bytes)")
+                verify_mcap_sections(self.path)
                 fh.seek(0)
-                reader = make_reader(fh)
+                reader = make_reader(fh, validate_crcs=True)
                 summary = reader.get_summary()
                 self._meta = (
                     {m.name: dict(m.metadata) for m in reader.iter_metadata()} if summary else None
@@ -132,6 +138,7 @@ class McapLog(LogReader):
     def messages(
         self, topics: Iterable[str] | None = None, decode: bool = True
     ) -> Iterator[Message]:
+        from mcap.stream_reader import CRCValidationError
         from mcap_ros2.decoder import DecoderFactory
 
         wanted = set(topics) if topics is not None else None
@@ -139,7 +146,7 @@ class McapLog(LogReader):
         decoders: dict[int, Any] = {}
         try:
             with open(self.path, "rb") as fh:
-                reader = self._make_reader(fh)
+                reader = self._make_reader(fh, validate_crcs=True)
                 for schema, channel, message in reader.iter_messages(
                     topics=list(wanted) if wanted is not None else None, log_time_order=True
                 ):
@@ -152,8 +159,22 @@ class McapLog(LogReader):
                     yield Message(channel.topic, int(message.log_time), msgtype, data)
         except BadInput:
             raise
+        except CRCValidationError as exc:
+            raise BadInput(self.path, self._crc_problem(exc)) from None
         except Exception as exc:
             raise BadInput(self.path, f"damaged MCAP data ({type(exc).__name__}: {exc})") from None
+
+    def _crc_problem(self, exc) -> str:
+        chunk = exc.record
+        for index in self._summary.chunk_indexes:
+            if (
+                index.message_start_time == getattr(chunk, "message_start_time", None)
+                and index.message_end_time == chunk.message_end_time
+                and index.uncompressed_size == chunk.uncompressed_size
+                and index.compressed_size == len(chunk.data)
+            ):
+                return f"corrupted: CRC mismatch in chunk at offset {index.chunk_start_offset}"
+        return f"corrupted: CRC mismatch in a chunk ({exc})"
 
     def _decode(self, factory, decoders, schema, channel, msgtype, payload):
         if channel.message_encoding == "json":
@@ -180,11 +201,24 @@ def _typestore():
 
 
 class RosbagLog(LogReader):
-    """A ROS1 bag (.bag) or a ROS2 bag folder (sqlite3 or mcap storage) through rosbags."""
+    """A ROS1 bag (.bag) or a ROS2 bag folder (sqlite3 or mcap storage) through rosbags.
+
+    rosbags checks MCAP chunk CRCs itself; the MCAP summary and data section CRCs of a ROS2
+    bag's .mcap files are checked here on opening. ROS1 bags and sqlite3 storage carry none.
+    """
 
     def __init__(self, path: Path):
         super().__init__(Path(path), "ros1 bag" if Path(path).suffix == ".bag" else "ros2 bag")
         from rosbags.highlevel import AnyReader
+
+        if self.path.is_dir():
+            for storage in sorted(self.path.glob("*.mcap")):
+                try:
+                    verify_mcap_sections(storage)
+                except BadInput:
+                    raise
+                except Exception as exc:
+                    raise BadInput(storage, f"damaged MCAP file ({type(exc).__name__})") from None
 
         self._AnyReader = AnyReader
         try:

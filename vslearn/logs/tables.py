@@ -113,14 +113,20 @@ def validate_feature_table(table: pa.Table, source: str | Path) -> pa.Table:
     return pa.table(columns, names=names)
 
 
+#: the problem of a Parquet page whose CRC does not match (vslearn writes page checksums).
+CORRUPTED_PAGE = "corrupted Parquet page (checksum mismatch)"
+
+
 def read_parquet(path: str | Path, columns: list[str] | None = None) -> pa.Table:
-    """Read any Parquet file with errors that name it."""
+    """Read any Parquet file with errors that name it; page checksums, if any, are verified."""
     path = Path(path)
     if not path.exists():
         raise BadInput(path, "no such file")
     try:
-        return pq.read_table(path, columns=columns)
+        return pq.read_table(path, columns=columns, page_checksum_verification=True)
     except (pa.ArrowInvalid, OSError) as exc:
+        if "CRC checksum" in str(exc):
+            raise BadInput(path, CORRUPTED_PAGE) from None
         raise BadInput(path, f"not a readable Parquet file ({str(exc).splitlines()[0]})") from None
     except KeyError as exc:
         raise BadInput(path, f"no column {exc}") from None
@@ -174,7 +180,9 @@ class FeatureTableWriter:
         self.rows = 0
         self._ctx = atomic_path(self.path)
         self._tmp = self._ctx.__enter__()
-        self._writer = pq.ParquetWriter(self._tmp, schema, compression="zstd")
+        self._writer = pq.ParquetWriter(
+            self._tmp, schema, compression="zstd", write_page_checksum=True
+        )
 
     def write(self, batch: pa.Table | Mapping[str, Iterable]) -> None:
         table = batch if isinstance(batch, pa.Table) else columns_to_table(batch, self.schema)
@@ -208,5 +216,5 @@ class FeatureTableWriter:
 
 def write_table_atomic(table: pa.Table, path: str | Path) -> Path:
     with atomic_path(path) as tmp:
-        pq.write_table(table, tmp, compression="zstd")
+        pq.write_table(table, tmp, compression="zstd", write_page_checksum=True)
     return Path(path)

@@ -473,7 +473,7 @@ def _merge(parts: list[str], out: Path, writer_cls) -> tuple[int, dict[str, int]
     visible = dict.fromkeys(TARGETS, 0)
     with writer_cls(out) as writer:
         for part in parts:
-            pf = pq.ParquetFile(part)
+            pf = pq.ParquetFile(part, page_checksum_verification=True)
             for i in range(pf.num_row_groups):
                 table = pf.read_row_group(i)
                 for t in TARGETS:
