@@ -9,6 +9,9 @@ import pytest
 
 from vslearn.config import settings_table
 from vslearn.rl.config import TrainConfig
+from vslearn.stages.collect import CollectConfig
+from vslearn.stages.evaluate import EvaluateConfig
+from vslearn.stages.extract import ExtractConfig
 from vslearn.stages.transfer import TransferConfig
 from vslearn.sysid.config import IdentifyConfig
 
@@ -45,6 +48,9 @@ def same_default(doc: str, code: str) -> bool:
         ("learning.md", TrainConfig),
         ("identify.md", IdentifyConfig),
         ("evaluate.md", TransferConfig),
+        ("evaluate.md", EvaluateConfig),
+        ("world.md", CollectConfig),
+        ("extract.md", ExtractConfig),
     ],
 )
 def test_the_docs_table_of_options_gives_every_setting_with_its_default(page, config):

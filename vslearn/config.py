@@ -119,7 +119,7 @@ def format_value(value: Any) -> str:
     if isinstance(value, bool):
         return str(value).lower()
     if isinstance(value, list | tuple):
-        return ",".join(format_value(v) for v in value)
+        return ",".join(format_value(v) for v in value) if value else "none"
     if isinstance(value, float) and math.isinf(value):
         return "-inf" if value < 0 else "inf"
     return str(value)
