@@ -418,3 +418,15 @@ def test_a_folder_of_logs_is_extracted_then_identified(cli, tmp_path):
         "shooter_goal.json",
         "shooter_passer.json",
     ]
+
+
+def test_bad_logs_given_to_identify_are_named_with_an_option_that_exists(tmp_path, cli):
+    """identify extracts logs itself; its error names the command that can skip bad ones."""
+    folder = tmp_path / "logs"
+    folder.mkdir()
+    for name in ("a.mcap", "b.mcap"):
+        (folder / name).write_bytes(b"not an mcap file at all")
+    code, out, err = cli("identify", folder, "--out", tmp_path / "m")
+    assert code == 2 and out == "" and len(err.strip().splitlines()) == 1
+    assert "a.mcap" in err and "`vslearn extract --skip-bad` processes the rest" in err
+    assert not (tmp_path / "m").exists()

@@ -435,7 +435,8 @@ def extract(config: ExtractConfig, inputs: list[Path], out: Path, *, executor=No
         bad = missing + [r for r in results if "error" in r]
         if bad and not skip_bad:
             more = (
-                f" (and {len(bad) - 1} more bad input(s); --skip-bad processes the rest)"
+                f" (and {len(bad) - 1} more bad input(s); `vslearn extract --skip-bad` "
+                "processes the rest)"
                 if len(bad) > 1
                 else ""
             )
