@@ -177,9 +177,8 @@ def train_role(models, role: str, out, **kw):
         if shaping is not None:
             base = settings.get("schedule") or TrainConfig(role=role).schedule
             settings["schedule"] = dataclasses.replace(base, shaping=float(shaping))
-    for key in ("init_policy",):
-        if settings.get(key) is not None:
-            settings[key] = str(settings[key])
+    if settings.get("init_policy") is not None:
+        settings["init_policy"] = str(settings["init_policy"])
     return train(TrainConfig(role=role, **settings), models, out, **kw)
 
 

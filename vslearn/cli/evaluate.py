@@ -16,7 +16,7 @@ from vslearn.cli.app import (
     print_table,
 )
 from vslearn.config import RUN_PANEL, with_config
-from vslearn.stages.evaluate import REPORT, EvaluateConfig
+from vslearn.stages.configs import REPORT, EvaluateConfig
 
 
 @app.command()

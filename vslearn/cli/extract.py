@@ -8,7 +8,7 @@ import typer
 
 from vslearn.cli.app import ExecutorOpt, JsonOpt, SchedulerOpt, WorkersOpt, app, emit_json
 from vslearn.config import RUN_PANEL, with_config
-from vslearn.stages.extract import ExtractConfig
+from vslearn.stages.configs import ExtractConfig
 
 
 @app.command()

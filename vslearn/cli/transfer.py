@@ -8,7 +8,7 @@ import typer
 
 from vslearn.cli.app import ExecutorOpt, JsonOpt, SchedulerOpt, WorkersOpt, app, emit_json
 from vslearn.config import with_config
-from vslearn.stages.transfer import TransferConfig
+from vslearn.stages.configs import TransferConfig
 
 
 @app.command()

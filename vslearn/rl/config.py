@@ -85,7 +85,11 @@ class TrainConfig:
         None,
         "episodes over all phases (--env log: sweeps per phase)",
         flag="--episodes",
-        default_text="sim 2000/4000, model 3000/4000, log 300 (passer/shooter)",
+        default_text=", ".join(
+            f"{env} {budget['passer']}/{budget['shooter']}"
+            for env, budget in DEFAULT_EPISODES.items()
+        )
+        + " (passer/shooter)",
     )
     seed: int = seed_setting()
     dims: int | None = setting(

@@ -13,13 +13,13 @@ from pathlib import Path
 import numpy as np
 import pyarrow as pa
 
-from vslearn.config import ADVANCED, scenario_setting, seed_setting, setting
 from vslearn.errors import BadInput, VslearnError
 from vslearn.logs.artifacts import write_json_atomic
 from vslearn.logs.tables import write_table_atomic
 from vslearn.parallel import get_executor
 from vslearn.progress import log
 from vslearn.rl.evaluation import make_agent, play_trial, summarise
+from vslearn.stages.configs import DEFAULT_BASELINE, REPORT, EvaluateConfig  # noqa: F401
 
 SUMMARY_KEYS = (
     "trials",
@@ -30,8 +30,6 @@ SUMMARY_KEYS = (
     "pass_rate",
     "shoot_rate",
 )
-DEFAULT_BASELINE = "scripted"
-REPORT = f"{ADVANCED}: report"
 
 
 @dataclass
@@ -132,46 +130,6 @@ def play(
 def rows_table(rows: list[dict]) -> pa.Table:
     keys = [k for k in rows[0] if not k.startswith("_")]
     return pa.table({k: [r[k] for r in rows] for k in keys})
-
-
-@dataclass(frozen=True)
-class EvaluateConfig:
-    """The trials ``vslearn evaluate`` plays."""
-
-    SECTION = "evaluate"
-
-    passer: str | None = setting(
-        None,
-        "passer policy folder (or a behaviour name)",
-        flag="--passer",
-        default_text="--baseline",
-    )
-    shooter: str | None = setting(
-        None,
-        "shooter policy folder (or a behaviour name)",
-        flag="--shooter",
-        default_text="--baseline",
-    )
-    world: str = setting("sim", "sim, real or a profile FILE.toml", flag="--world")
-    trials: int = setting(100, "number of trials", flag="--trials")
-    seed: int = seed_setting()
-    scenario: str = scenario_setting()
-    baseline: str = setting(
-        DEFAULT_BASELINE,
-        "behaviour of a role without a policy",
-        flag="--baseline",
-        panel=REPORT,
-    )
-    samples: int = setting(
-        1,
-        "trials filmed for the report (top view, camera strips)",
-        flag="--samples",
-        panel=REPORT,
-    )
-
-    def __post_init__(self) -> None:
-        if self.trials < 1:
-            raise VslearnError("--trials must be at least 1")
 
 
 def evaluate(

@@ -22,7 +22,6 @@ from typing import Any
 
 import numpy as np
 
-from vslearn.config import setting
 from vslearn.errors import BadInput, VslearnError
 from vslearn.logs.readers import IMAGE_FILE_TYPE, IMAGE_FOLDER_TOPIC, find_inputs, open_log
 from vslearn.logs.ros_msgs import IMAGE_TYPES
@@ -34,8 +33,8 @@ from vslearn.logs.tables import (
     ROLES,
     TARGETS,
 )
+from vslearn.stages.configs import SOURCES, ExtractConfig, parse_camera_topics  # noqa: F401
 
-SOURCES = ("images", "features")
 BATCH_ROWS = 4096
 EPISODE_TOPIC = "/episode"
 FEATURE_SUFFIX = "/camera/features"
@@ -66,21 +65,6 @@ def default_observer(topic: str) -> str:
         if part in ROLES:
             return part
     return "/".join(parts) or "camera"
-
-
-def parse_camera_topics(specs: list[str] | None) -> dict[str, str] | None:
-    """``["TOPIC=OBSERVER", ...]`` -> {topic: observer}; a malformed entry is a usage error."""
-    if not specs:
-        return None
-    mapping: dict[str, str] = {}
-    for spec in specs:
-        topic, sep, observer = spec.rpartition("=")
-        if not sep or not topic.strip() or not observer.strip():
-            raise VslearnError(
-                f"--camera-topic {spec!r}: expected TOPIC=OBSERVER, e.g. /cam/image=shooter"
-            )
-        mapping[topic.strip()] = observer.strip()
-    return mapping
 
 
 def _is_image(msgtype: str) -> bool:
@@ -338,44 +322,6 @@ def _run_task(task: _Task) -> dict:
 
 
 # --------------------------------------------------------------------------- entry point
-@dataclass(frozen=True)
-class ExtractConfig:
-    """How ``vslearn extract`` reads the frames."""
-
-    SECTION = "extract"
-
-    source: str = setting(
-        "images",
-        "images (colour segmentation of the frames) or features (the logged geometry)",
-        flag="--source",
-    )
-    camera_topics: dict[str, str] | None = setting(
-        None,
-        "TOPIC=OBSERVER (repeatable): which camera topics to read and whose they are",
-        flag="--camera-topic",
-        type=list[str],
-        parse=lambda v: dict(v) if isinstance(v, dict) else parse_camera_topics(v),
-        default_text="every camera topic, named after it",
-    )
-    colors: str | None = setting(
-        None,
-        "colour profile: a shipped name (sim, real, msl) or a FILE.toml",
-        flag="--colors",
-        fallback="sim",
-    )
-    skip_bad: bool = setting(
-        False,
-        "skip unreadable inputs (counted in the summary) instead of stopping",
-        flag="--skip-bad",
-    )
-
-    def __post_init__(self) -> None:
-        if self.source not in SOURCES:
-            raise VslearnError(
-                f"unknown --source {self.source!r} (choose from {', '.join(SOURCES)})"
-            )
-
-
 def extract(config: ExtractConfig, inputs: list[Path], out: Path, *, executor=None) -> dict:
     """Extract the feature table of ``inputs`` (logs, bags, image folders, or folders of them).
 

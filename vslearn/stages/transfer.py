@@ -26,144 +26,14 @@ world to play in; the logs are the data, and Table 2 is not produced.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
-from vslearn.config import ADVANCED, check_choice, scenario_setting, seed_setting, setting
 from vslearn.errors import BadInput, VslearnError
 from vslearn.logs.artifacts import write_json_atomic
 from vslearn.progress import log
 from vslearn.report.transfer import OWN_TASKS, after_label, model_swap, table1, write_tables
-
-NOT_IN_PAPER = f"{ADVANCED}: not in the paper"
-RELEARN = f"{ADVANCED}: re-learning"
-RELEARN_ENVS = ("log", "model", "sim")
-
-
-@dataclass
-class TransferConfig:
-    """The transfer's inputs and schedule (stored in summary.json)."""
-
-    SECTION = "transfer"
-
-    models: str | None = setting(
-        None,
-        "the simulation models (identify output)",
-        flag="--models",
-        type=Path,
-        parse=str,
-        default_text="required",
-    )
-    passer: str | None = setting(
-        None,
-        "the passer policy learned in simulation",
-        flag="--passer",
-        type=Path,
-        parse=str,
-        default_text="required",
-    )
-    shooter: str | None = setting(
-        None,
-        "the shooter policy learned in simulation",
-        flag="--shooter",
-        type=Path,
-        parse=str,
-        default_text="required",
-    )
-    out: str | None = setting(
-        None,
-        "folder for logs, models, policies, tables, report",
-        flag="--out",
-        type=Path,
-        parse=str,
-        default_text="required",
-    )
-    world: str = setting(
-        "real", "real, a profile FILE.toml, or a folder of real-robot logs", flag="--world"
-    )
-    trials: int = setting(100, "data-collection trials (80 % greedy, 20 % random)", flag="--trials")
-    eval_trials: int = setting(50, "greedy trials after re-learning", flag="--eval-trials")
-    select_trials: int = setting(
-        0,
-        "before the evaluation the simulation and the re-learned pair each play this many "
-        "greedy trials, and a robot keeps its re-learned policy only if that pair does as "
-        "well at its task (0: deploy the re-learned policies)",
-        flag="--select-trials",
-        panel=NOT_IN_PAPER,
-    )
-    epsilon: float = setting(
-        0.2, "share of random actions while collecting", flag="--epsilon", panel=RELEARN
-    )
-    seed: int = seed_setting()
-    scenario: str = scenario_setting(RELEARN)
-    relearn_env: str = setting(
-        "log",
-        "log (replay the new data), model, or sim (online in the target world)",
-        flag="--relearn-env",
-        panel=RELEARN,
-    )
-    relearn_episodes: int | None = setting(
-        None,
-        "training budget of the re-learning",
-        flag="--relearn-episodes",
-        panel=RELEARN,
-        default_text="train's",
-    )
-    prior_cap: float | None = setting(
-        None,
-        "the simulation Q counts as at most this many samples per state-action",
-        flag="--prior-cap",
-        panel=RELEARN,
-        default_text="its visit counts",
-    )
-    prior_min_count: int = setting(
-        5,
-        "state-actions with fewer new transitions keep the simulation Q (--relearn-env log)",
-        flag="--prior-min-count",
-        panel=RELEARN,
-    )
-    lmax: int | None = setting(
-        None,
-        "largest history length l of the re-identification",
-        flag="--lmax",
-        panel=RELEARN,
-        default_text="the simulation models' search range",
-    )
-    nmax: int | None = setting(
-        None,
-        "largest state order n of the re-identification",
-        flag="--nmax",
-        panel=RELEARN,
-        default_text="the simulation models' search range",
-    )
-    task_trials: int | None = setting(
-        None,
-        "greedy trials of each robot alone at its task (shooter in shoot, passer in pass), "
-        "with its simulation and its deployed policy (0: skip)",
-        flag="--task-trials",
-        panel=NOT_IN_PAPER,
-        default_text="--eval-trials",
-    )
-
-    def __post_init__(self) -> None:
-        for name in ("models", "passer", "shooter", "out"):
-            if getattr(self, name) is None:
-                raise VslearnError(f"--{name} is required")
-        if self.trials < 1 or self.eval_trials < 1:
-            raise VslearnError("--trials and --eval-trials must be at least 1")
-        if self.select_trials < 0:
-            raise VslearnError("--select-trials must be >= 0")
-        if self.task_trials is not None and self.task_trials < 0:
-            raise VslearnError("--task-trials must be >= 0")
-        if not 0 <= self.epsilon <= 1:
-            raise VslearnError("--epsilon must be in [0, 1]")
-        if any(v is not None and v < 1 for v in (self.lmax, self.nmax)):
-            raise VslearnError("--lmax and --nmax must be at least 1")
-        if self.prior_min_count < 1:
-            raise VslearnError("--prior-min-count must be at least 1")
-        if self.prior_cap is not None and self.prior_cap < 0:
-            raise VslearnError("--prior-cap must be >= 0")
-        check_choice(self.relearn_env, RELEARN_ENVS, "--relearn-env")
+from vslearn.stages.configs import TransferConfig
 
 
 def _is_log_folder(world: str) -> bool:
@@ -182,9 +52,9 @@ def _check(cfg: TransferConfig) -> None:
     if cfg.relearn_env == "sim" and _is_log_folder(cfg.world):
         raise VslearnError("--relearn-env sim needs a world profile, not a folder of logs")
     if not _is_log_folder(cfg.world):
-        from vslearn.world import load_world_profile as load_profile
+        from vslearn.world import load_world_profile
 
-        load_profile(cfg.world)
+        load_world_profile(cfg.world)
 
 
 def model_docs(folder: Path) -> list[dict]:

@@ -9,7 +9,7 @@ from vslearn.actions import MODEL_INPUTS
 from vslearn.config import ADVANCED, nested, setting
 from vslearn.errors import VslearnError
 from vslearn.sysid.search import CVASearch
-from vslearn.sysid.series import check_model_inputs
+from vslearn.sysid.series import DEFAULT_TARGETS, check_model_inputs
 
 FEATURES = f"{ADVANCED}: features mode"
 GENERIC = f"{ADVANCED}: generic mode"
@@ -77,7 +77,7 @@ class IdentifyConfig:
         panel=FEATURES,
         type=str,
         parse=parse_targets,
-        default_text="shooter:ball,goal,passer;passer:ball,shooter",
+        default_text=";".join(f"{o}:{','.join(t)}" for o, t in DEFAULT_TARGETS.items()),
     )
     model_inputs: list[str] | None = setting(
         None,
