@@ -18,7 +18,16 @@ except ImportError:  # pragma: no cover - older typer on real click
 
 #: The subcommand modules, in the order of the chain (and of `vslearn --help`). Each module
 #: adds its commands to `app` when imported; a command is listed here only once it works.
-COMMANDS = ("info", "collect", "extract", "identify", "train", "evaluate", "transfer")
+COMMANDS = (
+    "info",
+    "collect",
+    "extract",
+    "identify",
+    "train",
+    "evaluate",
+    "transfer",
+    "pipeline",
+)
 for _name in COMMANDS:
     importlib.import_module(f"vslearn.cli.{_name}")
 
