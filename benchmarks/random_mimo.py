@@ -107,7 +107,9 @@ def markdown(rows: list[dict]) -> str:
     )
     found = sum(r["n"] == r["order"] for r in rows)
     worst = max(r["ratio"] for r in rows)
-    return head + body + f"\norders found {found}/{len(rows)}; worst one-step MSE ratio {worst:.3f}\n"
+    return (
+        head + body + f"\norders found {found}/{len(rows)}; worst one-step MSE ratio {worst:.3f}\n"
+    )
 
 
 def main() -> None:

@@ -21,7 +21,7 @@ def test_lambda_counts_theta_and_r():
 
 def test_rule_a_stops_at_the_first_l_with_negative_log_det_r():
     u, y = data()  # outputs of order 1, noise 0.1: log|R| < 0 already at l = 1
-    search = CVASearch(lmax=6, nmax=6).fit(u, y)
+    search = CVASearch(lmax=6, nmax=6, logdet_stop=0.0).fit(u, y)  # the paper's threshold
     assert search.best_l_ == 1 and search.path_[0]["log_det_R"] < 0
     assert "log|R| < 0" in search.stop_reason_
     assert {r["l"] for r in search.table_} == {1}

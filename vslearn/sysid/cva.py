@@ -32,6 +32,18 @@ from vslearn.sysid.channels import DegenerateChannelError, mean_scale, screen
 FORMAT = "vslearn.cva/1"
 CRITERIA = ("aic", "bic")
 FUTURE_INPUTS = ("remove", "ignore")
+#: what keeps A stable: "reflect" eigenvalues outside the unit circle, or "off"
+STABILISE = ("reflect", "off")
+#: an eigenvalue of A on or outside the unit circle moves to modulus min(1/|lambda|, this)
+STABLE_RADIUS = 0.999
+#: what :meth:`OrderPath.stabilise` records (``info_`` and the model file's extra fields)
+STABILITY_FIELDS = (
+    "stabilise",
+    "stabilised",
+    "spectral_radius_fitted",
+    "spectral_radius",
+    "state_residual_increase",
+)
 
 
 class InsufficientData(VslearnError):
@@ -323,13 +335,93 @@ class OrderPath:
         fits = [self.fit(n) for n in (orders or self.orders(nmax))]
         return min(fits, key=lambda f: getattr(f, criterion))
 
+    def per_window(self, fit: OrderFit, criterion: str = "aic") -> float:
+        """The criterion per window in scaled units, log|R_scaled| + penalty / N_w: what the
+        search compares across l. N_w changes with l (by 2 per run of windows), so the total
+        N_w log|R| + penalty would move by (N_w(l) - N_w(l-1)) * log_scale from l-1 to l, a
+        term that depends on the outputs' units; per window that term cancels."""
+        penalty = criterion_value(0.0, self.n_windows, fit.n, self.m, self.q, criterion)
+        return fit.log_det_R - self.log_scale + penalty / self.n_windows
+
+    def _state_cost(self, n: int, A: np.ndarray, B: np.ndarray) -> float:
+        """E ||mu(t+1) - A mu(t) - B u(t)||^2 over the windows (scaled units)."""
+        r, m = self.rank, self.m
+        ix = np.r_[r : r + n, 0:n, 2 * r : 2 * r + m]  # [mu+; mu; u]
+        G = np.concatenate([np.eye(n), -A, -B], axis=1)
+        return float(np.trace(G @ self._moments[np.ix_(ix, ix)] @ G.T))
+
+    def stabilise(
+        self, fit: OrderFit, method: str = "reflect", radius: float = STABLE_RADIUS
+    ) -> tuple[OrderFit, dict]:
+        """``fit`` with a stable A (and the record of what was done).
+
+        "reflect": every eigenvalue lambda of A with |lambda| >= 1 moves to the same angle at
+        modulus min(1/|lambda|, ``radius``) (1/conj(lambda) for |lambda| > 1/radius), the
+        others stay; then B is re-fitted by least squares with that A fixed. C, D and R are
+        the output equation's (y(t) on mu(t), u(t)), which A does not enter, so the one-step
+        predictions do not change; the cost is in the state equation, whose mean squared
+        residual grows by ``state_residual_increase`` (relative). "off" keeps A as fitted.
+        """
+        if method not in STABILISE:
+            raise ValueError(f"stabilise must be one of {STABILISE}")
+        A, B, n = fit.A, fit.B, fit.n
+        lam, V = np.linalg.eig(A)
+        rho = float(np.max(np.abs(lam), initial=0.0))
+        info = {
+            "stabilise": method,
+            "stabilised": False,
+            "spectral_radius_fitted": rho,
+            "spectral_radius": rho,
+            "state_residual_increase": 0.0,
+        }
+        if method == "off" or rho < 1.0:
+            return fit, info
+        mod = np.abs(lam)
+        out = mod >= 1.0
+        new = lam.copy()
+        new[out] = lam[out] / mod[out] * np.minimum(1.0 / mod[out], radius)
+        if np.linalg.cond(V) < 1e8:
+            A2 = (V @ np.diag(new) @ np.linalg.inv(V)).real
+        else:  # (nearly) defective A: shrink the whole spectrum instead
+            A2 = A * (radius / rho)
+        r, m = self.rank, self.m
+        if m:
+            E = self._moments
+            mu, mup, uu = np.r_[0:n], np.r_[r : r + n], np.r_[2 * r : 2 * r + m]
+            cross = E[np.ix_(mup, uu)] - A2 @ E[np.ix_(mu, uu)]
+            B2 = cross @ linalg.pinv_psd(E[np.ix_(uu, uu)])
+        else:
+            B2 = B
+        before = self._state_cost(n, A, B)
+        after = self._state_cost(n, A2, B2)
+        info.update(
+            stabilised=True,
+            spectral_radius=float(np.max(np.abs(np.linalg.eigvals(A2)))),
+            state_residual_increase=float(after / before - 1.0) if before > 0 else float("inf"),
+        )
+        return OrderFit(
+            n=n,
+            A=A2,
+            B=B2,
+            C=fit.C,
+            D=fit.D,
+            R=fit.R,
+            log_det_R=fit.log_det_R,
+            aic=fit.aic,
+            bic=fit.bic,
+        ), info
+
 
 class CVA:
     """CVA local predictive model for a fixed past horizon l.
 
     Parameters: ``l`` past horizon; ``k`` future horizon (default l); ``n`` state order
     (default: chosen by ``criterion`` among 1..``nmax``); ``future_inputs`` "remove"
-    (condition on u(t..t+k-1), Larimore's CVA, default) or "ignore" (eq. (4) literally).
+    (condition on u(t..t+k-1), Larimore's CVA, default) or "ignore" (eq. (4) literally);
+    ``stabilise`` "reflect" (default: eigenvalues of A outside the unit circle reflected
+    inside, B re-fitted, :meth:`OrderPath.stabilise`) or "off". ``info_`` records it
+    (``stabilised``, ``spectral_radius_fitted``, ``spectral_radius``,
+    ``state_residual_increase``).
 
     Learned attributes end in ``_``: ``A_, B_, C_, D_`` (scaled units), ``R_``,
     ``state_projection_``, ``past_mean_``, ``input_mean_``, ``input_scale_``,
@@ -348,6 +440,7 @@ class CVA:
         nmax: int = 10,  # noqa: E741
         criterion: str = "aic",
         future_inputs: str = "remove",
+        stabilise: str = "reflect",
     ):
         self.l = l
         self.k = k
@@ -355,21 +448,30 @@ class CVA:
         self.nmax = nmax
         self.criterion = criterion
         self.future_inputs = future_inputs
+        self.stabilise = stabilise
 
     # ---------------------------------------------------------------- fitting
     def fit(self, u, y, episodes=None, *, input_names=None, output_names=None) -> CVA:
         """Fit on inputs u (N, m) and outputs y (N, q); rows with NaN/inf are gaps."""
         if self.criterion not in CRITERIA:
             raise ValueError(f"criterion must be one of {CRITERIA}")
+        if self.stabilise not in STABILISE:
+            raise ValueError(f"stabilise must be one of {STABILISE}")
         with linalg.single_threaded_blas():
             data = prepare(u, y, episodes, input_names, output_names)
             path = OrderPath.compute(data, self.l, self.k or self.l, self.future_inputs)
             fit = path.fit(self.n) if self.n is not None else path.best(self.criterion, self.nmax)
-            return self._set(data, path, fit)
+            return self._set(data, path, fit, stabilise=self.stabilise)
 
     def _set(
-        self, data: Prepared, path: OrderPath, fit: OrderFit, search: list[dict] | None = None
+        self,
+        data: Prepared,
+        path: OrderPath,
+        fit: OrderFit,
+        search: list[dict] | None = None,
+        stabilise: str = "reflect",
     ) -> CVA:
+        fit, stability = path.stabilise(fit, stabilise)
         self.k_ = path.k
         self.n_ = fit.n
         self.inputs_ = data.input_names
@@ -399,7 +501,7 @@ class CVA:
                 for f in (path.fit(n) for n in path.orders(max(self.nmax, fit.n)))
             ]
         )
-        self.info_ = {}
+        self.info_ = dict(stability)
         return self
 
     def _check(self) -> None:
@@ -598,6 +700,7 @@ class CVA:
         model.info_ = {"observer": data.get("observer"), "target": data.get("target")}
         if data.get("criterion"):
             model.info_["criterion"] = data["criterion"]
+        model.info_.update({k: data[k] for k in STABILITY_FIELDS if k in data})
         if l < 1 or not outputs:
             raise BadInput(path, f"model file has l={l}, {q} outputs")
         model.raw_, model.path_ = data, ""

@@ -8,8 +8,15 @@ AIC(n) = N_w log|R| + 2 lambda(n) (or BIC: lambda(n) log N_w). Then
     case keep l-1.
 
 Reaching ``lmax`` keeps the l with the lowest criterion. ``early_stop=False`` tries every
-l and keeps the overall minimum. log|R| is in the outputs' own units (as in the paper's
-Table 1), so the threshold of rule (a) depends on those units: it is a parameter.
+l and keeps the overall minimum.
+
+Both rules are unit-free by default. log|R| is in the outputs' own units (as in the
+paper's Table 1), so rule (a) fires or not with the units (at l = 1 on small-valued
+outputs, never in pixels): its default threshold is -inf (off), ``logdet_stop=0`` is the
+paper's literal rule. Across l the criterion is compared per window
+(:meth:`OrderPath.per_window`): the number of windows N_w falls as l grows, and the total
+N_w log|R| would shift by the change of N_w times a constant that depends on the units.
+Within one l (the choice of n) per window and total are the same comparison.
 """
 
 from __future__ import annotations
@@ -20,7 +27,7 @@ import numpy as np
 
 from vslearn.config import ADVANCED, check_choice, setting
 from vslearn.errors import VslearnError
-from vslearn.sysid.cva import CRITERIA, CVA, InsufficientData, OrderPath, prepare
+from vslearn.sysid.cva import CRITERIA, CVA, STABILISE, InsufficientData, OrderPath, prepare
 from vslearn.sysid.linalg import single_threaded_blas
 
 FUTURE_INPUTS = ("remove", "ignore")
@@ -50,8 +57,9 @@ class CVASearch:
         None, "future horizon k", flag="--k", panel=METHOD, default_text="k = l"
     )
     logdet_stop: float = setting(
-        0.0,
-        "stop the l search once log|R| falls below this (the paper: 0; -inf: never)",
+        -np.inf,
+        "rule (a): stop the l search once log|R| (outputs' units) falls below this "
+        "(the paper: 0; -inf: never, only rule (b))",
         flag="--logdet-stop",
         panel=METHOD,
     )
@@ -80,11 +88,18 @@ class CVASearch:
         parse=_one_or_list,
         default_text="the search",
     )
+    stabilise: str = setting(
+        "reflect",
+        "reflect (eigenvalues of A outside the unit circle moved inside, B re-fitted) or off",
+        flag="--stabilise",
+        panel=METHOD,
+    )
 
     def __post_init__(self) -> None:
         self.criterion = str(self.criterion).lower()
         check_choice(self.criterion, CRITERIA, "--criterion")
         check_choice(self.future_inputs, FUTURE_INPUTS, "--future-inputs")
+        check_choice(self.stabilise, STABILISE, "--stabilise")
         for flag, values in (
             ("--lmax", [self.lmax]),
             ("--nmax", [self.nmax]),
@@ -112,6 +127,10 @@ class CVASearch:
         tried: list[tuple[OrderPath, object]] = []
         chosen = None
         reason = f"reached l={ls[-1]}" if ls else "no l to try"
+
+        def score(pf) -> float:
+            return pf[0].per_window(pf[1], crit)
+
         for l in ls:  # noqa: E741
             try:
                 path = OrderPath.compute(data, l, self.k or l, self.future_inputs)
@@ -143,15 +162,18 @@ class CVASearch:
             if best.log_det_R < self.logdet_stop:
                 chosen, reason = tried[-1], f"log|R| < {self.logdet_stop:g} at l={l}"
                 break
-            if len(tried) > 1 and getattr(best, crit) >= getattr(tried[-2][1], crit):
-                chosen, reason = tried[-2], f"{crit.upper()} stopped decreasing at l={l}"
+            if len(tried) > 1 and score(tried[-1]) >= score(tried[-2]):
+                chosen, reason = (
+                    tried[-2],
+                    f"{crit.upper()} per window stopped decreasing at l={l}",
+                )
                 break
         if not tried:
             raise VslearnError(
                 f"no (l, n) could be fitted (orders {self.orders} exceed every rank)"
             )
         if chosen is None:
-            chosen = min(tried, key=lambda pf: getattr(pf[1], crit))
+            chosen = min(tried, key=score)
         path, fit = chosen
         model = CVA(
             l=path.l,
@@ -160,8 +182,9 @@ class CVASearch:
             nmax=self.nmax,
             criterion=crit,
             future_inputs=self.future_inputs,
+            stabilise=self.stabilise,
         )
-        self.best_ = model._set(data, path, fit, search=table)
+        self.best_ = model._set(data, path, fit, search=table, stabilise=self.stabilise)
         self.best_.info_["criterion"] = crit
         self.table_ = table
         self.path_ = [
@@ -172,6 +195,8 @@ class CVASearch:
                 "aic": f.aic,
                 "bic": f.bic,
                 "n_windows": p.n_windows,
+                # the criterion per window in the outputs' units (what is compared across l)
+                "per_window": p.per_window(f, crit) + p.log_scale,
             }
             for p, f in tried
         ]
