@@ -1,12 +1,13 @@
 """DaISy real data: vslearn's CVA (l/AIC search) against SIPPY's CVA at the same order and horizon.
 
-    python benchmarks/daisy_vs_sippy.py --data DAISY_DIR                      # the paper's rules
-    python benchmarks/daisy_vs_sippy.py --data DAISY_DIR --logdet-stop=-inf   # rule (b) only
+    python benchmarks/daisy_vs_sippy.py --data DAISY_DIR                     # the defaults
+    python benchmarks/daisy_vs_sippy.py --data DAISY_DIR --stabilise off     # A as fitted
+    python benchmarks/daisy_vs_sippy.py --data DAISY_DIR --logdet-stop 0     # the paper's rule (a)
 
 Each set is split in time: the first 2/3 identify, the last 1/3 validate. vslearn runs
-the paper's search (l <= 10, n <= 10, AIC, k = l; rule (a) with threshold 0 on log|R|
-in the data's own units, or with --logdet-stop=-inf only rule (b): l grows while AIC
-decreases). SIPPY (PyPI sippy-unipi, benchmark-only) runs ``CVA`` with the
+the search (l <= 10, n <= 10, AIC, k = l) with its defaults: rule (b) alone (l grows while
+AIC per window decreases) and a stabilised A; --logdet-stop 0 adds the paper's rule (a)
+(stop once log|R| < 0, in the data's own units), --stabilise off keeps A as fitted. SIPPY (PyPI sippy-unipi, benchmark-only) runs ``CVA`` with the
 same order n and horizon f = p = max(l, n) (SIPPY needs f >= n), and with its own
 order selection (IC='AIC', orders 1-10, f = 10). SIPPY's data are centred on the
 identification means (its x0 = 0 then means "at the mean"); ours are scaled inside CVA.
@@ -88,11 +89,11 @@ def mean_fit(y, y_hat, start):
     return float(np.mean(fit_percent(y[start:], y_hat[start:])))
 
 
-def run(name: str, daisy: Path, logdet_stop: float = 0.0, k: int | None = None) -> dict:
+def run(name: str, daisy: Path, k: int | None = None, **options) -> dict:
     u, y = load(name, daisy)
     ui, yi, uv, yv = split(u, y)
     t0 = time.perf_counter()
-    search = CVASearch(lmax=10, nmax=10, logdet_stop=logdet_stop, k=k).fit(ui, yi)
+    search = CVASearch(lmax=10, nmax=10, k=k, **options).fit(ui, yi)
     ours_s = time.perf_counter() - t0
     model = search.best_
     l, n = search.best_l_, search.best_n_  # noqa: E741
@@ -108,6 +109,9 @@ def run(name: str, daisy: Path, logdet_stop: float = 0.0, k: int | None = None) 
         "ours_one": mean_fit(yv, one, l),
         "ours_free": mean_fit(yv, free, l),
         "ours_s": ours_s,
+        "rho": float(np.max(np.abs(model.eigenvalues()))),
+        "rho_fitted": float(model.info_.get("spectral_radius_fitted", np.nan)),
+        "state_cost": float(model.info_.get("state_residual_increase", np.nan)),
     }
     mu, my = ui.mean(axis=0), yi.mean(axis=0)
     f = max(l, n, search.best_.k_)
@@ -166,21 +170,29 @@ def main() -> None:
     ap.add_argument(
         "--logdet-stop",
         type=float,
-        default=0.0,
-        help="rule (a) threshold on log|R| (the paper: 0; -inf: rule (b) only)",
+        default=None,
+        help="rule (a) threshold on log|R| (default: the search's, -inf; the paper: 0)",
     )
+    ap.add_argument("--stabilise", default=None, help="reflect or off (default: the search's)")
     ap.add_argument("--k", type=int, default=None, help="future horizon (default k = l)")
     args = ap.parse_args()
+    options = {
+        key: value
+        for key, value in (("logdet_stop", args.logdet_stop), ("stabilise", args.stabilise))
+        if value is not None
+    }
     rows = []
     for name in args.sets:
-        row = run(name, args.data, args.logdet_stop, args.k)
+        row = run(name, args.data, args.k, **options)
         rows.append(row)
         print(
             f"{name:<18} l={row['l']:>2} n={row['n']:>2}  ours 1-step {row['ours_one']:6.1f} "
             f"free {row['ours_free']:7.1f} ({row['ours_s']:.3f} s) | SIPPY f={row['sippy_f']} "
             f"n={row['sippy_n']} 1-step {row['sippy_one']:6.1f} free {row['sippy_free']:7.1f} "
             f"({row['sippy_s']:.3f} s) | SIPPY AIC n={row['sippy_aic_n']} 1-step "
-            f"{row['sippy_aic_one']:6.1f} free {row['sippy_aic_free']:7.1f}",
+            f"{row['sippy_aic_one']:6.1f} free {row['sippy_aic_free']:7.1f} | our A: radius "
+            f"{row['rho_fitted']:.4f} -> {row['rho']:.4f}, state residual "
+            f"+{100 * row['state_cost']:.2f} %",
             flush=True,
         )
     table = markdown(rows)
