@@ -45,7 +45,9 @@ class CVASearch:
 
     The fields are the search's settings (and ``vslearn identify``'s options); ``fit`` sets
     ``table_`` (every (l, n) tried with log|R|, AIC, BIC and the windows used), ``path_``
-    (the chosen n per l), ``stop_reason_`` (why the search stopped) and ``best_``.
+    (the chosen n per l, with ``per_window``: the criterion compared across l),
+    ``stop_reason_`` (why the search stopped) and ``best_`` (its A stabilised unless
+    ``stabilise="off"``; ``best_.info_`` records it).
     """
 
     SECTION = "search"
