@@ -6,7 +6,13 @@ import shutil
 from pathlib import Path
 
 from vslearn.logs.artifacts import write_bytes_atomic
-from vslearn.report.figures import camera_strip, evenly_spaced, save_png, success_bars
+from vslearn.report.figures import (
+    camera_strip,
+    evenly_spaced,
+    save_png,
+    save_top_view,
+    success_bars,
+)
 from vslearn.report.markdown import md_table, rate
 
 IMG = "img"
@@ -43,7 +49,7 @@ def write_report(out: Path, rows: list[dict], summary: dict, training: list) -> 
         t = row["trial"]
         outcome = ", ".join(k for k in ("passed", "scored") if row[k]) or "no pass, no goal"
         lines += [f"## Trial {t} ({outcome}, {row['steps']} steps)", ""]
-        save_png(img / f"trial{t}_top.png", film["top_view"])
+        save_top_view(img / f"trial{t}_top.png", film["top_view"])
         lines += [f"![top view of trial {t}]({IMG}/trial{t}_top.png)", ""]
         for role, frames in film["frames"].items():
             picks = evenly_spaced(len(frames))

@@ -1,4 +1,5 @@
-"""PNG figures: camera strips (like the paper's Fig. 7), top views, success bars."""
+"""PNG figures: camera strips (like the paper's Fig. 7), top views with their legend,
+success bars."""
 
 from __future__ import annotations
 
@@ -47,6 +48,78 @@ def camera_strip(
 def evenly_spaced(n: int, count: int = 6) -> list[int]:
     """``count`` frame indices spread over ``n`` frames, first and last included."""
     return np.linspace(0, max(n - 1, 0), min(count, max(n, 1))).round().astype(int).tolist()
+
+
+def _hex(rgb: Sequence[int]) -> str:
+    return "#{:02x}{:02x}{:02x}".format(*(int(v) for v in rgb))
+
+
+def top_view_legend() -> list:
+    """Legend handles of a top view (vslearn.world.render.top_view): what each colour and
+    mark means."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    from vslearn.contract_colors import CONTRACT_RGB as C
+    from vslearn.world.render import FOV_PX, TRAIL_PX
+
+    def path(name: str) -> Line2D:
+        return Line2D([], [], color=_hex(C[name]), lw=TRAIL_PX, label=f"{name}'s path")
+
+    return [
+        Patch(facecolor=_hex(C["passer"]), edgecolor="black", label="passer (black line: heading)"),
+        Patch(
+            facecolor=_hex(C["shooter"]), edgecolor="black", label="shooter (black line: heading)"
+        ),
+        Line2D([], [], ls="", marker="o", ms=8, color=_hex(C["ball"]), mec="none", label="ball"),
+        Patch(facecolor=_hex(C["goal"]), label="goal"),
+        path("passer"),
+        path("shooter"),
+        path("ball"),
+        Line2D([], [], color="#606060", lw=FOV_PX * 0.8, label="camera's view (thin, its colour)"),
+    ]
+
+
+def top_view_figure(rgb: np.ndarray, title: str = ""):
+    """A matplotlib Figure of a top view image with its legend below (the caller closes it)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    h, w = rgb.shape[:2]
+    fig, ax = plt.subplots(figsize=(max(w / 100, 6.0), h / 100 + 0.75), dpi=100)
+    ax.imshow(rgb, interpolation="nearest")
+    ax.set_axis_off()
+    if title:
+        ax.set_title(title, fontsize=9)
+    ax.legend(
+        handles=top_view_legend(),
+        loc="upper center",
+        bbox_to_anchor=(0.5, 0.0),
+        ncol=3,
+        fontsize=7,
+        frameon=False,
+        handlelength=1.6,
+        columnspacing=1.0,
+    )
+    fig.subplots_adjust(
+        left=0.01, right=0.99, top=0.99 if not title else 0.93, bottom=0.75 / (h / 100 + 0.75)
+    )
+    return fig
+
+
+def save_top_view(path: str | Path, rgb: np.ndarray, title: str = "") -> Path:
+    """A top view with its legend as PNG, atomically."""
+    import matplotlib.pyplot as plt
+
+    fig = top_view_figure(rgb, title)
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png")
+    finally:
+        plt.close(fig)
+    return Path(path)
 
 
 def success_bars(

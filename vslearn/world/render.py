@@ -25,6 +25,9 @@ BACKGROUND = (120, 120, 120)  # beyond the walls
 _SHIFT = 4
 _SCALE = float(1 << _SHIFT)
 _NOISE_BANK = 16
+#: line widths of the top view (px): the paths are thicker than the cameras' view lines
+TRAIL_PX = 2
+FOV_PX = 1
 
 
 def static_scene(profile: WorldProfile) -> list[tuple[np.ndarray, tuple[int, int, int]]]:
@@ -202,7 +205,14 @@ def top_view(
     trails: dict | None = None,
     cameras: dict | None = None,
 ) -> np.ndarray:
-    """An RGB top view of the field at ``scale`` px/m, with optional trails {name: (n, 2) xy}."""
+    """An RGB top view of the field at ``scale`` px/m, with optional trails {name: (n, 2) xy}.
+
+    What is drawn (the legend of :func:`vslearn.report.figures.top_view_figure`): the field
+    (green) inside its walls (white), the half-way line (grey), the goal (blue, on the +x side,
+    right), each robot as a filled rectangle in its colour (passer cyan, shooter magenta) with
+    a black heading line from its centre to its front, its camera's horizontal field of view
+    as two thin lines in its colour (``cameras``), the ball as an orange disc, and the paths
+    (``trails``) as thicker lines in the colour of the body that made them."""
     f = profile.field
     margin = 0.1 + f.goal_depth
     width = int(round((f.length + 2 * margin) * scale))
@@ -231,7 +241,7 @@ def top_view(
         if len(xy) > 1:
             colour = COLOURS.get(name, (255, 255, 255))
             pts = np.round(np.array([px(x, y) for x, y in xy]) * _SCALE).astype(np.int32)
-            cv2.polylines(img, [pts], False, colour, 1, cv2.LINE_AA, _SHIFT)
+            cv2.polylines(img, [pts], False, colour, TRAIL_PX, cv2.LINE_AA, _SHIFT)
     for role in ("shooter", "passer"):
         r = truth[role]
         p = profile.robots[role]
@@ -267,7 +277,7 @@ def top_view(
                     tuple(int(v) for v in px(r["x"], r["y"])),
                     tuple(int(v) for v in end),
                     COLOURS[role],
-                    1,
+                    FOV_PX,
                     cv2.LINE_AA,
                 )
     b = truth["ball"]
