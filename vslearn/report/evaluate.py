@@ -1,7 +1,9 @@
-"""The human report of ``vslearn evaluate``: report.md with the success table and PNG figures."""
+"""The human report of ``vslearn evaluate``: report.md with the success table (the evaluated
+agents beside the baseline and the floor) and PNG figures."""
 
 from __future__ import annotations
 
+import math
 import shutil
 from pathlib import Path
 
@@ -13,9 +15,68 @@ from vslearn.report.figures import (
     save_top_view,
     success_bars,
 )
-from vslearn.report.markdown import md_table, rate
+from vslearn.report.markdown import md_table
 
 IMG = "img"
+
+
+def rate_se(count: int, total: int) -> str:
+    """'22/50 (0.44 ± 0.07)': the rate with its binomial standard error."""
+    if not total:
+        return "0/0"
+    p = count / total
+    return f"{count}/{total} ({p:.2f} ± {math.sqrt(p * (1 - p) / total):.2f})"
+
+
+def difference(d: dict) -> str:
+    """'+0.14 ± 0.09 (95 % CI -0.04 to +0.32)'"""
+    if d["se"] is None:
+        return f"{d['diff']:+.2f}"
+    lo, hi = d["ci95"]
+    return f"{d['diff']:+.2f} ± {d['se']:.2f} (95 % CI {lo:+.2f} to {hi:+.2f})"
+
+
+def who(agents: dict) -> str:
+    return "; ".join(f"{role} `{a}`" for role, a in agents.items())
+
+
+def comparison_lines(summary: dict, others: list[dict]) -> list[str]:
+    """The evaluated agents beside the baseline and the floor, same trials."""
+    n = summary["trials"]
+    rows = [
+        {
+            "run": "evaluated",
+            "agents": who(summary["agents"]),
+            "pass": rate_se(summary["pass_success"], n),
+            "shoot": rate_se(summary["shoot_success"], n),
+            "collisions": summary["collisions"],
+            "pass: evaluated − this": "",
+            "shoot: evaluated − this": "",
+        }
+    ]
+    for o in others:
+        rows.append(
+            {
+                "run": f"{o['run']} ({o['behaviour']})",
+                "agents": who(o["agents"]),
+                "pass": rate_se(o["pass_success"], n),
+                "shoot": rate_se(o["shoot_success"], n),
+                "collisions": o["collisions"],
+                "pass: evaluated − this": difference(o["difference"]["pass"]),
+                "shoot: evaluated − this": difference(o["difference"]["shoot"]),
+            }
+        )
+    return [
+        md_table(rows),
+        "",
+        "Every run plays the same trials (same seeds, same starting positions); a run below "
+        "the first puts the given roles on the baseline behaviour or on random (the floor), "
+        "the other roles unchanged. ± is the standard error: binomial for a rate, and for a "
+        "difference that of the mean of the per-trial differences (the trials are paired), "
+        "with its normal-approximation 95 % interval (too narrow with few trials or rates "
+        "near 0 or 1; 0 when every trial agrees). `--no-baseline` skips these runs.",
+        "",
+    ]
 
 
 def write_report(out: Path, rows: list[dict], summary: dict, training: list) -> Path:
@@ -29,18 +90,25 @@ def write_report(out: Path, rows: list[dict], summary: dict, training: list) -> 
         f"{n} trials, seed {summary['seed']}. Passer: `{summary['agents']['passer']}`; "
         f"shooter: `{summary['agents']['shooter']}`.",
         "",
-        md_table(
-            [
-                {"": "pass", "success": rate(summary["pass_success"], n)},
-                {"": "shoot", "success": rate(summary["shoot_success"], n)},
-                {"": "collisions (total)", "success": summary["collisions"]},
-            ]
-        ),
-        "",
     ]
-    success_bars(
-        [(summary["world"], summary["pass_rate"], summary["shoot_rate"])], img / "success.png"
-    )
+    others = summary.get("comparison", [])
+    if others:
+        lines += comparison_lines(summary, others)
+    else:
+        lines += [
+            md_table(
+                [
+                    {"": "pass", "success": rate_se(summary["pass_success"], n)},
+                    {"": "shoot", "success": rate_se(summary["shoot_success"], n)},
+                    {"": "collisions (total)", "success": summary["collisions"]},
+                ]
+            ),
+            "",
+        ]
+    groups = [("evaluated", summary["pass_rate"], summary["shoot_rate"])] if others else []
+    groups = groups or [(summary["world"], summary["pass_rate"], summary["shoot_rate"])]
+    groups += [(f"{o['run']}: {o['behaviour']}", o["pass_rate"], o["shoot_rate"]) for o in others]
+    success_bars(groups, img / "success.png")
     lines += [f"![success rates]({IMG}/success.png)", ""]
     for row in rows:
         film = row.pop("_film", None)

@@ -12,6 +12,7 @@ from vslearn.errors import VslearnError
 
 SOURCES = ("images", "features")
 DEFAULT_BASELINE = "scripted"
+FLOOR = "random"  # the behaviour evaluate reports as the floor
 REPORT = f"{ADVANCED}: report"
 
 
@@ -100,6 +101,13 @@ class EvaluateConfig:
         1,
         "trials filmed for the report (top view, camera strips)",
         flag="--samples",
+        panel=REPORT,
+    )
+    compare: bool = setting(
+        True,
+        "also play the same trials with the given roles on --baseline and on random (the "
+        "floor), reported beside the policies with the differences",
+        flag="--with-baseline/--no-baseline",
         panel=REPORT,
     )
 

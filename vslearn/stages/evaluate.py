@@ -2,11 +2,14 @@
 
 Trials are independent: trial i plays in a world seeded from ``SeedSequence([seed, i])``, so
 the results do not depend on how trials are split over workers. A role without a policy
-plays its baseline behaviour (``scripted`` by default).
+plays its baseline behaviour (``scripted`` by default). By default the same trials are also
+played with the given roles on the baseline and on random (the floor), so the report shows
+the policies beside them, with the paired differences.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,7 +22,10 @@ from vslearn.logs.tables import write_table_atomic
 from vslearn.parallel import get_executor
 from vslearn.progress import log
 from vslearn.rl.evaluation import make_agent, play_trial, summarise
-from vslearn.stages.configs import DEFAULT_BASELINE, REPORT, EvaluateConfig  # noqa: F401
+from vslearn.stages.configs import DEFAULT_BASELINE, FLOOR, REPORT, EvaluateConfig  # noqa: F401
+
+ROLES = ("passer", "shooter")
+Z95 = 1.959964  # the normal quantile of a two-sided 95 % interval
 
 SUMMARY_KEYS = (
     "trials",
@@ -104,6 +110,36 @@ def play(
     max_steps: int | None = None,
 ) -> list[dict]:
     """Play ``trials`` trials, split in chunks over the executor; rows in trial order."""
+    return play_runs(
+        [agents],
+        world,
+        trials,
+        seed,
+        scenario,
+        epsilon,
+        record,
+        executor,
+        scheduler,
+        workers,
+        max_steps,
+    )[0]
+
+
+def play_runs(
+    runs: list[dict[str, str | None]],
+    world: str = "sim",
+    trials: int = 100,
+    seed: int = 0,
+    scenario: str = "pass_shoot",
+    epsilon: float = 0.0,
+    record: int = 0,
+    executor: str = "local",
+    scheduler: str | None = None,
+    workers: int | None = None,
+    max_steps: int | None = None,
+) -> list[list[dict]]:
+    """The same ``trials`` (same seeds, same starts) for each agent set of ``runs``, on one
+    executor; the first run films the first ``record`` trials. Rows per run in trial order."""
     if trials < 1:
         raise VslearnError("--trials must be at least 1")
     with get_executor(executor, scheduler, workers) as ex:
@@ -118,13 +154,74 @@ def play(
                 chunk,
                 agents,
                 epsilon,
-                [t for t in film if t in chunk],
+                [t for t in film if t in chunk] if run == 0 else [],
                 max_steps,
             )
+            for run, agents in enumerate(runs)
             for chunk in chunks
         ]
         results = ex.map(run_trial_chunk, specs, description=f"trials ({world})")
-    return [row for chunk in results for row in chunk]
+    k = len(chunks)
+    return [
+        [row for chunk in results[i * k : (i + 1) * k] for row in chunk] for i in range(len(runs))
+    ]
+
+
+def comparison_runs(config: EvaluateConfig, agents: dict[str, str]) -> list[tuple[str, str, dict]]:
+    """(label, behaviour, agents) of the runs played beside the evaluated one: the roles given
+    (``--passer``, ``--shooter``) on ``--baseline``, then on random (the floor), the other
+    roles as evaluated; a run that would repeat the evaluated one or an earlier one is left
+    out, so nothing is compared when no role is given."""
+    given = [r for r in ROLES if getattr(config, r) is not None]
+    runs: list[tuple[str, str, dict]] = []
+    seen = [agents]
+    for label, behaviour in (("baseline", config.baseline), ("floor", FLOOR)):
+        other = {r: check_agent(behaviour, r) if r in given else a for r, a in agents.items()}
+        if given and other not in seen:
+            seen.append(other)
+            runs.append((label, behaviour, other))
+    return runs
+
+
+def binomial_se(count: int, trials: int) -> float:
+    """Standard error of a success rate, sqrt(p (1 - p) / n)."""
+    p = count / trials
+    return math.sqrt(p * (1 - p) / trials)
+
+
+def paired_difference(evaluated: list[bool], other: list[bool]) -> dict:
+    """Rate of ``evaluated`` minus rate of ``other`` over the same trials, with the standard
+    error of the mean of the per-trial differences (paired: same seeds, same starts) and its
+    normal-approximation 95 % interval (None for a single trial)."""
+    d = np.asarray(evaluated, float) - np.asarray(other, float)
+    diff = float(d.mean())
+    if len(d) < 2:
+        return {"diff": diff, "se": None, "ci95": None}
+    se = float(d.std(ddof=1) / math.sqrt(len(d)))
+    return {"diff": diff, "se": se, "ci95": [diff - Z95 * se, diff + Z95 * se]}
+
+
+def compare(rows: list[dict], label: str, behaviour: str, agents: dict, other: list[dict]) -> dict:
+    """The summary of a comparison run and the evaluated run's differences from it."""
+    n = len(other)
+    passes = sum(bool(r["passed"]) for r in other)
+    goals = sum(bool(r["scored"]) for r in other)
+    return {
+        "run": label,
+        "behaviour": behaviour,
+        "agents": agents,
+        "pass_success": passes,
+        "shoot_success": goals,
+        "collisions": int(sum(int(r["collisions"]) for r in other)),
+        "pass_rate": passes / n,
+        "shoot_rate": goals / n,
+        "pass_se": binomial_se(passes, n),
+        "shoot_se": binomial_se(goals, n),
+        "difference": {
+            "pass": paired_difference([r["passed"] for r in rows], [r["passed"] for r in other]),
+            "shoot": paired_difference([r["scored"] for r in rows], [r["scored"] for r in other]),
+        },
+    }
 
 
 def rows_table(rows: list[dict]) -> pa.Table:
@@ -142,7 +239,10 @@ def evaluate(
     workers: int | None = None,
 ) -> dict:
     """Play the trials, write results.parquet, summary.json and report.md (+ PNGs) to ``out``;
-    ``training``: training folders whose learning curves go in the report."""
+    with ``config.compare`` the same trials with the given roles on the baseline and on random
+    too (:func:`comparison_runs`; their rows in comparison.parquet, their rates and the
+    differences in summary.json ``comparison``). ``training``: training folders whose learning
+    curves go in the report."""
     c = config
     passer, shooter, world, trials, seed = c.passer, c.shooter, c.world, c.trials, c.seed
     scenario, baseline, samples = c.scenario, c.baseline, c.samples
@@ -153,8 +253,9 @@ def evaluate(
         "passer": check_agent(passer, "passer") or check_agent(baseline, "passer"),
         "shooter": check_agent(shooter, "shooter") or check_agent(baseline, "shooter"),
     }
-    rows = play(
-        agents,
+    others = comparison_runs(c, agents) if c.compare else []
+    rows, *other_rows = play_runs(
+        [agents, *(a for _, _, a in others)],
         world,
         trials,
         seed,
@@ -170,10 +271,24 @@ def evaluate(
     summary["scenario"] = scenario
     summary["seed"] = seed
     summary["agents"] = agents
+    summary["pass_se"] = binomial_se(summary["pass_success"], summary["trials"])
+    summary["shoot_se"] = binomial_se(summary["shoot_success"], summary["trials"])
+    if others:
+        summary["comparison"] = [
+            compare(rows, label, behaviour, a, played)
+            for (label, behaviour, a), played in zip(others, other_rows, strict=True)
+        ]
     from vslearn.report.evaluate import write_report
 
     write_report(out, rows, summary, training or [])
     write_table_atomic(rows_table(rows), out / "results.parquet")
+    if others:
+        labelled = [
+            {"run": label, **r}
+            for (label, _, _), played in zip(others, other_rows, strict=True)
+            for r in played
+        ]
+        write_table_atomic(rows_table(labelled), out / "comparison.parquet")
     write_json_atomic(out / "summary.json", summary)
     log(
         f"{out}: {summary['trials']} trials, pass {summary['pass_success']}, shoot {summary['shoot_success']}"

@@ -269,6 +269,7 @@ def play_robots(
         seed=seed,
         scenario=scenario or cfg.scenario,
         baseline="stationary",
+        compare=False,  # Table 2 is the comparison: before against after
         **{role: str(folder) for role, folder in robots.items()},
     )
     return evaluate(config, out, executor=executor, scheduler=scheduler, workers=workers)
