@@ -87,3 +87,12 @@ def test_the_paired_difference_and_its_standard_error():
     assert d["ci95"] == pytest.approx([0.5 - 1.959964 * d["se"], 0.5 + 1.959964 * d["se"]])
     assert paired_difference([True], [False]) == {"diff": 1.0, "se": None, "ci95": None}
     assert binomial_se(1, 4) == pytest.approx((0.25 * 0.75 / 4) ** 0.5)
+
+
+def test_the_console_table_has_a_row_per_run(cli, tmp_path):
+    code, stdout, err = cli(
+        "evaluate", "--out", tmp_path / "ev", "--trials", "2", "--scenario", "pass",
+        "--samples", "0", "--workers", "1", "--shooter", "stationary",
+    )  # fmt: skip
+    assert code == 0, err
+    assert "evaluated" in stdout and "baseline (scripted)" in stdout and "floor (random)" in stdout

@@ -50,7 +50,10 @@ def evaluate(
     if json_out:
         emit_json(summary)
         return
-    print_table(
-        [{k: summary[k] for k in SUMMARY_KEYS}],
-        title=f"evaluate -> {out}",
-    )
+    rows = [{"run": "evaluated", **{k: summary[k] for k in SUMMARY_KEYS}}]
+    for other in summary.get("comparison", []):
+        rows.append(
+            {"run": f"{other['run']} ({other['behaviour']})"}
+            | {k: other.get(k, summary[k]) for k in SUMMARY_KEYS}
+        )
+    print_table(rows, title=f"evaluate -> {out} (the same trials in every run)")
