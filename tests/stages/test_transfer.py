@@ -150,6 +150,16 @@ def test_transfer_schedule_on_a_tiny_budget(cli, sim_results, tmp_path):
     }
     report = (out / "report.md").read_text()
     assert "Table 1" in report and "Table 2" in report and "57/100" in report
+    assert all(r["windows"] >= 1 for r in t1)
+    assert "2·q·log(s)" in report and "2·q·log(s)" in (out / "table1.md").read_text()
+    # the evaluations are linked, and the filmed trial of the "after" one is shown
+    for folder in ("evaluate", "tasks/shoot/before", "tasks/pass/after"):
+        assert f"({folder}/report.md)" in report and (out / folder / "report.md").is_file()
+    assert "select/" not in report  # no --select-trials: no guard folders
+    for picture in ("trial0_top.png", "trial0_passer.png", "trial0_shooter.png"):
+        assert f"](evaluate/img/{picture})" in report
+        assert (out / "evaluate" / "img" / picture).is_file()
+    assert "comparison" not in json.loads((out / "evaluate" / "summary.json").read_text())
     # the paper's rule: a robot whose model orders did not grow goes on with its own models
     sim_n = {(r["observer"], r["target"]): r["n"] for r in t1 if r["world"] == "sim"}
     real_n = {(r["observer"], r["target"]): r["n"] for r in t1 if r["world"] == "real"}
@@ -306,3 +316,20 @@ def test_a_robot_whose_model_order_grew_goes_on_in_the_simulation_basis(cli, sim
                 c = 0.0 if basis is None else np.array(basis["offset"])[: t_sim.dims, None]
                 np.testing.assert_allclose(t_new.edges, t_sim.edges - c, rtol=0, atol=1e-12)
     assert "basis" in (out / "report.md").read_text()
+
+
+def test_the_report_notes_table_1s_units_and_links_only_the_evaluations_that_exist(tmp_path):
+    from vslearn.report.markdown import TABLE1_UNITS
+    from vslearn.report.transfer import write_tables
+
+    model = {"observer": "shooter", "target": "ball", "l": 2, "n": 4, "log_det_R": 9.5}
+    rows = [{"world": "sim", **model, "aic": 2100.0, "windows": 200}]
+    (tmp_path / "tasks" / "pass" / "after" / "img").mkdir(parents=True)
+    (tmp_path / "tasks" / "pass" / "after" / "report.md").write_text("#")
+    write_tables(tmp_path, rows, {"config": {"scenario": "pass_shoot"}}, [])
+    report = (tmp_path / "report.md").read_text()
+    table = report.split("## Table 1: estimated dimensions")[1].split(TABLE1_UNITS)[0]
+    assert "| aic | windows |" in table and "| 200 |" in table  # the note follows the table
+    assert "N_w log|R| + 2λ(n)" in TABLE1_UNITS
+    assert "(tasks/pass/after/report.md)" in report and "(evaluate/report.md)" not in report
+    assert "![" not in report  # nothing filmed

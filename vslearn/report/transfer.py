@@ -11,7 +11,7 @@ import pyarrow as pa
 
 from vslearn.logs.artifacts import write_bytes_atomic
 from vslearn.logs.tables import write_table_atomic
-from vslearn.report.markdown import md_table, rate
+from vslearn.report.markdown import TABLE1_UNITS, md_table, rate
 
 #: the paper's Table 1 and Table 2, for the report
 PAPER_TABLE1 = [
@@ -51,8 +51,8 @@ def after_label(summary: dict) -> str:
 
 
 def table1(sim_models: list[dict], real_models: list[dict]) -> list[dict]:
-    """Estimated l, n, log|R|, AIC per observer and target, sim and real (from the model
-    files' contents)."""
+    """Estimated l, n, log|R|, AIC (and the windows N_w) per observer and target, sim and real
+    (from the model files' contents)."""
     rows = []
     for world, docs in (("sim", sim_models), ("real", real_models)):
         for data in docs:
@@ -65,6 +65,7 @@ def table1(sim_models: list[dict], real_models: list[dict]) -> list[dict]:
                     "n": int(data["n"]),
                     "log_det_R": float(data["log_det_R"]),
                     "aic": float(data["aic"]),
+                    "windows": int(data["n_windows"]) if "n_windows" in data else None,
                 }
             )
     return rows
@@ -154,6 +155,51 @@ def table2(summary: dict) -> list[dict]:
     return rows
 
 
+#: the evaluation folders transfer writes (relative to its --out), with what they hold
+EVALUATIONS = (
+    ("evaluate", "Table 2's after: the deployed policies, greedy"),
+    ("select/simulation", "the guard (--select-trials): the simulation pair"),
+    ("select/relearned", "the guard (--select-trials): the re-learned pair"),
+    ("tasks/shoot/before", "the shooter alone in shoot, simulation policy"),
+    ("tasks/shoot/after", "the shooter alone in shoot, deployed policy"),
+    ("tasks/pass/before", "the passer alone in pass, simulation policy"),
+    ("tasks/pass/after", "the passer alone in pass, deployed policy"),
+)
+
+
+def evaluation_lines(out: Path) -> list[str]:
+    """Links to the evaluation folders of ``out`` that exist, and the pictures (top view,
+    camera strips) of the filmed trials of the "after" evaluation."""
+    found = [(f, what) for f, what in EVALUATIONS if (out / f / "report.md").is_file()]
+    if not found:
+        return []
+    lines = ["## Evaluations", ""]
+    lines += [
+        f"- [`{f}/`]({f}/report.md): {what} (`{f}/summary.json`, `{f}/results.parquet`)"
+        for f, what in found
+    ]
+    lines.append("")
+    img = out / "evaluate" / "img"
+    for top in sorted(img.glob("trial*_top.png"), key=lambda p: int(p.stem[5:-4] or 0)):
+        t = top.stem[5:-4]
+        lines += [
+            f"### Trial {t} of the evaluation ([report](evaluate/report.md))",
+            "",
+            f"![top view of trial {t}](evaluate/img/{top.name})",
+            "",
+        ]
+        for role in ("passer", "shooter"):
+            strip = img / f"trial{t}_{role}.png"
+            if strip.is_file():
+                lines += [
+                    f"{role} camera:",
+                    "",
+                    f"![{role} camera, trial {t}](evaluate/img/{strip.name})",
+                    "",
+                ]
+    return lines
+
+
 def write_tables(out: Path, rows1: list[dict], summary: dict, swap: list[dict]) -> None:
     """table1/table2 (.parquet, .md), model_swap.parquet and report.md."""
     rows2 = table2(summary) if summary.get("before") and summary.get("after") else []
@@ -182,9 +228,10 @@ def write_tables(out: Path, rows1: list[dict], summary: dict, swap: list[dict]) 
         "## Table 1: estimated dimensions",
         "",
         md_table(t1),
+        TABLE1_UNITS,
         "",
     ]
-    write_bytes_atomic(out / "table1.md", md_table(t1).encode())
+    write_bytes_atomic(out / "table1.md", (md_table(t1) + "\n" + TABLE1_UNITS + "\n").encode())
     if rows2:
         t2 = [
             {
@@ -219,6 +266,7 @@ def write_tables(out: Path, rows1: list[dict], summary: dict, swap: list[dict]) 
         ]
     else:
         text += ["Table 2 needs a world to play in; the target was a folder of logs.", ""]
+    text += evaluation_lines(out)
     if summary.get("relearn"):
         text += ["## Re-learning", ""]
         for role, plan in summary["relearn"].items():
