@@ -55,6 +55,7 @@ def test_one_mcap_per_episode_with_the_contract_topics(logs):
 
 def test_messages_follow_the_schemas(logs):
     log = open_log(logs / "episode_00000.mcap")
+    start = json.loads(log.metadata()["vslearn"]["start_time_ns"])
     steps = []
     for msg in log.messages():
         assert msg.t_ns % 100_000_000 == 0
@@ -80,7 +81,7 @@ def test_messages_follow_the_schemas(logs):
                 "reward_passer",
                 "done",
             }
-            assert msg.t_ns == msg.data["step"] * 100_000_000
+            assert msg.t_ns == start + msg.data["step"] * 100_000_000
             steps.append(msg.data)
     assert [s["step"] for s in steps] == list(range(len(steps)))
     assert steps[-1]["done"] and not any(s["done"] for s in steps[:-1])

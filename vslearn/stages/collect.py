@@ -6,6 +6,11 @@ result is the same whatever the executor or the number of workers, and a rerun s
 episodes whose file is already complete (files appear only when complete) and was written
 with the same settings.
 
+Log times start at ``--start-time`` (default :data:`DEFAULT_START`, fixed so that the same
+inputs and seed give byte-identical files; ``now`` takes the wall clock), episode i
+i x (max_steps + 1) steps later; the ``vslearn`` metadata record has each episode's
+``start_time_ns`` and ``start_time`` (ISO 8601, UTC) and the run's ``run_start_time``.
+
 Row convention (matches Gymnasium): the messages at step s carry the frame and features
 seen at s, the command chosen from them (applied from s to s+1), the world truth at s, and
 in ``/episode`` the reward and events of the transition that *led to* s, with ``done`` when
@@ -25,11 +30,52 @@ from vslearn.errors import BadInput, VslearnError
 
 FORMAT = "vslearn.episode/1"
 STEP_NS = 100_000_000  # 10 Hz
+#: the default --start-time: fixed, so that the same inputs and seed give the same bytes
+DEFAULT_START = "2026-01-01T00:00:00Z"
 ROLES = ("shooter", "passer")
 SCENARIO_CHOICES = ("pass", "shoot", "pass_shoot")
 
 
 PLAYERS = f"{ADVANCED}: players"
+LOGS = f"{ADVANCED}: logs"
+
+
+def start_time_ns(text: str) -> int:
+    """``--start-time``: an ISO 8601 time (UTC when it names no zone; not before 1970) as ns
+    since the Unix epoch, or ``now``: the wall clock, to the millisecond."""
+    import datetime as dt
+    import time
+
+    if text.strip().lower() == "now":
+        return time.time_ns() // 1_000_000 * 1_000_000
+    try:
+        when = dt.datetime.fromisoformat(text.strip())
+    except ValueError:
+        raise VslearnError(
+            f"--start-time {text!r}: expected an ISO 8601 time such as {DEFAULT_START}, or now"
+        ) from None
+    if when.tzinfo is None:
+        when = when.replace(tzinfo=dt.UTC)
+    delta = when - dt.datetime(1970, 1, 1, tzinfo=dt.UTC)
+    ns = (delta.days * 86_400 + delta.seconds) * 1_000_000_000 + delta.microseconds * 1000
+    if ns < 0:
+        raise VslearnError(f"--start-time {text!r}: log times cannot be before 1970")
+    return ns
+
+
+def iso_time(ns: int) -> str:
+    """ns since the Unix epoch as ISO 8601 UTC: '2026-01-01T00:00:00Z', '...:03.5Z'."""
+    import datetime as dt
+
+    when = dt.datetime.fromtimestamp(ns // 1_000_000_000, dt.UTC)
+    frac = f"{ns % 1_000_000_000:09d}".rstrip("0")
+    return when.strftime("%Y-%m-%dT%H:%M:%S") + (f".{frac}" if frac else "") + "Z"
+
+
+def episode_start_ns(start_ns: int, index: int, max_steps: int) -> int:
+    """Episode ``index``'s first message: the episodes laid end to end from ``start_ns``, each
+    given the time of its longest run (max_steps + 1 messages per topic at 10 Hz)."""
+    return start_ns + index * (max_steps + 1) * STEP_NS
 
 
 def policy_pairs(value) -> tuple[tuple[str, str], ...]:
@@ -101,6 +147,14 @@ class CollectConfig:
         flag="--epsilon",
         panel=PLAYERS,
     )
+    start_time: str = setting(
+        DEFAULT_START,
+        "log time of episode 0's first message: ISO 8601 (UTC unless a zone is given), or "
+        "now (the wall clock: the logs then differ from run to run); episode i starts "
+        "i x (max steps + 1) x 0.1 s later",
+        flag="--start-time",
+        panel=LOGS,
+    )
 
     def __post_init__(self) -> None:
         if self.episodes < 1:
@@ -111,6 +165,7 @@ class CollectConfig:
             raise VslearnError("--epsilon must be in [0, 1]")
         if self.epsilon > 0 and not self.policies:
             raise VslearnError("--epsilon goes with --policy")
+        start_time_ns(self.start_time)  # a bad --start-time fails before any episode
         if self.scenario not in SCENARIO_CHOICES:
             raise VslearnError(
                 f"unknown scenario {self.scenario!r} (choose from {', '.join(SCENARIO_CHOICES)})"
@@ -143,6 +198,7 @@ class CollectConfig:
             "format": FORMAT,
             "policies": [(r, _folder_digest(p)) for r, p in self.policies],
             "epsilon": self.epsilon,
+            "start_time": self.start_time,
         }
         return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
 
@@ -209,6 +265,7 @@ def collect_episode(task: dict[str, Any]) -> dict[str, Any]:
     obs = world.reset(config.scenario)
     for b in behaviours.values():
         b.reset()
+    t0_ns = episode_start_ns(task["start_ns"], index, world.max_steps)
     metadata = {
         "format": FORMAT,
         "episode": index,
@@ -226,6 +283,9 @@ def collect_episode(task: dict[str, Any]) -> dict[str, Any]:
         "behaviours": {r: b.describe() for r, b in behaviours.items()},
         "max_steps": world.max_steps,
         "fingerprint": task["fingerprint"],
+        "start_time_ns": t0_ns,
+        "start_time": iso_time(t0_ns),
+        "run_start_time": iso_time(task["start_ns"]),
     }
     counts = {
         "steps": 0,
@@ -240,7 +300,7 @@ def collect_episode(task: dict[str, Any]) -> dict[str, Any]:
     with McapLogWriter(path, metadata=metadata) as writer:
         step = 0
         while True:
-            t_ns = step * STEP_NS
+            t_ns = t0_ns + step * STEP_NS
             actions = {} if done else {r: int(behaviours[r].act(obs[r], rngs[r])) for r in ROLES}
             for role in ROLES:
                 o = obs[role]
@@ -315,7 +375,7 @@ def _existing(path: Path, fingerprint: str) -> dict[str, Any] | None:
         raise BadInput(
             path,
             "was written with other settings (world, behaviour, scenario, seed, "
-            "images or steps); use another --out folder",
+            "images, steps or start time); use another --out folder",
         )
     summary = {k: json.loads(v) for k, v in meta.get("vslearn_summary", {}).items()}
     if "steps" not in summary:
@@ -357,6 +417,7 @@ def collect(
     for role, folder in config.policies:  # load once here: a bad policy fails before any episode
         make_behaviour("policy", role, path=folder, epsilon=config.epsilon)
     fingerprint = config.fingerprint(profile.to_dict() | {"source": ""})
+    start_ns = start_time_ns(config.start_time)  # "now": once, for every episode of the run
     results: dict[int, dict] = {}
     todo = []
     for index in range(config.episodes):
@@ -370,6 +431,7 @@ def collect(
                     "index": index,
                     "fingerprint": fingerprint,
                     "profile": profile.to_dict(),
+                    "start_ns": start_ns,
                 }
             )
     out.mkdir(parents=True, exist_ok=True)
