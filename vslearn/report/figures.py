@@ -137,9 +137,10 @@ def success_bars(
     ax.bar(x - 0.18, [g[1] for g in groups], 0.36, label="pass", color="#00b4b4")
     ax.bar(x + 0.18, [g[2] for g in groups], 0.36, label="shoot", color="#c000c0")
     ax.set_xticks(x, labels)
-    ax.set_ylim(0, 1)
+    ax.set_ylim(0, 1.15)  # room for the legend above a rate of 1
+    ax.set_yticks(np.linspace(0, 1, 6))
     ax.set_ylabel("success rate")
-    ax.legend(loc="upper left", frameon=False)
+    ax.legend(loc="upper center", ncol=2, frameon=False)
     if title:
         ax.set_title(title)
     fig.tight_layout()
