@@ -18,7 +18,7 @@ import numpy as np
 from vslearn.errors import BadInput
 from vslearn.logs.images import IMAGE_SUFFIXES, decode_image_message, read_image_file
 from vslearn.logs.integrity import verify_mcap_sections
-from vslearn.logs.ros_msgs import IMAGE_TYPES, normalise_msgtype
+from vslearn.logs.ros_msgs import IMAGE_TYPES, normalise_msgtype, register_extra_types
 
 IMAGE_FOLDER_TOPIC = "/image"
 IMAGE_FILE_TYPE = "image_file"
@@ -194,10 +194,19 @@ class McapLog(LogReader):
 
 
 # --------------------------------------------------------------------------- ROS bags
-def _typestore():
-    from rosbags.typesys import Stores, get_typestore
+_TYPESTORE = None
 
-    return get_typestore(Stores.ROS2_HUMBLE)
+
+def _typestore():
+    """The ROS 2 Humble type store plus the types it lacks that vslearn reads (ackermann_msgs)."""
+    global _TYPESTORE
+    if _TYPESTORE is None:
+        from rosbags.typesys import Stores, get_typestore
+
+        store = get_typestore(Stores.ROS2_HUMBLE)
+        register_extra_types(store)
+        _TYPESTORE = store
+    return _TYPESTORE
 
 
 class RosbagLog(LogReader):

@@ -50,6 +50,43 @@ FEATURE_SCHEMA = pa.schema(
 )
 FEATURE_COLUMNS = FEATURE_SCHEMA.names
 
+#: Parquet key-value metadata of a table with commands read from a foreign command topic:
+#: the JSON list of its float input columns (``cmd_...``), in order, and where each came from
+INPUTS_KEY = b"vslearn.inputs"
+INPUT_SOURCES_KEY = b"vslearn.input_sources"
+COMMAND_PREFIX = "cmd_"
+
+
+def feature_schema(inputs: list[str] | None = None, sources: dict | None = None) -> pa.Schema:
+    """The contract schema, plus float64 command columns ``inputs`` after it, listed in the
+    metadata (``vslearn.inputs``). Without inputs: exactly :data:`FEATURE_SCHEMA`."""
+    if not inputs:
+        return FEATURE_SCHEMA
+    import json
+
+    schema = pa.schema([*FEATURE_SCHEMA, *[(c, pa.float64()) for c in inputs]])
+    meta = {INPUTS_KEY: json.dumps(list(inputs)).encode()}
+    if sources:
+        meta[INPUT_SOURCES_KEY] = json.dumps(sources).encode()
+    return schema.with_metadata(meta)
+
+
+def table_inputs(table_or_schema: pa.Table | pa.Schema) -> list[str]:
+    """The command columns a table declares (``vslearn.inputs``), else the soccer world's
+    ``u_v, u_phi``: what identify and train read as inputs when not told otherwise."""
+    import json
+
+    schema = table_or_schema if isinstance(table_or_schema, pa.Schema) else table_or_schema.schema
+    raw = (schema.metadata or {}).get(INPUTS_KEY)
+    if raw:
+        try:
+            names = json.loads(raw)
+        except ValueError:
+            names = None
+        if isinstance(names, list) and names and all(isinstance(n, str) for n in names):
+            return names
+    return list(INPUT_COLUMNS)
+
 
 def other_role(role: str) -> str:
     return "passer" if role == "shooter" else "shooter"
@@ -86,7 +123,7 @@ def _compatible(actual: pa.DataType, expected: pa.DataType) -> bool:
 def validate_feature_table(table: pa.Table, source: str | Path) -> pa.Table:
     """Check the contract columns and types; return the table cast to the contract schema.
 
-    Extra columns are kept. The error names every missing or mistyped column.
+    Extra columns are kept, and so is the key-value metadata (``vslearn.inputs``). The error names every missing or mistyped column.
     """
     missing = [c for c in FEATURE_COLUMNS if c not in table.column_names]
     if missing:
@@ -110,7 +147,8 @@ def validate_feature_table(table: pa.Table, source: str | Path) -> pa.Table:
         if name not in FEATURE_SCHEMA.names:
             columns.append(table.column(name))
             names.append(name)
-    return pa.table(columns, names=names)
+    out = pa.table(columns, names=names)
+    return out.replace_schema_metadata(table.schema.metadata) if table.schema.metadata else out
 
 
 #: the problem of a Parquet page whose CRC does not match (vslearn writes page checksums).

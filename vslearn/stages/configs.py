@@ -30,6 +30,43 @@ def parse_camera_topics(specs: list[str] | None) -> dict[str, str] | None:
     return mapping
 
 
+def parse_topic_observers(specs, flag: str) -> dict[str, str] | None:
+    """``["TOPIC", "TOPIC=OBSERVER", ...]`` -> {topic: observer or ""} ("" = the log's only
+    camera observer, resolved per log)."""
+    if isinstance(specs, dict):
+        return {str(k): str(v or "") for k, v in specs.items()} or None
+    if isinstance(specs, str):
+        specs = [specs]
+    if not specs:
+        return None
+    mapping: dict[str, str] = {}
+    for spec in specs:
+        topic, sep, observer = str(spec).rpartition("=")
+        if not sep:
+            topic, observer = str(spec), ""
+        if not topic.strip() or (sep and not observer.strip()):
+            raise VslearnError(f"{flag} {spec!r}: expected TOPIC or TOPIC=OBSERVER")
+        mapping[topic.strip()] = observer.strip()
+    return mapping
+
+
+def parse_fields(text) -> tuple[str, ...] | None:
+    """'a.b, c.d' (or a list in a config file) -> ('a.b', 'c.d')."""
+    if text is None:
+        return None
+    items = text if isinstance(text, list | tuple) else str(text).split(",")
+    fields = tuple(str(f).strip() for f in items if str(f).strip())
+    bad = [f for f in fields if any(not part for part in f.split("."))]
+    if not fields or bad:
+        raise VslearnError(
+            f"--command-fields {text!r}: expected field paths like linear.x,angular.z"
+        )
+    return fields
+
+
+FOREIGN = f"{ADVANCED}: foreign logs"
+
+
 @dataclass(frozen=True)
 class ExtractConfig:
     """How ``vslearn extract`` reads the frames."""
@@ -60,12 +97,71 @@ class ExtractConfig:
         "skip unreadable inputs (counted in the summary) instead of stopping",
         flag="--skip-bad",
     )
+    command_topics: dict[str, str] | None = setting(
+        None,
+        "TOPIC[=OBSERVER] (repeatable): commands from Twist, TwistStamped, "
+        "AckermannDriveStamped, Joy or JSON messages into float columns cmd_<field>, held from "
+        "the last message at or before each frame",
+        flag="--command-topic",
+        type=list[str],
+        parse=lambda v: parse_topic_observers(v, "--command-topic"),
+        default_text="vslearn's /ROBOT/cmd only",
+    )
+    command_fields: tuple[str, ...] | None = setting(
+        None,
+        "the numeric fields of the command messages, by path (a.b,c.d)",
+        flag="--command-fields",
+        type=str,
+        parse=parse_fields,
+        default_text="per message type",
+        panel=FOREIGN,
+    )
+    command_max_age: float | None = setting(
+        None,
+        "a command older than this many seconds at a frame is missing (NaN)",
+        flag="--command-max-age",
+        type=float,
+        default_text="no limit",
+        panel=FOREIGN,
+    )
+    reward_topics: dict[str, str] | None = setting(
+        None,
+        "TOPIC[=OBSERVER] (repeatable): std_msgs numbers or Bool (or JSON with a reward key), "
+        "summed over the messages since the previous frame",
+        flag="--reward-topic",
+        type=list[str],
+        parse=lambda v: parse_topic_observers(v, "--reward-topic"),
+        default_text="the /episode records",
+    )
+    episode_gap: float | None = setting(
+        None,
+        "a time gap between frames longer than this many seconds starts a new episode",
+        flag="--episode-gap",
+        type=float,
+        default_text="one episode per file",
+        panel=FOREIGN,
+    )
+    episode_topic: str | None = setting(
+        None,
+        "each message on this topic starts a new episode",
+        flag="--episode-topic",
+        default_text="one episode per file",
+        panel=FOREIGN,
+    )
 
     def __post_init__(self) -> None:
         if self.source not in SOURCES:
             raise VslearnError(
                 f"unknown --source {self.source!r} (choose from {', '.join(SOURCES)})"
             )
+        for flag, value in (
+            ("--command-max-age", self.command_max_age),
+            ("--episode-gap", self.episode_gap),
+        ):
+            if value is not None and not value > 0:
+                raise VslearnError(f"{flag} must be a positive number of seconds, got {value}")
+        if self.command_fields is not None and not self.command_topics:
+            raise VslearnError("--command-fields needs --command-topic")
 
 
 @dataclass(frozen=True)

@@ -53,6 +53,7 @@ class _Task:
     profile: Any  # vslearn.vision.colors.ColorProfile, or None for source="features"
     camera_topics: dict[str, str] | None
     batch_rows: int = BATCH_ROWS
+    config: ExtractConfig | None = None  # the foreign-log options (command/reward/episodes)
 
 
 # --------------------------------------------------------------------------- topics
@@ -117,20 +118,210 @@ def _cmd_topics(log, streams: dict[str, str]) -> dict[str, str]:
     return out
 
 
+# --------------------------------------------------------------------------- foreign topics
+@dataclass
+class _CommandTopic:
+    topic: str
+    observer: str
+    msgtype: str
+    columns: list[str]  # table columns, cmd_<field>
+    paths: list[str]  # the element path of each column
+
+
+@dataclass
+class _Plan:
+    """What a log's foreign topics become: command columns, reward sums, episode starts."""
+
+    commands: dict[str, _CommandTopic]
+    rewards: dict[str, tuple[str, str]]  # topic -> (observer, msgtype)
+    episode_topic: str | None
+    episode_gap_ns: int | None
+    max_age_ns: int | None
+    columns: list[str]  # this log's command columns, in order
+    sources: dict[str, str]  # column -> "topic field"
+
+    @property
+    def episodes(self) -> bool:
+        return self.episode_topic is not None or self.episode_gap_ns is not None
+
+
+def _observer_for(log, topic: str, observer: str, streams: dict[str, str], flag: str) -> str:
+    if observer:
+        return observer
+    observers = sorted(set(streams.values()))
+    if len(observers) == 1:
+        return observers[0]
+    raise BadInput(
+        log.path,
+        f"{flag} {topic}: whose is it? the log has the cameras of {', '.join(observers)}; "
+        f"write {flag} {topic}=OBSERVER",
+    )
+
+
+def _topic_type(log, topic: str, flag: str) -> str:
+    topics = {t.name: t for t in log.topics()}
+    info = topics.get(topic)
+    if info is None:
+        raise BadInput(
+            log.path, f"{flag} {topic}: no such topic (topics: {', '.join(sorted(topics))})"
+        )
+    if info.count == 0:
+        raise BadInput(log.path, f"{flag} {topic}: the topic has no messages")
+    return info.msgtype
+
+
+def _command_topic(log, topic: str, observer: str, fields) -> _CommandTopic:
+    """Check the topic's type and fields on its first message; the columns they give."""
+    from vslearn.logs.ros_msgs import (
+        COMMAND_FIELDS,
+        FieldError,
+        json_numeric_keys,
+        numeric_columns,
+    )
+
+    msgtype = _topic_type(log, topic, "--command-topic")
+    where = f"--command-topic {topic} ({msgtype})"
+    if fields is None and msgtype not in COMMAND_FIELDS:
+        known = ", ".join(t for t in COMMAND_FIELDS)
+        raise BadInput(
+            log.path,
+            f"{where}: not a command message type vslearn knows ({known}); "
+            "name its numeric fields with --command-fields",
+        )
+    first = next(iter(log.messages(topics=[topic])), None)
+    if first is None:
+        raise BadInput(log.path, f"{where}: the topic has no messages")
+    paths = list(fields) if fields is not None else COMMAND_FIELDS[msgtype]
+    try:
+        if paths is None:  # JSON: every numeric top-level key
+            keys = json_numeric_keys(first.data)
+            if not keys:
+                raise FieldError(f"the first message has no numeric field: {str(first.data)[:60]}")
+            pairs = [(k, k) for k in keys]
+        else:
+            pairs = [pair for path in paths for pair in numeric_columns(first.data, path)]
+    except FieldError as exc:
+        raise BadInput(log.path, f"{where}: {exc}") from None
+    from vslearn.logs.tables import COMMAND_PREFIX
+
+    columns = [COMMAND_PREFIX + name for name, _ in pairs]
+    return _CommandTopic(topic, observer, msgtype, columns, [p for _, p in pairs])
+
+
+def _plan(log, config: ExtractConfig | None, streams: dict[str, str]) -> _Plan | None:
+    """The foreign-topic plan of one log, checked before any row is written (None: none)."""
+    if config is None or not (
+        config.command_topics or config.reward_topics or config.episode_topic or config.episode_gap
+    ):
+        return None
+    from vslearn.logs.ros_msgs import REWARD_TYPES
+
+    commands: dict[str, _CommandTopic] = {}
+    owner: dict[tuple[str, str], str] = {}
+    columns: list[str] = []
+    sources: dict[str, str] = {}
+    for topic, observer in (config.command_topics or {}).items():
+        observer = _observer_for(log, topic, observer, streams, "--command-topic")
+        cmd = _command_topic(log, topic, observer, config.command_fields)
+        for column, path in zip(cmd.columns, cmd.paths, strict=True):
+            other = owner.get((observer, column))
+            if other is not None:
+                raise BadInput(
+                    log.path,
+                    f"--command-topic {topic}: column {column} of observer {observer} "
+                    f"comes from {other} too",
+                )
+            owner[observer, column] = topic
+            if column not in columns:
+                columns.append(column)
+                sources[column] = f"{topic} {path}"
+        commands[topic] = cmd
+    rewards: dict[str, tuple[str, str]] = {}
+    for topic, observer in (config.reward_topics or {}).items():
+        observer = _observer_for(log, topic, observer, streams, "--reward-topic")
+        msgtype = _topic_type(log, topic, "--reward-topic")
+        if msgtype not in REWARD_TYPES:
+            raise BadInput(
+                log.path,
+                f"--reward-topic {topic} ({msgtype}): not a reward message type "
+                "(std_msgs Float32/Float64/Bool/Int*/UInt*, or JSON with a 'reward' key)",
+            )
+        rewards[topic] = (observer, msgtype)
+    if config.episode_topic is not None:
+        names = {t.name for t in log.topics()}
+        if config.episode_topic not in names:
+            raise BadInput(
+                log.path,
+                f"--episode-topic {config.episode_topic}: no such topic "
+                f"(topics: {', '.join(sorted(names))})",
+            )
+    return _Plan(
+        commands,
+        rewards,
+        config.episode_topic,
+        _ns(config.episode_gap),
+        _ns(config.command_max_age),
+        columns,
+        sources,
+    )
+
+
+def _ns(seconds: float | None) -> int | None:
+    return None if seconds is None else int(round(seconds * 1e9))
+
+
+def _command_values(cmd: _CommandTopic, msg, path: str) -> tuple[float, ...]:
+    from vslearn.logs.ros_msgs import FieldError, number
+
+    try:
+        return tuple(number(msg.data, p) for p in cmd.paths)
+    except FieldError as exc:
+        raise BadInput(
+            path, f"--command-topic {cmd.topic} ({cmd.msgtype}) at t={msg.t_ns / 1e9:.9g} s: {exc}"
+        ) from None
+
+
+def _reward_value(msgtype: str, msg, topic: str, path: str) -> float:
+    from vslearn.logs.ros_msgs import JSON_TYPE
+
+    data = msg.data
+    try:
+        if msgtype == JSON_TYPE:
+            if not isinstance(data, dict) or "reward" not in data:
+                raise ValueError(f"no 'reward' key in {str(data)[:60]}")
+            value = data["reward"]
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ValueError(f"reward {value!r} is not a number")
+            return float(value)
+        return float(data.data)
+    except (ValueError, TypeError, AttributeError) as exc:
+        raise BadInput(path, f"--reward-topic {topic} ({msgtype}): {exc}") from None
+
+
+def held(last: tuple[int, tuple[float, ...]] | None, t_ns: int, max_age_ns: int | None, size: int):
+    """Zero-order hold: the values of the last command (``(t_ns, values)``, at or before the
+    frame) unless it is older than ``max_age_ns``; NaN when there is none yet or it is too old."""
+    if last is None or t_ns < last[0] or (max_age_ns is not None and t_ns - last[0] > max_age_ns):
+        return (math.nan,) * size
+    return last[1]
+
+
 # --------------------------------------------------------------------------- rows
 class _Rows:
     """Column buffers of one part file, flushed every ``batch_rows`` rows."""
 
-    def __init__(self, writer, log_name: str, batch_rows: int):
+    def __init__(self, writer, log_name: str, batch_rows: int, inputs: list[str] | None = None):
         self.writer = writer
         self.log_name = log_name
         self.batch_rows = batch_rows
+        self.inputs = list(inputs or [])
         self.total = 0
         self._reset()
 
     def _reset(self) -> None:
         self.meta: list[tuple] = []
         self.vectors: list[np.ndarray] = []
+        self.commands: list[tuple[float, ...]] = []
 
     def add(
         self,
@@ -143,9 +334,12 @@ class _Rows:
         reward: float,
         event: str,
         done: bool,
+        inputs: tuple[float, ...] = (),
     ) -> None:
         self.meta.append((episode, step, t, observer, u[0], u[1], reward, event, done))
         self.vectors.append(vector)
+        if self.inputs:
+            self.commands.append(inputs)
         if len(self.meta) >= self.batch_rows:
             self.flush()
 
@@ -177,7 +371,12 @@ class _Rows:
         cols["reward"] = pa.array(np.asarray(reward, np.float64))
         cols["event"] = pa.array(list(event), pa.string())
         cols["done"] = pa.array(np.asarray(done, bool))
-        self.writer.write(pa.table([cols[f.name] for f in FEATURE_SCHEMA], schema=FEATURE_SCHEMA))
+        if self.inputs:
+            values = np.asarray(self.commands, np.float64).reshape(n, len(self.inputs))
+            for j, name in enumerate(self.inputs):
+                cols[name] = pa.array(values[:, j])
+        schema = self.writer.schema
+        self.writer.write(pa.table([cols[f.name] for f in schema], schema=schema))
         self.total += n
         self._reset()
 
@@ -205,24 +404,44 @@ def _command(data: Any, where: str) -> tuple[int, int]:
     return max(-1, min(1, v)), max(-1, min(1, phi))
 
 
-def _iter_frames(task: _Task, log) -> Iterator[tuple[str, int, Any, tuple[int, int], dict | None]]:
-    """Yield (observer, t_ns, frame or features, command, episode record) per frame, joined by time.
+@dataclass
+class _Frame:
+    observer: str
+    t_ns: int
+    data: Any  # the frame (or the logged features)
+    u: tuple[int, int]  # vslearn's own command (u_v, u_phi)
+    record: dict | None  # the latest /episode record
+    inputs: tuple[float, ...] = ()  # the held foreign commands, in the plan's column order
+    reward: float | None = None  # the reward-topic sum since the observer's previous frame
+    episode: int | None = None  # the episode counter (--episode-gap / --episode-topic)
+
+
+def _iter_frames(task: _Task, log, streams=None, plan: _Plan | None = None) -> Iterator[_Frame]:
+    """Yield one :class:`_Frame` per frame, joined by time with the commands and records.
 
     A frame is emitted only once a later message arrives (or the log ends), so a command or
     episode record stamped with the frame's own time is "at or before" it whatever the order
     of equal-time messages in the file.
     """
-    streams = camera_streams(log, task.source, task.camera_topics)
+    streams = (
+        streams if streams is not None else camera_streams(log, task.source, task.camera_topics)
+    )
     cmd_topics = _cmd_topics(log, streams)
     names = {t.name for t in log.topics()}
     wanted = set(streams) | set(cmd_topics) | ({EPISODE_TOPIC} & names)
+    if plan is not None:
+        wanted |= set(plan.commands) | set(plan.rewards)
+        if plan.episode_topic is not None:
+            wanted.add(plan.episode_topic)
     commands: dict[str, tuple[int, int]] = {}
     record: dict | None = None
     pending: list[tuple[str, int, Any]] = []
+    emit = _Emitter(plan, streams) if plan is not None else None
     for msg in log.messages(topics=sorted(wanted)):
         if pending and msg.t_ns > pending[0][1]:
             for observer, t_ns, data in pending:
-                yield observer, t_ns, data, commands.get(observer, (0, 0)), record
+                frame = _Frame(observer, t_ns, data, commands.get(observer, (0, 0)), record)
+                yield emit(frame) if emit is not None else frame
             pending = []
         if msg.topic in streams:
             pending.append((streams[msg.topic], msg.t_ns, msg.data))
@@ -230,8 +449,65 @@ def _iter_frames(task: _Task, log) -> Iterator[tuple[str, int, Any, tuple[int, i
             commands[cmd_topics[msg.topic]] = _command(msg.data, f"{log.path} {msg.topic}")
         elif msg.topic == EPISODE_TOPIC and isinstance(msg.data, dict):
             record = msg.data
+        if emit is not None:
+            emit.take(msg, str(log.path))
     for observer, t_ns, data in pending:
-        yield observer, t_ns, data, commands.get(observer, (0, 0)), record
+        frame = _Frame(observer, t_ns, data, commands.get(observer, (0, 0)), record)
+        yield emit(frame) if emit is not None else frame
+
+
+class _Emitter:
+    """The foreign-topic state of one log's stream: held commands, reward sums, episodes."""
+
+    def __init__(self, plan: _Plan, streams: dict[str, str]):
+        self.plan = plan
+        self.last: dict[str, tuple[int, tuple[float, ...]]] = {}
+        self.reward: dict[str, float] = {}
+        self.episode = 0
+        self.new_episode = False
+        self.last_frame_ns: int | None = None
+        # per observer: [(index into the frame's inputs, command topic)] of its columns
+        self.slots: dict[str, list[tuple[list[int], _CommandTopic]]] = {}
+        for cmd in plan.commands.values():
+            idx = [plan.columns.index(c) for c in cmd.columns]
+            self.slots.setdefault(cmd.observer, []).append((idx, cmd))
+        self.reward_observers = {obs for obs, _ in plan.rewards.values()}
+
+    def take(self, msg, path: str) -> None:
+        cmd = self.plan.commands.get(msg.topic)
+        if cmd is not None:
+            self.last[msg.topic] = (msg.t_ns, _command_values(cmd, msg, path))
+        reward = self.plan.rewards.get(msg.topic)
+        if reward is not None:
+            observer, msgtype = reward
+            self.reward[observer] = self.reward.get(observer, 0.0) + _reward_value(
+                msgtype, msg, msg.topic, path
+            )
+        if msg.topic == self.plan.episode_topic:
+            self.new_episode = True
+
+    def __call__(self, frame: _Frame) -> _Frame:
+        plan = self.plan
+        if plan.columns:
+            values = [math.nan] * len(plan.columns)
+            for idx, cmd in self.slots.get(frame.observer, []):
+                got = held(self.last.get(cmd.topic), frame.t_ns, plan.max_age_ns, len(idx))
+                for i, v in zip(idx, got, strict=True):
+                    values[i] = v
+            frame.inputs = tuple(values)
+        if frame.observer in self.reward_observers:
+            frame.reward = self.reward.pop(frame.observer, 0.0)
+        if plan.episodes:
+            gap = plan.episode_gap_ns
+            if self.last_frame_ns is not None:
+                if gap is not None and frame.t_ns - self.last_frame_ns > gap:
+                    self.new_episode = True
+                if self.new_episode:
+                    self.episode += 1
+            self.new_episode = False
+            self.last_frame_ns = frame.t_ns
+            frame.episode = self.episode
+        return frame
 
 
 def _reward(record: dict | None, observer: str) -> float:
@@ -273,42 +549,63 @@ def _metadata_episode(log) -> int:
 
 def _extract_log(task: _Task) -> dict:
     """Read one log into its part file; returns the per-log summary."""
-    from vslearn.logs.tables import FeatureTableWriter
+    from vslearn.logs.tables import FeatureTableWriter, feature_schema
 
     log = open_log(Path(task.path))
     default_episode = _metadata_episode(log)
+    streams = camera_streams(log, task.source, task.camera_topics)
+    plan = _plan(log, task.config, streams)
+    inputs = plan.columns if plan is not None else []
+    schema = feature_schema(inputs, plan.sources if plan is not None else None)
     extractors: dict[str, Any] = {}
     steps: dict[str, int] = {}
+    episode_of: dict[str, int] = {}
     frames = 0
-    with FeatureTableWriter(task.part) as writer:
-        rows = _Rows(writer, task.path, task.batch_rows)
-        for observer, t_ns, data, u, record in _iter_frames(task, log):
+    with FeatureTableWriter(task.part, schema) as writer:
+        rows = _Rows(writer, task.path, task.batch_rows, inputs)
+        for f in _iter_frames(task, log, streams, plan):
+            observer = f.observer
             if task.source == "images":
                 fx = extractors.get(observer)
                 if fx is None:
                     from vslearn.vision.features import FeatureExtractor
 
                     fx = extractors[observer] = FeatureExtractor(task.profile, observer)
-                vector = fx.vector(data)
+                vector = fx.vector(f.data)
             else:
-                vector = features_vector(data)
+                vector = features_vector(f.data)
+            if f.episode is not None and episode_of.get(observer) != f.episode:
+                episode_of[observer] = f.episode
+                steps[observer] = 0
             index = steps.get(observer, 0)
             steps[observer] = index + 1
-            episode, step, event, done = _episode_fields(record, index, task.path, default_episode)
+            episode, step, event, done = _episode_fields(
+                f.record, index, task.path, default_episode
+            )
+            if f.episode is not None:  # --episode-gap / --episode-topic decide
+                episode, step = default_episode + f.episode, index
             rows.add(
                 episode,
                 step,
-                t_ns / 1e9,
+                f.t_ns / 1e9,
                 observer,
-                u,
+                f.u,
                 vector,
-                _reward(record, observer),
+                f.reward if f.reward is not None else _reward(f.record, observer),
                 event,
                 done,
+                f.inputs,
             )
             frames += 1
         rows.flush()
-    return {"path": task.path, "rows": rows.total, "observers": sorted(steps), "frames": frames}
+    return {
+        "path": task.path,
+        "rows": rows.total,
+        "observers": sorted(steps),
+        "frames": frames,
+        "inputs": inputs,
+        "sources": plan.sources if plan is not None else {},
+    }
 
 
 def _run_task(task: _Task) -> dict:
@@ -330,7 +627,7 @@ def extract(config: ExtractConfig, inputs: list[Path], out: Path, *, executor=No
     BadInput/VslearnError (no output written) on bad input.
     """
     from vslearn.logs.readers import LOG_SUFFIXES
-    from vslearn.logs.tables import FeatureTableWriter
+    from vslearn.logs.tables import FeatureTableWriter, feature_schema
     from vslearn.parallel import get_executor
 
     started = time.perf_counter()
@@ -368,6 +665,7 @@ def extract(config: ExtractConfig, inputs: list[Path], out: Path, *, executor=No
                 profile,
                 camera_topics,
                 BATCH_ROWS,
+                config,
             )
             for i, p in enumerate(paths)
         ]
@@ -390,7 +688,16 @@ def extract(config: ExtractConfig, inputs: list[Path], out: Path, *, executor=No
         good = [(t, r) for t, r in zip(tasks, results, strict=True) if "error" not in r]
         if not good:
             raise VslearnError(f"none of the {len(bad)} input(s) could be read: " + bad[0]["error"])
-        rows, visible = _merge([t.part for t, _ in good], out, FeatureTableWriter)
+        inputs: list[str] = []
+        sources: dict[str, str] = {}
+        for _, r in good:
+            for column in r.get("inputs", []):
+                if column not in inputs:
+                    inputs.append(column)
+                    sources[column] = r["sources"][column]
+        rows, visible = _merge(
+            [t.part for t, _ in good], out, FeatureTableWriter, feature_schema(inputs, sources)
+        )
     finally:
         shutil.rmtree(partdir, ignore_errors=True)
     seconds = time.perf_counter() - started
@@ -405,24 +712,32 @@ def extract(config: ExtractConfig, inputs: list[Path], out: Path, *, executor=No
         "skipped_files": [{"path": r["path"], "problem": r["error"]} for r in bad],
         "rows": rows,
         "observers": sorted({o for _, r in good for o in r["observers"]}),
+        "command_columns": inputs,
         "visible": {t: (visible[t] / rows if rows else 0.0) for t in TARGETS},
         "seconds": round(seconds, 3),
         "frames_per_second": round(frames / seconds, 1) if seconds > 0 else None,
     }
 
 
-def _merge(parts: list[str], out: Path, writer_cls) -> tuple[int, dict[str, int]]:
-    """Concatenate part files in order into ``out`` (atomic), one row group at a time."""
+def _merge(parts: list[str], out: Path, writer_cls, schema=None) -> tuple[int, dict[str, int]]:
+    """Concatenate part files in order into ``out`` (atomic), one row group at a time; a
+    command column that a part lacks (a log without that command topic) is NaN there."""
     import pyarrow as pa
     import pyarrow.compute as pc
     import pyarrow.parquet as pq
 
     visible = dict.fromkeys(TARGETS, 0)
-    with writer_cls(out) as writer:
+    schema = schema if schema is not None else FEATURE_SCHEMA
+    with writer_cls(out, schema) as writer:
         for part in parts:
             pf = pq.ParquetFile(part, page_checksum_verification=True)
             for i in range(pf.num_row_groups):
                 table = pf.read_row_group(i)
+                for name in schema.names:
+                    if name not in table.column_names:
+                        table = table.append_column(
+                            name, pa.array(np.full(table.num_rows, np.nan), pa.float64())
+                        )
                 for t in TARGETS:
                     visible[t] += int(
                         pc.sum(table.column(f"{t}_visible").cast(pa.int64())).as_py() or 0
