@@ -146,9 +146,15 @@ class _Plan:
 
 
 def _observer_for(log, topic: str, observer: str, streams: dict[str, str], flag: str) -> str:
-    if observer:
-        return observer
     observers = sorted(set(streams.values()))
+    if observer:
+        if observer not in observers:
+            raise BadInput(
+                log.path,
+                f"{flag} {topic}={observer}: no camera of observer {observer} "
+                f"(cameras: {', '.join(observers)}; --camera-topic TOPIC=NAME names them)",
+            )
+        return observer
     if len(observers) == 1:
         return observers[0]
     raise BadInput(
@@ -158,14 +164,14 @@ def _observer_for(log, topic: str, observer: str, streams: dict[str, str], flag:
     )
 
 
-def _topic_type(log, topic: str, flag: str) -> str:
+def _topic_type(log, topic: str, flag: str, empty_ok: bool = False) -> str:
     topics = {t.name: t for t in log.topics()}
     info = topics.get(topic)
     if info is None:
         raise BadInput(
             log.path, f"{flag} {topic}: no such topic (topics: {', '.join(sorted(topics))})"
         )
-    if info.count == 0:
+    if info.count == 0 and not empty_ok:
         raise BadInput(log.path, f"{flag} {topic}: the topic has no messages")
     return info.msgtype
 
@@ -239,7 +245,7 @@ def _plan(log, config: ExtractConfig | None, streams: dict[str, str]) -> _Plan |
     rewards: dict[str, tuple[str, str]] = {}
     for topic, observer in (config.reward_topics or {}).items():
         observer = _observer_for(log, topic, observer, streams, "--reward-topic")
-        msgtype = _topic_type(log, topic, "--reward-topic")
+        msgtype = _topic_type(log, topic, "--reward-topic", empty_ok=True)
         if msgtype not in REWARD_TYPES:
             raise BadInput(
                 log.path,
