@@ -13,7 +13,7 @@ from vslearn.cli.app import JsonOpt, app, emit_json
 def info(
     paths: list[Path] = typer.Argument(
         ...,
-        help="logs (.mcap, .bag, ROS2 bag folders), image folders, .parquet tables, model .json files or policy folders",
+        help="logs (.mcap, .bag, ROS2 bag folders), folders of logs (one line each, then the totals), image folders, .parquet tables, model .json files or policy folders",
     ),
     json_out: bool = JsonOpt,
 ) -> None:
@@ -26,9 +26,39 @@ def info(
         return
     for result in results:
         _print(result)
+    bad = [
+        f for r in results if r["kind"] == "folder of logs" for f in r["files"] if "problem" in f
+    ]
+    if bad:
+        from vslearn.errors import BadInput
+
+        more = f" (and {len(bad) - 1} more unreadable log(s))" if len(bad) > 1 else ""
+        raise BadInput(bad[0]["path"], bad[0]["problem"] + more)
+
+
+def _print_folder(result: dict) -> None:
+    """One line per log, then the totals."""
+    for f in result["files"]:
+        if "problem" in f:
+            typer.echo(f"{f['path']}: unreadable: {f['problem']}")
+            continue
+        images = ", ".join(f["image_topics"]) or "none"
+        typer.echo(
+            f"{f['path']}: {f['kind']}, {f['messages']} messages, {f['duration_s']} s, "
+            f"{f['topics']} topics (images: {images})"
+        )
+    kinds = ", ".join(f"{n} {k}" for k, n in sorted(result["kinds"].items())) or "none"
+    unreadable = f", {result['unreadable']} unreadable" if result["unreadable"] else ""
+    typer.echo(
+        f"{result['path']}: {result['logs']} logs ({kinds}{unreadable}), "
+        f"{result['messages']} messages, {result['duration_s']} s"
+    )
 
 
 def _print(result: dict, indent: str = "") -> None:
+    if result["kind"] == "folder of logs":
+        _print_folder(result)
+        return
     typer.echo(f"{indent}{result['path']}: {result['kind']}")
     for key, value in result.items():
         if key in ("path", "kind", "topics", "columns", "files", "metadata"):

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from vslearn.errors import BadInput
-from vslearn.logs.readers import image_size, open_log
+from vslearn.logs.readers import image_size, is_image_folder, is_ros2_bag, open_log
 
 
 def describe(path: str | Path) -> dict[str, Any]:
@@ -28,7 +28,60 @@ def describe(path: str | Path) -> dict[str, Any]:
             "kind": "folder of JSON artifacts",
             "files": [describe_json(m) for m in models],
         }
+    if path.is_dir() and not is_ros2_bag(path):
+        from vslearn.logs.readers import find_inputs
+
+        try:
+            found = find_inputs([path])
+        except BadInput:
+            found = []
+        if found and found != [path]:  # a folder of logs (an image folder is one input)
+            return describe_folder(path, found)
+        if not found and not is_image_folder(path):
+            raise BadInput(path, "folder holds no logs, bags or image files")
     return describe_log(path)
+
+
+def describe_folder(path: Path, logs: list[Path]) -> dict[str, Any]:
+    """One summary per log of a folder (kind, messages, duration, topics), then the totals; an
+    unreadable log is listed with its problem."""
+    files: list[dict[str, Any]] = []
+    for item in logs:
+        try:
+            log = open_log(item)
+        except BadInput as exc:
+            files.append({"path": str(item), "kind": "unreadable", "problem": exc.problem})
+            continue
+        span = log.time_range_ns()
+        topics = log.topics()
+        files.append(
+            {
+                "path": str(item),
+                "kind": log.kind,
+                "messages": sum(t.count for t in topics),
+                "duration_s": round((span[1] - span[0]) / 1e9, 3) if span else 0.0,
+                "topics": len(topics),
+                "image_topics": sorted(
+                    t.name
+                    for t in topics
+                    if t.msgtype.endswith("Image") or t.msgtype == "image_file"
+                ),
+            }
+        )
+    good = [f for f in files if f["kind"] != "unreadable"]
+    kinds: dict[str, int] = {}
+    for f in good:
+        kinds[f["kind"]] = kinds.get(f["kind"], 0) + 1
+    return {
+        "path": str(path),
+        "kind": "folder of logs",
+        "logs": len(good),
+        "unreadable": len(files) - len(good),
+        "kinds": kinds,
+        "messages": sum(f["messages"] for f in good),
+        "duration_s": round(sum(f["duration_s"] for f in good), 3),
+        "files": files,
+    }
 
 
 def describe_log(path: Path) -> dict[str, Any]:
