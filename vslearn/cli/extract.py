@@ -12,7 +12,17 @@ from vslearn.stages.configs import ExtractConfig
 
 
 @app.command()
-@with_config(ExtractConfig, first=("--out", "--source", "--colors", "--camera-topic"))
+@with_config(
+    ExtractConfig,
+    first=(
+        "--out",
+        "--source",
+        "--colors",
+        "--camera-topic",
+        "--command-topic",
+        "--reward-topic",
+    ),
+)
 def extract(
     inputs: list[Path] = typer.Argument(
         ..., help="MCAP logs, ROS1 .bag files, ROS2 bag folders, image folders, or folders of them"
@@ -39,8 +49,10 @@ def extract(
     for item in summary["skipped_files"]:
         log(f"skipped {item['problem']}")
     visible = ", ".join(f"{t} {v:.1%}" for t, v in summary["visible"].items())
+    commands = summary.get("command_columns")
     typer.echo(
         f"{summary['out']}: {summary['rows']} rows from {summary['logs']} log(s)"
         f" ({summary['skipped']} skipped), observers {', '.join(summary['observers']) or '-'};"
-        f" visible: {visible}; {summary['frames_per_second']} frames/s"
+        + (f" commands: {', '.join(commands)};" if commands else "")
+        + f" visible: {visible}; {summary['frames_per_second']} frames/s"
     )

@@ -194,7 +194,11 @@ def _command_topic(log, topic: str, observer: str, fields) -> _CommandTopic:
             f"{where}: not a command message type vslearn knows ({known}); "
             "name its numeric fields with --command-fields",
         )
-    first = next(iter(log.messages(topics=[topic])), None)
+    stream = log.messages(topics=[topic])
+    try:
+        first = next(stream, None)
+    finally:
+        stream.close()  # the reader's file closes now, not when collected
     if first is None:
         raise BadInput(log.path, f"{where}: the topic has no messages")
     paths = list(fields) if fields is not None else COMMAND_FIELDS[msgtype]
