@@ -46,9 +46,29 @@ class Budget:
     transfer_trials: int = 100
     transfer_eval_trials: int = 50
     relearn_episodes: int | None = None
+    steps: int | None = None  # collect's steps per episode (None: the scenario's)
 
 
 BUDGETS = {
+    "smoke": Budget(
+        cost="about 1 min: checks an install, its figures mean nothing",
+        collect_episodes=6,
+        steps=60,
+        passer_episodes=12,
+        shooter_episodes=12,
+        restarts=1,
+        split_episodes=0,
+        train_settings={
+            "warmup_episodes": 2,
+            "eval_points": 1,
+            "eval_episodes": 2,
+            "select_episodes": 2,
+        },
+        trials=6,
+        transfer_trials=8,
+        transfer_eval_trials=4,
+        relearn_episodes=2,
+    ),
     "quick": Budget(
         cost="about 8 min on 2 cores",
         collect_episodes=40,
@@ -105,7 +125,7 @@ class PipelineConfig:
         parse=str,
         default_text="required",
     )
-    budget: str = setting("quick", f"quick, paper or full ({_budget_help()})", flag="--budget")
+    budget: str = setting("quick", f"{', '.join(BUDGETS)} ({_budget_help()})", flag="--budget")
     world: str = setting("sim", "the simulation world: sim or a profile FILE.toml", flag="--world")
     target_world: str = setting(
         "real",
@@ -156,6 +176,7 @@ def plan(config: PipelineConfig, execution: list[str] | None = None) -> list[Ste
             f"collect_{scenario}",
             ["collect", "--out", str(d / "logs" / scenario), "--episodes", str(b.collect_episodes)]
             + ["--behaviour", "random", "--scenario", scenario, "--no-images"]
+            + opt("--steps", b.steps)
             + world
             + ["--seed", str(seed + i)]
             + ex,
@@ -281,7 +302,7 @@ def run_pipeline(
     recorded = {} if config.force else _read_state(out / STATE_FILE)
     state: dict[str, dict] = {}
     keys: dict[str, str] = {}
-    result = {"out": str(out), "budget": config.budget, "steps": state, "failed": None}
+    result = {"out": str(out), "budget": config.budget, "steps": state, "ran": [], "failed": None}
     for i, step in enumerate(steps, 1):
         keys[step.name] = key = _key(step, keys, extra if step.name.startswith("train") else "")
         done = recorded.get(step.name, {})
@@ -293,6 +314,7 @@ def run_pipeline(
         for o in step.outputs:  # the step's own folders, from an older or failed run
             shutil.rmtree(out / o, ignore_errors=True)
         log(f"pipeline: {i}/{len(steps)} {step.name}: {step.command}")
+        result["ran"].append(step.name)
         t0 = time.perf_counter()
         captured = io.StringIO()
         with contextlib.redirect_stdout(captured):
