@@ -12,10 +12,12 @@ from vslearn.rl.config import TrainConfig
 from vslearn.stages.collect import CollectConfig
 from vslearn.stages.evaluate import EvaluateConfig
 from vslearn.stages.extract import ExtractConfig
+from vslearn.stages.pipeline import PipelineConfig
 from vslearn.stages.transfer import TransferConfig
 from vslearn.sysid.config import IdentifyConfig
 
-DOCS = Path(__file__).resolve().parents[1] / "docs"
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
 
 
 def option_tables(text: str) -> list[dict[str, str]]:
@@ -51,6 +53,7 @@ def same_default(doc: str, code: str) -> bool:
         ("evaluate.md", EvaluateConfig),
         ("world.md", CollectConfig),
         ("extract.md", ExtractConfig),
+        ("pipeline.md", PipelineConfig),
     ],
 )
 def test_the_docs_table_of_options_gives_every_setting_with_its_default(page, config):
@@ -73,3 +76,43 @@ def test_option_tables_are_read_as_written():
     text = "| option | default | meaning |\n|---|---|---|\n| `--a/--no-a` | `2,5` | x |\n\nafter"
     assert option_tables(text) == [{"--a": "2,5"}]
     assert re.fullmatch(r"\d", "3") and same_default("0", "0.0") and not same_default("2", "2,5")
+
+
+def vslearn_lines(text: str) -> list[list[str]]:
+    """The ``vslearn ...`` command lines of a shell script or a Markdown page (continuations
+    joined, shell variables and comments replaced), as argv lists without ``vslearn``."""
+    import shlex
+
+    text = text.replace("\\\n", " ")
+    lines = []
+    for line in text.splitlines():
+        line = line.strip().lstrip("$ ").split(" # ")[0]
+        if not line.startswith("vslearn ") or "..." in line:
+            continue
+        line = re.sub(r"\$\{\w+:-([^}]*)\}", r"\1", line)  # ${VAR:-default}: the default
+        line = re.sub(r"\$\{?(\w+)\}?", r"X_\1", line)
+        lines.append(shlex.split(line)[1:])
+    return lines
+
+
+def test_shell_examples_and_readme_commands_use_existing_options():
+    """Every vslearn line of examples/*.sh and of the README parses with the command's own
+    options: a renamed option fails here, not in a user's shell."""
+    import typer
+
+    from vslearn.cli import app
+
+    commands = typer.main.get_command(app).commands
+    sources = sorted((ROOT / "examples").glob("*.sh")) + [ROOT / "README.md"]
+    checked = 0
+    for source in sources:
+        for argv in vslearn_lines(source.read_text()):
+            if argv[0].startswith("-"):
+                continue  # vslearn --version
+            assert argv[0] in commands, f"{source.name}: no command {argv[0]!r}"
+            try:
+                commands[argv[0]].make_context(argv[0], argv[1:])
+            except Exception as exc:  # click's usage errors
+                raise AssertionError(f"{source.name}: vslearn {' '.join(argv)}: {exc}") from exc
+            checked += 1
+    assert checked >= 10
