@@ -96,3 +96,22 @@ def test_the_console_table_has_a_row_per_run(cli, tmp_path):
     )  # fmt: skip
     assert code == 0, err
     assert "evaluated" in stdout and "baseline (scripted)" in stdout and "floor (random)" in stdout
+
+
+def test_the_report_breaks_the_trials_down_by_how_they_ended(cli, tmp_path):
+    out = tmp_path / "ev"
+    evaluate_json(cli, out)
+    rows = pq.read_table(out / "results.parquet").to_pylist()
+    report = (out / "report.md").read_text()
+    section = report.split("## How the trials ended", 1)[1].split("\n## ", 1)[0]
+    counted = {
+        cells[0]: int(cells[1])
+        for line in section.splitlines()
+        if line.startswith("| ") and not line.startswith("| how")
+        for cells in [[c.strip() for c in line.strip("|").split("|")]]
+    }
+    assert sum(counted.values()) == len(rows)
+    assert counted.get("goal", 0) == sum(r["scored"] for r in rows)
+    for r in rows:
+        if not r["scored"] and not r["passed"]:
+            assert f"no pass: {r['events'].split(',')[-1]}" in counted

@@ -79,6 +79,31 @@ def comparison_lines(summary: dict, others: list[dict]) -> list[str]:
     ]
 
 
+def trial_end(row: dict) -> str:
+    """How a trial ended: 'goal', or its last event after a pass or without one."""
+    if row["scored"]:
+        return "goal"
+    events = [e for e in str(row.get("events") or "").split(",") if e]
+    end = events[-1] if events else "no event"
+    if end == "pass":
+        return "pass (the episode's end)"
+    return f"{'after a pass' if row['passed'] else 'no pass'}: {end}"
+
+
+def breakdown_lines(rows: list[dict]) -> list[str]:
+    """The failure breakdown: how many trials ended each way."""
+    counts: dict[str, int] = {}
+    for row in rows:
+        end = trial_end(row)
+        counts[end] = counts.get(end, 0) + 1
+    n = len(rows)
+    table = [
+        {"how the trial ended": end, "trials": c, "share": f"{c / n:.2f}"}
+        for end, c in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0]))
+    ]
+    return ["## How the trials ended", "", md_table(table), ""]
+
+
 def write_report(out: Path, rows: list[dict], summary: dict, training: list) -> Path:
     """report.md plus img/*.png in ``out``; filmed trials carry '_film' in their row."""
     img = out / IMG
@@ -110,6 +135,7 @@ def write_report(out: Path, rows: list[dict], summary: dict, training: list) -> 
     groups += [(f"{o['run']}: {o['behaviour']}", o["pass_rate"], o["shoot_rate"]) for o in others]
     success_bars(groups, img / "success.png")
     lines += [f"![success rates]({IMG}/success.png)", ""]
+    lines += breakdown_lines(rows)
     for row in rows:
         film = row.pop("_film", None)
         if film is None:
