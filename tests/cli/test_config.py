@@ -32,7 +32,8 @@ def test_a_config_file_fills_settings_and_the_command_line_overrides_it(tmp_path
         0.3,
     )
     ident = load_config(IdentifyConfig, path)
-    assert (ident.search.lmax, ident.search.nmax, ident.model_inputs) == (4, 10, ["u_v", "u_phi"])
+    # model_inputs None: the table's inputs (its cmd_ columns, else u_v, u_phi)
+    assert (ident.search.lmax, ident.search.nmax, ident.model_inputs) == (4, 10, None)
 
 
 def test_the_defaults_are_the_same_from_the_library_and_from_an_empty_command_line():

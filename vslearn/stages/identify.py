@@ -3,12 +3,15 @@
 Two modes:
 
 * **features** (default): INPUT is a feature table (Parquet, docs/formats.md) or logs, which are
-  first turned into one by the extract stage. One model per (observer, target), as in the
-  paper's Table 1 (shooter: ball, goal, passer; passer: ball, shooter), fitted in parallel;
-  inputs ``u_v, u_phi`` (``model_inputs`` adds ``u_turn`` = ``u_v * u_phi``, the yaw-rate
-  command, computed from the logged command), outputs the target's feature columns. Windows
-  break at file, log, episode and observer boundaries, at step gaps and where the target is
-  not visible.
+  first turned into one by the extract stage (``--source auto``: the logged geometry where a
+  log has it, the images otherwise, with the extract options ``IdentifyConfig.extract``).
+  One model per (observer, target), fitted in parallel: for vslearn's own tables the
+  paper's Table 1 (shooter: ball, goal, passer; passer: ball, shooter), for any other
+  observer every target it sees often enough. Inputs the table's (its ``cmd_`` columns,
+  else ``u_v, u_phi``; ``model_inputs`` chooses, ``u_turn`` = ``u_v * u_phi`` is the
+  yaw-rate command), outputs the target's feature columns. Windows break at file, log,
+  episode and observer boundaries, at step gaps, where the target is not visible and where
+  an input is unknown (NaN).
 * **generic**: any Parquet or CSV time series with input/output column names and an
   optional episode column; one model.
 
@@ -21,6 +24,7 @@ the output folder untouched.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import tempfile
 from pathlib import Path
@@ -28,9 +32,15 @@ from typing import Any
 
 from vslearn.errors import BadInput, VslearnError
 from vslearn.progress import log
-from vslearn.sysid.config import IdentifyConfig
+from vslearn.sysid.config import IdentifyConfig, IdentifyExtract
 from vslearn.sysid.search import CVASearch
-from vslearn.sysid.series import Series, feature_series, load_generic, targets_of
+from vslearn.sysid.series import (
+    Series,
+    default_inputs,
+    feature_series,
+    load_generic,
+    targets_of,
+)
 
 TABLE_SUFFIXES = (".parquet", ".csv")
 
@@ -116,7 +126,9 @@ def identify(
             )
         ]
     else:
-        series_list = load_features(paths, config.targets, model_inputs=config.model_inputs)
+        with loaded_tables(paths, config.extract) as loaded:
+            model_inputs = config.model_inputs or default_inputs(loaded)
+            series_list = feature_series(loaded, config.targets, True, tuple(model_inputs))
 
     tasks = [(s, config.search) for s in series_list]
     with get_executor(executor, scheduler, workers if len(tasks) > 1 else 1) as pool:
@@ -180,13 +192,127 @@ def _expand(paths: list[Path]) -> tuple[list[Path], list[Path]]:
     return tables, logs
 
 
-def _extract(logs: list[Path], tmpdir: Path) -> Path:
+def _log_source(path: Path) -> str:
+    """``--source auto`` for one log: features where it has vslearn's camera feature topics,
+    images otherwise (and features for a log that cannot be opened: extract names it)."""
+    from vslearn.logs.readers import open_log
+    from vslearn.stages.extract import FEATURE_SUFFIX
+
+    try:
+        names = [t.name for t in open_log(path).topics()]
+    except BadInput:
+        return "features"
+    return "features" if any(n.endswith(FEATURE_SUFFIX) for n in names) else "images"
+
+
+def _extract_command(path: Path, cameras: list[str], commands: list[str]) -> str:
+    camera = " ".join(f"--camera-topic {t}=NAME" for t in cameras) or "--camera-topic TOPIC=NAME"
+    command = commands[0] if len(commands) == 1 else "TOPIC"
+    return (
+        f"`vslearn extract {path} {camera} --command-topic {command}=NAME --out "
+        "features.parquet`, then `vslearn identify features.parquet`"
+    )
+
+
+def _check_image_log(path: Path, settings: IdentifyExtract) -> None:
+    """What extract cannot guess for a log read from its images: which camera, whose
+    commands (BadInput saying which `vslearn extract` command to run)."""
+    from vslearn.logs.readers import open_log
+    from vslearn.logs.ros_msgs import COMMAND_FIELDS, JSON_TYPE
+    from vslearn.logs.tables import ROLES
+    from vslearn.stages.extract import _is_image, default_observer
+
+    try:
+        topics = open_log(path).topics()
+    except BadInput:
+        return  # extract names the problem
+    cameras = sorted(t.name for t in topics if _is_image(t.msgtype))
+    commands = sorted(
+        t.name for t in topics if t.msgtype in COMMAND_FIELDS and t.msgtype != JSON_TYPE
+    )
+    own = all(default_observer(t) in ROLES for t in cameras)  # vslearn's /ROBOT/camera/image
+    if settings.camera_topics is None and len(cameras) > 1 and not own:
+        raise BadInput(
+            path,
+            f"{len(cameras)} cameras ({', '.join(cameras)}) and no --camera-topic: name the "
+            "ones to read with --camera-topic TOPIC=NAME, or run "
+            + _extract_command(path, cameras, commands),
+        )
+    has_own = any(t.name.endswith("/cmd") for t in topics)
+    if settings.command_topics is None and not has_own and cameras:
+        found = f" (command topics: {', '.join(commands)})" if commands else ""
+        raise BadInput(
+            path,
+            f"no commands: the log has no vslearn /ROBOT/cmd topic; name the robot's command "
+            f"topic with --command-topic TOPIC{found}, or run "
+            + _extract_command(path, cameras[:1] if len(cameras) == 1 else cameras, commands),
+        )
+
+
+def _extract_only_flags() -> list[str]:
+    """extract's options that identify does not have (to be used with extract first)."""
+    from vslearn.config import config_options
+    from vslearn.stages.configs import ExtractConfig
+
+    own = {o.cli.flag for o in config_options(IdentifyConfig)}
+    return [o.cli.flag for o in config_options(ExtractConfig) if o.cli.flag not in own]
+
+
+def _extract(logs: list[Path], tmpdir: Path, settings: IdentifyExtract | None = None) -> list[Path]:
+    """The feature tables of ``logs``: one extraction per source (``--source auto`` decides
+    per log)."""
+    from vslearn.logs.readers import LOG_SUFFIXES, find_inputs
     from vslearn.stages import extract as extract_stage
 
-    out = tmpdir / "features.parquet"
-    log(f"identify: extracting features from {len(logs)} input(s)")
-    extract_stage.extract(extract_stage.ExtractConfig(source="features"), logs, out)
+    settings = settings or IdentifyExtract()
+    groups: dict[str, list[Path]] = {"features": [], "images": []}
+    for path in find_inputs(logs, LOG_SUFFIXES):
+        source = settings.source if settings.source != "auto" else _log_source(path)
+        groups[source].append(path)
+    for path in groups["images"]:
+        _check_image_log(path, settings)
+    out = []
+    for source, group in groups.items():
+        if not group:
+            continue
+        table = tmpdir / f"{source}.parquet"
+        log(f"identify: extracting features from {len(group)} log(s) (--source {source})")
+        try:
+            extract_stage.extract(settings.config(source), group, table)
+        except BadInput as exc:
+            flags = [f for f in _extract_only_flags() if f in exc.problem]
+            if flags and "vslearn extract" not in exc.problem:
+                raise BadInput(
+                    exc.path,
+                    f"{exc.problem} (that is an option of `vslearn extract {flags[0]} ...`: "
+                    "extract first, then identify the .parquet)",
+                ) from None
+            raise
+        out.append(table)
     return out
+
+
+@contextlib.contextmanager
+def loaded_tables(paths: list[Path], extract: IdentifyExtract | None = None, strict=True):
+    """(path, table) of every feature table among ``paths``, logs extracted first
+    (``strict``: extract options without logs are a usage error)."""
+    from vslearn.logs.tables import read_feature_table
+
+    tables, logs = _expand(paths)
+    given = extract.given() if extract is not None and strict else []
+    if given and not logs:
+        raise VslearnError(
+            f"{', '.join(given)}: options for logs, and the INPUTs are feature tables"
+        )
+    with tempfile.TemporaryDirectory(prefix="vslearn-identify-") as tmp:
+        if logs:
+            tables += _extract(logs, Path(tmp), extract)
+        loaded = []
+        for path in tables:
+            if path.suffix != ".parquet":
+                raise BadInput(path, "a CSV needs generic mode: give --inputs and --outputs")
+            loaded.append((path, read_feature_table(path)))
+        yield loaded
 
 
 def load_features(
@@ -194,21 +320,12 @@ def load_features(
     targets: dict[str, list[str]] | None = None,
     screen_columns: bool = True,
     model_inputs: tuple[str, ...] | None = None,
+    extract: IdentifyExtract | None = None,
 ) -> list[Series]:
     """Every (observer, target) series of the feature tables (or of logs, via extract);
-    ``model_inputs`` None: every input that follows from the command (for validation, which
-    picks the model's own by name)."""
-    from vslearn.logs.tables import read_feature_table
-
-    tables, logs = _expand(paths)
-    with tempfile.TemporaryDirectory(prefix="vslearn-identify-") as tmp:
-        if logs:
-            tables.append(_extract(logs, Path(tmp)))
-        loaded = []
-        for path in tables:
-            if path.suffix != ".parquet":
-                raise BadInput(path, "a CSV needs generic mode: give --inputs and --outputs")
-            loaded.append((path, read_feature_table(path)))
+    ``model_inputs`` None: every input there is (for validation, which picks the model's own
+    by name)."""
+    with loaded_tables(paths, extract, strict=False) as loaded:
         return feature_series(loaded, targets, screen_columns, model_inputs)
 
 
@@ -231,9 +348,12 @@ def run_validation(models: list[dict], paths: list[Path], config: IdentifyConfig
             )
         }
     else:
+        inputs = []
+        for model in models:
+            inputs += [c for c in model["inputs"] if c not in inputs]
         held = {
             (s.observer, s.target): s
-            for s in load_features(paths, targets_of(models), screen_columns=False)
+            for s in load_features(paths, targets_of(models), False, tuple(inputs), config.extract)
         }
     results = []
     for model in models:

@@ -32,19 +32,114 @@ class Series:
     dropped: list[str]
 
 
-def check_model_inputs(names) -> tuple[str, ...]:
-    """The features mode's model inputs (None: the default), each one that follows from the
-    command."""
-    from vslearn.actions import COMMAND_INPUTS, MODEL_INPUTS
+#: the fewest frames (target visible, every input finite) an (observer, target) needs to be
+#: fitted by default when its observer is not one of the soccer world's roles.
+MIN_FRAMES = 30
 
-    names = tuple(MODEL_INPUTS if names is None else names)
-    unknown = [c for c in names if c not in COMMAND_INPUTS]
-    if unknown or not names or len(set(names)) != len(names):
+
+def check_model_inputs(names) -> tuple[str, ...]:
+    """The features mode's model inputs, as given (None: the table's); whether each is a
+    column of the table (or ``u_turn``) is checked against the table."""
+    names = tuple(str(c).strip() for c in names) if names is not None else ()
+    if not names or not all(names) or len(set(names)) != len(names):
         raise VslearnError(
-            f"model inputs must be distinct names from {', '.join(COMMAND_INPUTS)}, not "
-            f"{', '.join(names) or 'none'}"
+            "model inputs must be distinct column names of the table, or u_turn (u_v * u_phi), "
+            f"not {', '.join(names) or 'none'}"
         )
     return names
+
+
+def declared_inputs(table) -> list[str] | None:
+    """The command columns a table declares (``vslearn.inputs``), None for vslearn's own."""
+    from vslearn.logs.tables import INPUTS_KEY, table_inputs
+
+    if INPUTS_KEY not in (table.schema.metadata or {}):
+        return None
+    return table_inputs(table)
+
+
+def default_inputs(loaded: list[tuple[Path, Any]]) -> tuple[str, ...]:
+    """The model inputs when none are given: the tables' (``table_inputs``: their cmd_
+    columns, else u_v, u_phi), which must be the same in every table."""
+    from vslearn.logs.tables import table_inputs
+
+    found = [(path, table_inputs(table)) for path, table in loaded]
+    if not found:
+        from vslearn.actions import MODEL_INPUTS
+
+        return MODEL_INPUTS
+    path, first = found[0]
+    for other, names in found[1:]:
+        if names != first:
+            raise BadInput(
+                other,
+                f"its inputs {', '.join(names)} differ from {', '.join(first)} of {path}; "
+                "choose them with --model-inputs",
+            )
+    return tuple(first)
+
+
+def _available(observer: str, columns: list[str]) -> dict[str, tuple[str, list[str]]]:
+    """{target name: (column group, feature columns)} an observer's rows can model: the
+    contract's ball, goal and robot (named by the other role for a soccer role), and any
+    other prefix P with a ``P_visible`` column and numeric ``P_...`` columns."""
+    from vslearn.logs.tables import ROLES, TARGET_FEATURES, target_name
+
+    out: dict[str, tuple[str, list[str]]] = {}
+    for group, cols in TARGET_FEATURES.items():
+        name = target_name(observer, group) if observer in ROLES else group
+        out[name] = (group, list(cols))
+    known = {c for cols in TARGET_FEATURES.values() for c in cols}
+    for c in columns:
+        if not c.endswith("_visible"):
+            continue
+        group = c[: -len("_visible")]
+        if group in TARGET_FEATURES or group in out:
+            continue
+        cols = [x for x in columns if x.startswith(group + "_") and x != c and x not in known]
+        if cols:
+            out[group] = (group, cols)
+    return out
+
+
+def _resolve(observer: str, target: str, available: dict) -> tuple[str, list[str]]:
+    """(column group, columns) of an asked-for target (VslearnError naming the choices)."""
+    from vslearn.logs.tables import TARGET_FEATURES, target_columns
+
+    if target in available:
+        return available[target]
+    group = target_columns(target)  # the soccer roles name the robot columns
+    if group == "robot" and target != observer:
+        return "robot", list(TARGET_FEATURES["robot"])
+    raise VslearnError(
+        f"unknown target {target!r} for observer {observer} (its targets: {', '.join(available)})"
+    )
+
+
+def _input_columns(table, rows, names: tuple[str, ...], path) -> np.ndarray:
+    """The model inputs of ``rows``: u_v, u_phi, u_turn from the soccer command, any other
+    name a numeric column of the table (NaN where missing)."""
+    from vslearn.actions import COMMAND_INPUTS, command_inputs
+    from vslearn.logs.tables import INPUT_COLUMNS, table_inputs, table_to_numpy
+
+    part = table.take(rows)
+    missing = [c for c in names if c not in COMMAND_INPUTS and c not in table.column_names]
+    if missing:
+        raise BadInput(
+            path,
+            f"model inputs {', '.join(missing)}: no such column (the table's inputs: "
+            f"{', '.join(table_inputs(table))}; u_turn = u_v * u_phi)",
+        )
+    own = [c for c in names if c in COMMAND_INPUTS]
+    out = np.empty((rows.size, len(names)), dtype=np.float64)
+    if own:
+        cmd = command_inputs(table_to_numpy(part, INPUT_COLUMNS), tuple(own))
+        for j, c in enumerate(own):
+            out[:, names.index(c)] = cmd[:, j]
+    for c in names:
+        if c not in COMMAND_INPUTS:
+            out[:, names.index(c)] = numeric_columns(part, path, [c])[:, 0]
+    return out
 
 
 def feature_series(
@@ -53,56 +148,80 @@ def feature_series(
     screen_columns: bool = True,
     model_inputs: tuple[str, ...] | None = None,
 ) -> list[Series]:
-    """Cut the feature tables into one series per (observer, target); the inputs
-    ``model_inputs`` (None: all of :data:`vslearn.actions.COMMAND_INPUTS`) are computed
-    from the logged command."""
-    from vslearn.actions import COMMAND_INPUTS, command_inputs
-    from vslearn.logs.tables import (
-        INPUT_COLUMNS,
-        ROLES,
-        TARGET_FEATURES,
-        table_to_numpy,
-        target_columns,
-    )
+    """Cut the feature tables into one series per (observer, target).
 
-    targets = targets or DEFAULT_TARGETS
-    model_inputs = tuple(model_inputs or COMMAND_INPUTS)
+    ``targets``: {observer: [target]} (``*``: every observer not named); None: the paper's
+    Table 1 for the soccer roles of vslearn's own tables, and for any other observer every
+    target visible (with finite inputs) in at least :data:`MIN_FRAMES` frames.
+    ``model_inputs``: column names (``u_turn`` from the soccer command); None: every input
+    there is (:data:`vslearn.actions.COMMAND_INPUTS` and the tables' cmd_ columns), for
+    validation, which picks each model's own by name."""
+    from vslearn.actions import COMMAND_INPUTS
+    from vslearn.logs.tables import ROLES
+
+    if model_inputs is None:
+        extra = []
+        for _, table in loaded:
+            extra += [c for c in declared_inputs(table) or [] if c not in extra]
+        model_inputs = tuple(COMMAND_INPUTS) + tuple(c for c in extra if c not in COMMAND_INPUTS)
+    model_inputs = tuple(model_inputs)
     per_observer: dict[str, list] = {}
+    foreign: set[str] = set()
     for index, (path, table) in enumerate(loaded):
-        observer = np.array(table.column("observer").to_pylist(), dtype=object)
+        observer = np.array(table.column("observer").to_pylist(), dtype=object).astype(str)
         logs = np.array(table.column("log").to_pylist(), dtype=object)
         episode = table.column("episode").to_numpy(zero_copy_only=False)
         step = table.column("step").to_numpy(zero_copy_only=False)
-        unknown = sorted(set(observer) - set(ROLES))
-        if unknown:
-            raise BadInput(path, f"unknown observer(s) {unknown} (expected {', '.join(ROLES)})")
-        for role in ROLES:
-            sel = np.flatnonzero(observer == role)
-            if sel.size:
-                per_observer.setdefault(role, []).append(
-                    (path, index, table, sel, logs, episode, step)
-                )
+        names = [o for o in ROLES if o in set(observer)]
+        names += sorted(set(observer) - set(ROLES))
+        for name in names:
+            sel = np.flatnonzero(observer == name)
+            per_observer.setdefault(name, []).append((path, index, table, sel, logs, episode, step))
+            if name not in ROLES or declared_inputs(table) is not None:
+                foreign.add(name)
     if not per_observer:
         raise BadInput(loaded[0][0] if loaded else "INPUT", "the feature table has no rows")
+    observers = [o for o in ROLES if o in per_observer]
+    observers += sorted(set(per_observer) - set(ROLES))
+    if targets:
+        unknown = sorted(set(targets) - set(per_observer) - {"*"})
+        if unknown:
+            raise BadInput(
+                loaded[0][0],
+                f"--targets: no observer {', '.join(unknown)} in the table (its observers: "
+                f"{', '.join(observers)})",
+            )
     out: list[Series] = []
-    for role in ROLES:
-        parts = per_observer.get(role)
-        if not parts:
+    for role in observers:
+        parts = per_observer[role]
+        columns = list(parts[0][2].column_names)
+        available = _available(role, columns)
+        if targets:
+            wanted = targets.get(role, targets.get("*", []))
+        elif role in foreign:
+            wanted = None  # every target seen often enough
+        else:
+            wanted = DEFAULT_TARGETS.get(role, [])
+        chosen = (
+            [(t, *_resolve(role, t, available)) for t in wanted]
+            if wanted is not None
+            else [(t, g, cols) for t, (g, cols) in available.items()]
+        )
+        if not chosen:
             continue
         us, ys_by_group, keys, steps = [], {}, [], []
-        for _path, index, table, sel, logs, episode, step in parts:
+        for path, index, table, sel, logs, episode, step in parts:
             _, log_code = np.unique(logs[sel].astype(str), return_inverse=True)
             order = np.lexsort((step[sel], episode[sel], log_code))
             rows = sel[order]
-            commands = table_to_numpy(table.take(rows), INPUT_COLUMNS)
-            us.append(command_inputs(commands, model_inputs))
-            for group, cols in TARGET_FEATURES.items():
-                vis = (
-                    table.column(f"{group}_visible")
-                    .to_numpy(zero_copy_only=False)[rows]
-                    .astype(bool)
-                )
-                y = table_to_numpy(table.take(rows), cols)
+            us.append(_input_columns(table, rows, model_inputs, path))
+            part = table.take(rows)
+            for _, group, cols in chosen:
+                missing = [c for c in [f"{group}_visible", *cols] if c not in table.column_names]
+                if missing:
+                    raise BadInput(path, f"{role}: no column(s) {', '.join(missing)}")
+                vis = part.column(f"{group}_visible").to_numpy(zero_copy_only=False).astype(bool)
+                y = numeric_columns(part, path, cols)
                 y[~vis] = np.nan
                 ys_by_group.setdefault(group, []).append(y)
             keys.append(
@@ -116,23 +235,32 @@ def feature_series(
         brk[1:] = (key[1:] != key[:-1]).any(axis=1) | (st[1:] != st[:-1] + 1)
         episodes = np.cumsum(brk)
         source = str(parts[0][0])
-        for target in targets.get(role, []):
-            group = target_columns(target)
-            if group not in TARGET_FEATURES or (group == "robot" and target == role):
-                raise VslearnError(f"unknown target {target!r} for observer {role}")
+        finite_u = np.isfinite(u).all(axis=1)
+        for target, group, cols in chosen:
+            both = sorted(set(model_inputs) & set(cols))
+            if both:
+                raise VslearnError(
+                    f"{role}/{target}: {', '.join(both)} cannot be a model input and an output"
+                )
             y = np.concatenate(ys_by_group[group])
+            if wanted is None:
+                seen = int((finite_u & np.isfinite(y).any(axis=1)).sum())
+                if seen < MIN_FRAMES:
+                    log(
+                        f"identify: {role}/{target}: skipped, seen in {seen} frame(s) with "
+                        f"known inputs (fewer than {MIN_FRAMES}; --targets chooses the models)"
+                    )
+                    continue
             series = Series(
-                source,
-                role,
-                target,
-                u,
-                y,
-                episodes,
-                list(model_inputs),
-                list(TARGET_FEATURES[group]),
-                [],
+                source, role, target, u, y, episodes, list(model_inputs), list(cols), []
             )
             out.append(screened(series) if screen_columns else series)
+    if not out:
+        raise BadInput(
+            loaded[0][0],
+            f"no target is seen in {MIN_FRAMES} frames with known inputs "
+            f"(observers: {', '.join(observers)}; choose the models with --targets)",
+        )
     return out
 
 
