@@ -287,6 +287,10 @@ def _extract(logs: list[Path], tmpdir: Path, settings: IdentifyExtract | None = 
                     f"{exc.problem} (that is an option of `vslearn extract {flags[0]} ...`: "
                     "extract first, then identify the .parquet)",
                 ) from None
+            if source == "features" and "camera feature topics" in exc.problem:
+                raise BadInput(
+                    exc.path, f"{exc.problem}; --source images reads the frames"
+                ) from None
             raise
         out.append(table)
     return out

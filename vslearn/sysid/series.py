@@ -233,9 +233,13 @@ def feature_series(
         st = np.concatenate(steps)
         brk = np.ones(st.size, dtype=bool)
         brk[1:] = (key[1:] != key[:-1]).any(axis=1) | (st[1:] != st[:-1] + 1)
+        finite_u = np.isfinite(u).all(axis=1)
+        # an unknown input (no command yet, or too old) splits the episode: windows and
+        # free runs start again after it
+        brk |= ~finite_u
+        brk[1:] |= ~finite_u[:-1]
         episodes = np.cumsum(brk)
         source = str(parts[0][0])
-        finite_u = np.isfinite(u).all(axis=1)
         for target, group, cols in chosen:
             both = sorted(set(model_inputs) & set(cols))
             if both:
