@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import re
 import tempfile
 from pathlib import Path
 from typing import Any
@@ -282,10 +283,13 @@ def _extract(logs: list[Path], tmpdir: Path, settings: IdentifyExtract | None = 
         except BadInput as exc:
             flags = [f for f in _extract_only_flags() if f in exc.problem]
             if flags and "vslearn extract" not in exc.problem:
+                problem = exc.problem
+                for flag in flags:  # an option identify does not have: extract's
+                    problem = re.sub(
+                        rf"(?<![\w-]){flag}(?![\w-])", f"`vslearn extract {flag}`", problem
+                    )
                 raise BadInput(
-                    exc.path,
-                    f"{exc.problem} (that is an option of `vslearn extract {flags[0]} ...`: "
-                    "extract first, then identify the .parquet)",
+                    exc.path, f"{problem} (extract first, then identify the .parquet)"
                 ) from None
             if source == "features" and "camera feature topics" in exc.problem:
                 raise BadInput(
