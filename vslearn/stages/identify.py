@@ -129,7 +129,9 @@ def identify(
     else:
         with loaded_tables(paths, config.extract) as loaded:
             model_inputs = config.model_inputs or default_inputs(loaded)
-            series_list = feature_series(loaded, config.targets, True, tuple(model_inputs))
+            series_list = feature_series(
+                loaded, config.targets, True, tuple(model_inputs), strict=True
+            )
 
     tasks = [(s, config.search) for s in series_list]
     with get_executor(executor, scheduler, workers if len(tasks) > 1 else 1) as pool:

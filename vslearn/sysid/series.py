@@ -147,6 +147,8 @@ def feature_series(
     targets: dict[str, list[str]] | None = None,
     screen_columns: bool = True,
     model_inputs: tuple[str, ...] | None = None,
+    *,
+    strict: bool = False,
 ) -> list[Series]:
     """Cut the feature tables into one series per (observer, target).
 
@@ -155,7 +157,8 @@ def feature_series(
     target visible (with finite inputs) in at least :data:`MIN_FRAMES` frames.
     ``model_inputs``: column names (``u_turn`` from the soccer command); None: every input
     there is (:data:`vslearn.actions.COMMAND_INPUTS` and the tables' cmd_ columns), for
-    validation, which picks each model's own by name."""
+    validation, which picks each model's own by name. ``strict``: an observer of
+    ``targets`` that the tables lack, or no model at all, is bad input (else skipped)."""
     from vslearn.actions import COMMAND_INPUTS
     from vslearn.logs.tables import ROLES
 
@@ -183,7 +186,7 @@ def feature_series(
         raise BadInput(loaded[0][0] if loaded else "INPUT", "the feature table has no rows")
     observers = [o for o in ROLES if o in per_observer]
     observers += sorted(set(per_observer) - set(ROLES))
-    if targets:
+    if targets and strict:
         unknown = sorted(set(targets) - set(per_observer) - {"*"})
         if unknown:
             raise BadInput(
@@ -203,10 +206,11 @@ def feature_series(
         else:
             wanted = DEFAULT_TARGETS.get(role, [])
         chosen = (
-            [(t, *_resolve(role, t, available)) for t in wanted]
+            [(t, *_resolve(role, t, available)) for t in dict.fromkeys(wanted)]
             if wanted is not None
             else [(t, g, cols) for t, (g, cols) in available.items()]
         )
+        groups = {g: cols for _, g, cols in chosen}
         if not chosen:
             continue
         us, ys_by_group, keys, steps = [], {}, [], []
@@ -216,7 +220,7 @@ def feature_series(
             rows = sel[order]
             us.append(_input_columns(table, rows, model_inputs, path))
             part = table.take(rows)
-            for _, group, cols in chosen:
+            for group, cols in groups.items():
                 missing = [c for c in [f"{group}_visible", *cols] if c not in table.column_names]
                 if missing:
                     raise BadInput(path, f"{role}: no column(s) {', '.join(missing)}")
@@ -259,7 +263,7 @@ def feature_series(
                 source, role, target, u, y, episodes, list(model_inputs), list(cols), []
             )
             out.append(screened(series) if screen_columns else series)
-    if not out:
+    if not out and strict:
         raise BadInput(
             loaded[0][0],
             f"no target is seen in {MIN_FRAMES} frames with known inputs "
