@@ -60,6 +60,11 @@ def identify(
         emit_json(result)
         return
     print_table(result["models"], title="Table 1: estimated l, n, log|R|, AIC")
+    typer.echo(
+        "log|R| is in the outputs' own units and AIC grows with the windows used: compare "
+        "the (l, n) of one target, not the values against another data set's "
+        "(docs/identify.md, Method)"
+    )
     if result["validation"]:
         rows = []
         for v in result["validation"]:
