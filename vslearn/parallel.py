@@ -1,8 +1,9 @@
 """One executor interface for every stage that fans out: local processes or a Dask cluster.
 
 ``get_executor("local" | "dask", scheduler=None, workers=None)`` returns an object whose
-``map(fn, items, description)`` returns the results in input order, with a progress bar
-on stderr. ``fn`` must be a picklable top-level function; tasks must be independent.
+``map(fn, items, description, unit=..., sizes=...)`` returns the results in input order,
+with progress on stderr (:func:`vslearn.progress.progress_bar`; ``sizes``: the units each
+item counts for, e.g. the trials of a chunk). ``fn`` must be a picklable top-level function; tasks must be independent.
 """
 
 from __future__ import annotations
@@ -25,6 +26,21 @@ def default_workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def _sizes(items: list, sizes: Sequence[int] | None) -> list[int]:
+    if sizes is None:
+        return [1] * len(items)
+    if len(sizes) != len(items):
+        raise ValueError(f"{len(sizes)} sizes for {len(items)} items")
+    return [int(s) for s in sizes]
+
+
+def _first_wave(sizes: list[int], workers: int) -> int | None:
+    """The units of the first ``workers`` items: a progress line once they are done gives an
+    early rate and ETA (None when that is the whole run)."""
+    first = sum(sizes[: max(1, workers)])
+    return first if first < sum(sizes) else None
+
+
 class LocalExecutor:
     """A process pool (or the calling process when workers == 1 or there is one task)."""
 
@@ -34,22 +50,30 @@ class LocalExecutor:
         self.workers = workers or default_workers()
 
     def map(
-        self, fn: Callable[[Any], Any], items: Iterable[Any], description: str = "working"
+        self,
+        fn: Callable[[Any], Any],
+        items: Iterable[Any],
+        description: str = "working",
+        unit: str = "items",
+        sizes: Sequence[int] | None = None,
     ) -> list[Any]:
         items = list(items)
+        sizes = _sizes(items, sizes)
         results: list[Any] = [None] * len(items)
-        with progress_bar(description, total=len(items)) as advance:
+        with progress_bar(
+            description, sum(sizes), unit, first_after=_first_wave(sizes, self.workers)
+        ) as advance:
             if self.workers <= 1 or len(items) <= 1:
                 for i, item in enumerate(items):
                     results[i] = fn(item)
-                    advance()
+                    advance(sizes[i])
                 return results
             with ProcessPoolExecutor(max_workers=min(self.workers, len(items))) as pool:
                 futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
                 try:
                     for future in as_completed(futures):
                         results[futures[future]] = future.result()
-                        advance()
+                        advance(sizes[futures[future]])
                 except BaseException:
                     for f in futures:
                         f.cancel()
@@ -101,17 +125,26 @@ class DaskExecutor:
         fn: Callable[[Any], Any],
         items: Sequence[Any] | Iterable[Any],
         description: str = "working",
+        unit: str = "items",
+        sizes: Sequence[int] | None = None,
     ) -> list[Any]:
         from dask.distributed import as_completed as dask_completed
 
         items = list(items)
+        sizes = _sizes(items, sizes)
         futures = self.client.map(fn, items, pure=False)
         index = {f.key: i for i, f in enumerate(futures)}
         results: list[Any] = [None] * len(items)
-        with progress_bar(description, total=len(items)) as advance:
+        try:
+            workers = len(self.client.scheduler_info().get("workers", {})) or 1
+        except Exception:  # noqa: BLE001 - only the timing of one progress line depends on it
+            workers = 1
+        with progress_bar(
+            description, sum(sizes), unit, first_after=_first_wave(sizes, workers)
+        ) as advance:
             for future in dask_completed(futures):
                 results[index[future.key]] = future.result()
-                advance()
+                advance(sizes[index[future.key]])
         return results
 
     def close(self) -> None:

@@ -83,7 +83,10 @@ class TrainConfig:
     )
     episodes: int | None = setting(
         None,
-        "episodes over all phases (--env log: sweeps per phase)",
+        "learning episodes of one run over all phases, split among them; a module phase "
+        "runs --restarts times, so it learns restarts x its share, and greedy evaluation, "
+        "selection and split-guard episodes come on top: the plan on stderr gives the total "
+        "(--env log: replay sweeps per phase)",
         flag="--episodes",
         default_text=", ".join(
             f"{env} {budget['passer']}/{budget['shooter']}"
@@ -146,7 +149,9 @@ class TrainConfig:
     restarts: int = setting(
         3,
         "online: learn each module this many times from its start and keep the best greedy "
-        "snapshot of all the runs (the module phases cost this many times the episodes)",
+        "snapshot of all the runs: a module phase's learning episodes (its share of "
+        "--episodes) and in-run evaluations are multiplied by this, plus 200 greedy selection "
+        "episodes per run (the composite phase runs once)",
         flag="--restarts",
         panel=EXPERIMENT,
     )
@@ -252,6 +257,86 @@ class TrainConfig:
         counts = [max(1, int(round(self.episodes * s))) for _, s in shares]
         counts[-1] = max(1, self.episodes - sum(counts[:-1]))
         return [(name, c * self.runs(name)) for (name, _), c in zip(shares, counts, strict=True)]
+
+    def evaluations_per_run(self, span: int) -> int:
+        """Greedy evaluations in an online run of ``span`` episodes (``eval_points`` evenly
+        spaced, the last at its end)."""
+        if self.eval_points <= 0 or self.eval_episodes <= 0 or span <= 0:
+            return 0
+        every = max(1, span // self.eval_points)
+        return span // every + (1 if span % every else 0)
+
+    def plan(self, split_guard: bool = True) -> dict:
+        """What a run plays, before it starts: per phase its runs, learning episodes and the
+        greedy episodes (no learning) of its evaluations and of the restarts' selection; the
+        split guard's; the totals. ``split_guard=False``: a controller without kernels (a
+        warm start whose policy dropped its split) skips the guard."""
+        online = self.env != "log"
+        rows = []
+        for name, n in self.phases():
+            runs = self.runs(name)
+            evals = selection = 0
+            if online:
+                evals = runs * self.evaluations_per_run(n // runs)
+                if self.init_policy is not None and self.eval_points > 0:
+                    evals += 1  # the warm-started Q is evaluated before the phase learns
+                selection = runs * self.select_episodes if runs > 1 else 0
+            rows.append(
+                {
+                    "phase": name,
+                    "runs": runs,
+                    "per_run": n // runs,
+                    "learning": n,
+                    "evaluations": evals,
+                    "evaluation_episodes": evals * self.eval_episodes,
+                    "selection_episodes": selection,
+                }
+            )
+        modular = any(name == "composite" for name, _ in PHASE_SHARE[self.role])
+        split = 2 * int(self.split_episodes) if online and modular and split_guard else 0
+        learning = sum(r["learning"] for r in rows)
+        greedy = split + sum(r["evaluation_episodes"] + r["selection_episodes"] for r in rows)
+        return {
+            "unit": "episodes" if online else "sweeps",
+            "phases": rows,
+            "split_guard_episodes": split,
+            "learning": learning,
+            "greedy": greedy,
+            "total": learning + greedy,
+        }
+
+    def plan_lines(self, split_guard: bool = True) -> list[str]:
+        """:meth:`plan` as the lines ``vslearn train`` prints on stderr before it starts."""
+        plan = self.plan(split_guard)
+        unit, total = plan["unit"], plan["total"]
+        head = f"train {self.role} ({self.env}): plan, {total} {unit} in all"
+        if self.env == "log":
+            phases = ", ".join(f"{r['phase']} {r['learning']}" for r in plan["phases"])
+            return [f"{head}: replay sweeps over the logged transitions, {phases}"]
+        lines = [
+            f"{head} (--episodes {self.episodes} per run, module phases x --restarts "
+            f"{self.restarts}; {plan['learning']} learning, {plan['greedy']} greedy):"
+        ]
+        for r in plan["phases"]:
+            runs = f"{r['runs']} runs x {r['per_run']} = " if r["runs"] > 1 else ""
+            text = f"  {r['phase']}: {runs}{r['learning']} learning"
+            if r["evaluation_episodes"]:
+                text += (
+                    f" + {r['evaluation_episodes']} greedy evaluation ({r['evaluations']} x "
+                    f"{self.eval_episodes})"
+                )
+            if r["selection_episodes"]:
+                text += (
+                    f" + {r['selection_episodes']} restart selection "
+                    f"({self.select_episodes} per run)"
+                )
+            lines.append(text)
+        if plan["split_guard_episodes"]:
+            lines.append(
+                f"  split guard: {plan['split_guard_episodes']} greedy "
+                f"(2 x {self.split_episodes}: with the split, the task module alone)"
+            )
+        return lines
 
     def to_json(self) -> dict:
         data = asdict(self)

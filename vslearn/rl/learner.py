@@ -40,6 +40,16 @@ class Progress:
     selections: list[dict] = field(default_factory=list)  # restarts: each run's selection score
     split: dict = field(default_factory=dict)  # the split guard's counts and choice
 
+    def played(self, config: TrainConfig) -> int:
+        """Episodes (sweeps) played so far, greedy ones included: the count of
+        :meth:`TrainConfig.plan`'s ``total`` (a resumed run's progress starts from it)."""
+        return (
+            len(self.rows)
+            + len(self.evals) * config.eval_episodes
+            + len(self.selections) * config.select_episodes
+            + (2 * int(self.split["episodes"]) if self.split else 0)
+        )
+
     def summary(self, config: TrainConfig) -> dict:
         """What a finished run did: budgets, counters, each phase's final rates, the
         greedy evaluations and the choices among restarts and of the split guard."""
@@ -306,7 +316,7 @@ def train_online(
             # snapshot never does worse than the starting policy on the evaluation episodes
             t0 = time.perf_counter()
             first = 0 if runs > 1 else None
-            _greedy_evaluation(env, controller, phase, pi, -1, config, progress, first)
+            _greedy_evaluation(env, controller, phase, pi, -1, config, progress, first, advance)
             progress.wall_time_s += time.perf_counter() - t0
         for e in range(start, n_ep):
             t0 = time.perf_counter()
@@ -331,7 +341,15 @@ def train_online(
             progress.phase_index, progress.episode_index = pi, e + 1
             if _eval_due(config, e_run, span):
                 _greedy_evaluation(
-                    env, controller, phase, pi, e, config, progress, run if runs > 1 else None
+                    env,
+                    controller,
+                    phase,
+                    pi,
+                    e,
+                    config,
+                    progress,
+                    run if runs > 1 else None,
+                    advance,
                 )
             progress.wall_time_s += time.perf_counter() - t0
             advance(1)
@@ -345,7 +363,7 @@ def train_online(
                 return progress
         if runs > 1:
             t0 = time.perf_counter()
-            _select_run(env, controller, phase, pi, runs, config, progress)
+            _select_run(env, controller, phase, pi, runs, config, progress, advance)
             progress.wall_time_s += time.perf_counter() - t0
         if phase in progress.best_q:  # keep the best greedy snapshot of the phase
             table = _phase_table(controller, phase)
@@ -353,12 +371,14 @@ def train_online(
         progress.phase_index, progress.episode_index = pi + 1, 0
     if controller.modular and controller.kernels is not None and config.split_episodes > 0:
         t0 = time.perf_counter()
-        _split_guard(env, controller, config, progress)
+        _split_guard(env, controller, config, progress, advance)
         progress.wall_time_s += time.perf_counter() - t0
     return progress
 
 
-def _split_guard(env, controller: ModularController, config: TrainConfig, progress) -> None:
+def _split_guard(
+    env, controller: ModularController, config: TrainConfig, progress, advance=lambda n=1: None
+) -> None:
     """Keep the modular split only where it does not cost the task: the whole robot and its
     task module alone play the same ``split_episodes`` greedy episodes of the task module's
     scenario (seeds no training or evaluation used); if the module alone succeeds more often,
@@ -377,6 +397,7 @@ def _split_guard(env, controller: ModularController, config: TrainConfig, progre
             config.split_episodes,
             3,
             scenario=task.scenario,
+            advance=advance,
         )
         progress.steps += steps
         counts[name] = wins
@@ -391,10 +412,21 @@ def _split_guard(env, controller: ModularController, config: TrainConfig, progre
         controller.kernels = None
 
 
-def play_greedy(env, controller, phase, pi, config, episodes: int, block: int, scenario=None):
+def play_greedy(
+    env,
+    controller,
+    phase,
+    pi,
+    config,
+    episodes: int,
+    block: int,
+    scenario=None,
+    advance=lambda n=1: None,
+):
     """(successes, steps) of ``episodes`` greedy episodes without learning; ``block`` picks
     the seeds (1: the in-run evaluations, 2: the restarts' selection, 3: the split guard),
-    never a training one; ``scenario`` overrides the phase's own."""
+    never a training one; ``scenario`` overrides the phase's own; ``advance(1)`` after each
+    episode (progress)."""
     wins, steps = 0, 0
     for j in range(episodes):
         row = run_episode(
@@ -409,6 +441,7 @@ def play_greedy(env, controller, phase, pi, config, episodes: int, block: int, s
         )
         wins += bool(row["success"])
         steps += row["steps"]
+        advance(1)
     return wins, steps
 
 
@@ -416,7 +449,9 @@ def _run_key(phase: str, run: int | None) -> str:
     return phase if run is None else f"{phase}@{run}"
 
 
-def _select_run(env, controller, phase, pi, runs, config: TrainConfig, progress) -> None:
+def _select_run(
+    env, controller, phase, pi, runs, config: TrainConfig, progress, advance=lambda n=1: None
+) -> None:
     """Restarts: each run's kept snapshot plays ``select_episodes`` greedy episodes that no
     evaluation used; the best run (ties: the earlier) becomes the phase's snapshot. The
     in-run evaluations (50 episodes) pick a run's best snapshot but are too few to rank runs:
@@ -427,7 +462,9 @@ def _select_run(env, controller, phase, pi, runs, config: TrainConfig, progress)
     for run in range(runs):
         q, visits = progress.best_q[_run_key(phase, run)]
         table.q[:], table.visits[:] = q, visits
-        wins, steps = play_greedy(env, controller, phase, pi, config, config.select_episodes, 2)
+        wins, steps = play_greedy(
+            env, controller, phase, pi, config, config.select_episodes, 2, advance=advance
+        )
         score = wins / config.select_episodes
         progress.steps += steps
         progress.selections.append({"phase": phase, "run": run, "success_rate": score})
@@ -482,6 +519,7 @@ def _greedy_evaluation(
     config: TrainConfig,
     progress: Progress,
     run: int | None = None,
+    advance=lambda n=1: None,
 ) -> None:
     """Play the phase's fixed evaluation episodes greedily; keep the Q with the best success.
 
@@ -490,7 +528,9 @@ def _greedy_evaluation(
     the best of its ``eval_points`` snapshots (ties: the later one) instead of the last. The
     episodes are the same for every restart of the phase, so their scores compare.
     """
-    wins, steps = play_greedy(env, controller, phase, pi, config, config.eval_episodes, 1)
+    wins, steps = play_greedy(
+        env, controller, phase, pi, config, config.eval_episodes, 1, advance=advance
+    )
     score = wins / config.eval_episodes
     progress.steps += steps
     progress.evals.append(

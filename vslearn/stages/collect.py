@@ -22,6 +22,7 @@ from typing import Any
 
 from vslearn.config import ADVANCED, scenario_setting, seed_setting, setting
 from vslearn.errors import BadInput, VslearnError
+from vslearn.progress import log
 
 FORMAT = "vslearn.episode/1"
 STEP_NS = 100_000_000  # 10 Hz
@@ -374,8 +375,17 @@ def collect(
             )
     out.mkdir(parents=True, exist_ok=True)
     if todo:
+        steps = config.steps or profile.max_steps(config.scenario)
         with get_executor(executor, scheduler=scheduler, workers=workers) as ex:
-            for result in ex.map(collect_episode, todo, description="collecting episodes"):
+            log(
+                f"collect: {len(todo)} episode(s) x at most {steps} steps ({config.scenario}, "
+                f"world {profile.name}"
+                + (f", {len(results)} already complete" if results else "")
+                + f"), {getattr(ex, 'workers', None) or 'dask'} worker(s); the progress lines "
+                "give the rate and an ETA"
+            )
+            run = ex.map(collect_episode, todo, "collect", unit="episodes")
+            for result in run:
                 results[result["episode"]] = result
     episodes = [results[i] for i in range(config.episodes)]
     return summarise(episodes, config, profile.name)

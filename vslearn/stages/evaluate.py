@@ -123,7 +123,17 @@ def play(
             )
             for chunk in chunks
         ]
-        results = ex.map(run_trial_chunk, specs, description=f"trials ({world})")
+        log(
+            f"evaluate: {trials} trial(s) of {scenario} in world {world}, in {len(specs)} "
+            f"chunk(s) over {getattr(ex, 'workers', None) or 'dask'} worker(s)"
+        )
+        results = ex.map(
+            run_trial_chunk,
+            specs,
+            f"trials ({world})",
+            unit="trials",
+            sizes=[len(s.trials) for s in specs],
+        )
     return [row for chunk in results for row in chunk]
 
 

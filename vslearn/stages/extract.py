@@ -374,7 +374,7 @@ def extract(config: ExtractConfig, inputs: list[Path], out: Path, *, executor=No
         own = executor is None or isinstance(executor, str)
         ex = get_executor(executor or "local") if own else executor
         try:
-            results = ex.map(_run_task, tasks, f"extract ({source})")
+            results = ex.map(_run_task, tasks, f"extract ({source})", unit="logs")
         finally:
             if own:
                 ex.close()

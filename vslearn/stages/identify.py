@@ -119,8 +119,13 @@ def identify(
         series_list = load_features(paths, config.targets, model_inputs=config.model_inputs)
 
     tasks = [(s, config.search) for s in series_list]
+    search = config.search
+    log(
+        f"identify: {len(tasks)} model(s) to fit, the CVA search over l <= {search.lmax}, "
+        f"n <= {search.nmax} (a line as each model is done)"
+    )
     with get_executor(executor, scheduler, workers if len(tasks) > 1 else 1) as pool:
-        results = pool.map(_fit_task, tasks, "identify")
+        results = pool.map(_fit_task, tasks, "identify", unit="models")
     errors = [(s, r["error"]) for s, r in zip(series_list, results, strict=True) if "error" in r]
     if errors:
         s, msg = errors[0]

@@ -9,10 +9,11 @@ from __future__ import annotations
 
 import dataclasses
 import shutil
+import time
 from pathlib import Path
 
 from vslearn.errors import BadInput, VslearnError
-from vslearn.progress import log, progress_bar
+from vslearn.progress import format_duration, log, progress_bar
 from vslearn.rl.checkpoint import load_checkpoint, save_checkpoint
 from vslearn.rl.config import TrainConfig
 from vslearn.rl.estimator import load_models
@@ -70,13 +71,14 @@ def train(
     ckpt = out / CHECKPOINT_DIR
     if start is not None:
         start.use_rows(data, dataset, role, config.init_policy)
+    warmup = None
     if resume and (ckpt / "state.json").is_file():
         controller, samples, progress = load_checkpoint(ckpt, config)
         log(f"train: resuming from {ckpt} at episode {len(progress.rows)}")
     else:
         if resume:
             log(f"train: nothing to resume in {ckpt}; starting")
-        samples = _samples(config, model_set, env, dataset)
+        samples, warmup = _samples(config, model_set, env, dataset)
         build = lambda: build_modules(role, samples, config, model_set)  # noqa: E731
         controller = build() if start is None else start.controller(build, model_set, log)
         progress = Progress()
@@ -86,21 +88,40 @@ def train(
         # run never leaves an old policy.json over new arrays
         (out / "policy.json").unlink(missing_ok=True)
 
-    total = sum(n for _, n in config.phases())
-    every = max(1, config.episodes // 10) if checkpoint_every is None else checkpoint_every
+    split_guard = controller.composite is None or controller.kernels is not None
+    for line in config.plan_lines(split_guard):
+        log(line)
+    plan = config.plan(split_guard)
+    learning, total, unit = plan["learning"], plan["total"], plan["unit"]
+    played = progress.played(config)
+    if warmup is not None:
+        seconds, episodes = warmup
+        log(
+            f"train: estimated time {format_duration((total - played) * seconds / episodes)} "
+            f"for the {total - played} {unit}, from the {episodes} random-action warm-up "
+            f"episodes ({seconds / episodes:.3g} s each); an estimate: learned episodes end "
+            "sooner or later than random ones (the progress lines give the measured ETA)"
+        )
+    every = max(1, learning // 10) if checkpoint_every is None else checkpoint_every
     hooks = dict(
         checkpoint=lambda p: save_checkpoint(ckpt, config, controller, samples, p),
         every=every,
         stop_after=stop_after,
         on_composite=None if start is None else start.composite_hook(model_set, log),
     )
-    with progress_bar(f"train {role} ({config.env})", total) as advance:
-        advance(len(progress.rows))
+    with progress_bar(
+        f"train {role} ({config.env})",
+        total,
+        unit,
+        completed=played,
+        first_after=max(1, min(100, total // 20)),
+        status=lambda: _status(config, progress),
+    ) as advance:
         if config.env == "log":
             train_log(dataset, controller, config, progress, advance=advance, **hooks)
         else:
             train_online(env, controller, samples, config, progress, advance=advance, **hooks)
-    if len(progress.rows) < total:
+    if len(progress.rows) < learning:
         save_checkpoint(ckpt, config, controller, samples, progress)
         return {
             "role": role,
@@ -160,15 +181,34 @@ def _environment(config: TrainConfig, models: dict, data, partner, env_factory):
     return env, dataset, config
 
 
-def _samples(config: TrainConfig, models: dict, env, dataset) -> dict:
-    """The states the bins and kernels are placed on: the logged rows, or random play."""
+def _samples(config: TrainConfig, models: dict, env, dataset):
+    """(the states the bins and kernels are placed on: the logged rows, or random play;
+    (seconds, episodes) of the random play, or None)."""
     if dataset is not None:
-        return {sc: dataset.states for sc in scenarios(config.role)}
+        return {sc: dataset.states for sc in scenarios(config.role)}, None
     log(
         f"train: sampling states with random actions ({config.warmup_episodes} "
         "episodes per scenario)"
     )
-    return sample_states(env, config.role, models, config)
+    t0 = time.perf_counter()
+    samples = sample_states(env, config.role, models, config)
+    episodes = config.warmup_episodes * len(samples)
+    return samples, ((time.perf_counter() - t0, episodes) if episodes else None)
+
+
+def _status(config: TrainConfig, progress: Progress) -> str:
+    """Where a run is, for the progress lines: "shoot, run 2/3", "avoid, restart selection",
+    "split guard"."""
+    phases = config.phases()
+    if progress.phase_index >= len(phases):
+        return "split guard" if config.env != "log" else "done"
+    name, n = phases[progress.phase_index]
+    runs, e = config.runs(name), progress.episode_index
+    if runs > 1:
+        if e >= n:
+            return f"{name}, restart selection"
+        return f"{name}, run {min(e // max(n // runs, 1), runs - 1) + 1}/{runs}"
+    return name
 
 
 def _partner(passer, config: TrainConfig):
