@@ -83,10 +83,10 @@ class TrainConfig:
     )
     episodes: int | None = setting(
         None,
-        "learning episodes of one run over all phases, split among them; a module phase "
-        "runs --restarts times, so it learns restarts x its share, and greedy evaluation, "
-        "selection and split-guard episodes come on top: the plan on stderr gives the total "
-        "(--env log: replay sweeps per phase)",
+        "learning episodes of one run over all phases, shared among them; a module phase "
+        "runs --restarts times, and greedy evaluation, selection and split-guard episodes "
+        "come on top (train prints the plan and its total first; --env log: replay sweeps "
+        "per phase)",
         flag="--episodes",
         default_text=", ".join(
             f"{env} {budget['passer']}/{budget['shooter']}"
@@ -149,9 +149,9 @@ class TrainConfig:
     restarts: int = setting(
         3,
         "online: learn each module this many times from its start and keep the best greedy "
-        "snapshot of all the runs: a module phase's learning episodes (its share of "
-        "--episodes) and in-run evaluations are multiplied by this, plus 200 greedy selection "
-        "episodes per run (the composite phase runs once)",
+        "snapshot of all the runs: a module phase plays this many times its share of "
+        "--episodes and its evaluations, plus select_episodes (200) greedy episodes per run "
+        "that rank them (the composite phase runs once)",
         flag="--restarts",
         panel=EXPERIMENT,
     )
