@@ -122,7 +122,7 @@ def identify(
     search = config.search
     log(
         f"identify: {len(tasks)} model(s) to fit, the CVA search over l <= {search.lmax}, "
-        f"n <= {search.nmax} (a line as each model is done)"
+        f"n <= {search.nmax}"
     )
     with get_executor(executor, scheduler, workers if len(tasks) > 1 else 1) as pool:
         results = pool.map(_fit_task, tasks, "identify", unit="models")

@@ -169,8 +169,11 @@ def transfer(
     else:
         logs = [Path(cfg.world)]
     features = out / "features.parquet"
+    log(
+        "transfer: 2/4 extracting the features, then re-identifying the local predictive "
+        f"models (l <= {lmax}, n <= {nmax})"
+    )
     extract(ExtractConfig(source="features"), logs, features, executor=executor)
-    log(f"transfer: 2/4 re-identifying the local predictive models (l <= {lmax}, n <= {nmax})")
     models_real = out / "models"
     identify(
         IdentifyConfig(
