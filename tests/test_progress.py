@@ -160,4 +160,4 @@ def test_collect_and_evaluate_print_what_they_run_and_their_progress(cli, tmp_pa
     )
     assert code == 0, err
     assert "evaluate: 3 trial(s) of pass_shoot in world sim" in err
-    assert "trials (sim): 3/3 trials (100%)" in err
+    assert "evaluate (sim): 3/3 trials (100%)" in err

@@ -130,7 +130,7 @@ def play(
         results = ex.map(
             run_trial_chunk,
             specs,
-            f"trials ({world})",
+            f"evaluate ({world})",
             unit="trials",
             sizes=[len(s.trials) for s in specs],
         )
