@@ -101,6 +101,7 @@ def test_cli_log_env_plan_counts_sweeps(cli, tmp_path, models, batch_log):
     code, _, err = cli("train", *args, "--out", tmp_path / "p", "--episodes", "3")
     assert code == 0, err
     assert "train shooter (log): plan, 9 sweeps in all" in err
+    assert "train: the time is estimated after the first 1 sweep " in err
     assert _progress(err, "sweeps")[-1] == (9, 9)
 
 

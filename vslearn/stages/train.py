@@ -102,6 +102,13 @@ def train(
             f"episodes ({seconds / episodes:.3g} s each); an estimate: learned episodes end "
             "sooner or later than random ones (the progress lines give the measured ETA)"
         )
+    first_after = max(1, min(100, total // 20))
+    if warmup is None and played < total:
+        log(
+            f"train: the time is estimated after the first {first_after} "
+            f"{unit if first_after > 1 else unit[:-1]} (the first progress line: the rate "
+            "and the time left)"
+        )
     every = max(1, learning // 10) if checkpoint_every is None else checkpoint_every
     hooks = dict(
         checkpoint=lambda p: save_checkpoint(ckpt, config, controller, samples, p),
@@ -114,7 +121,7 @@ def train(
         total,
         unit,
         completed=played,
-        first_after=max(1, min(100, total // 20)),
+        first_after=first_after,
         status=lambda: _status(config, progress),
     ) as advance:
         if config.env == "log":
