@@ -160,7 +160,17 @@ def play_runs(
             for run, agents in enumerate(runs)
             for chunk in chunks
         ]
-        results = ex.map(run_trial_chunk, specs, description=f"trials ({world})")
+        log(
+            f"evaluate: {trials} trial(s) of {scenario} in world {world} x {len(runs)} run(s), "
+            f"in {len(specs)} chunk(s) over {getattr(ex, 'workers', None) or 'dask'} worker(s)"
+        )
+        results = ex.map(
+            run_trial_chunk,
+            specs,
+            f"evaluate ({world})",
+            unit="trials",
+            sizes=[len(s.trials) for s in specs],
+        )
     k = len(chunks)
     return [
         [row for chunk in results[i * k : (i + 1) * k] for row in chunk] for i in range(len(runs))
