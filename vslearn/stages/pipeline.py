@@ -303,6 +303,10 @@ def run_pipeline(
     state: dict[str, dict] = {}
     keys: dict[str, str] = {}
     result = {"out": str(out), "budget": config.budget, "steps": state, "ran": [], "failed": None}
+    log(
+        f"pipeline: budget {config.budget} ({BUDGETS[config.budget].cost}): "
+        f"{', '.join(s.name for s in steps)} into {out}"
+    )
     for i, step in enumerate(steps, 1):
         keys[step.name] = key = _key(step, keys, extra if step.name.startswith("train") else "")
         done = recorded.get(step.name, {})
