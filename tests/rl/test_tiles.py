@@ -112,6 +112,7 @@ def test_composite_of_tiled_modules_starts_at_the_sum_of_their_q():
 
 def test_a_tiled_shooter_trains_saves_and_acts_as_it_learned(tmp_path, models):
     kw = dict(episodes=90, env_factory=chase_factory, warmup_episodes=4, eval_episodes=5, tilings=3)
+    kw.update(select_episodes=8, split_episodes=8)  # through the restarts and the split guard
     train_role(models, "shooter", tmp_path / "a", seed=3, **kw)
     train_role(models, "shooter", tmp_path / "b", seed=3, **kw)
     a, b = load_npz(tmp_path / "a" / "policy.npz"), load_npz(tmp_path / "b" / "policy.npz")

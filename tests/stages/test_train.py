@@ -88,8 +88,15 @@ def test_cli_log_env_writes_the_policy_folder(cli, tmp_path, models):
     assert 0 <= a < 7 and policy.last_area is not None
 
 
+#: few greedy episodes for the restarts' selection and the split guard: the tests below go
+#: through both (and resume across them) without paying the defaults' 200 episodes each
+FEW_GREEDY = dict(select_episodes=8, split_episodes=8)
+
+
 def test_training_is_deterministic_per_seed(tmp_path, models):
-    kw = dict(episodes=120, env_factory=chase_factory, warmup_episodes=4, eval_episodes=5)
+    kw = dict(
+        episodes=120, env_factory=chase_factory, warmup_episodes=4, eval_episodes=5, **FEW_GREEDY
+    )
     train_role(models, "shooter", tmp_path / "a", seed=3, **kw)
     train_role(models, "shooter", tmp_path / "b", seed=3, **kw)
     train_role(models, "shooter", tmp_path / "c", seed=4, **kw)
@@ -109,6 +116,7 @@ def test_resumed_run_ends_with_the_same_policy(tmp_path, models, role, stop):
         seed=1,
         checkpoint_every=10,
         eval_episodes=5,
+        **FEW_GREEDY,
     )
     train_role(models, role, tmp_path / "full", **kw)
     part = train_role(models, role, tmp_path / "cut", stop_after=stop, **kw)
@@ -577,6 +585,13 @@ def test_the_split_guard_keeps_the_split_only_if_it_does_not_cost_the_task(tmp_p
     assert set(calls) == {("composite", "shoot", False), ("shoot", "shoot", False)}
 
 
+def few_evaluations(folder) -> str:
+    """A --config file that makes the greedy evaluations during learning short."""
+    path = folder / "few.toml"
+    path.write_text("[train]\neval_points = 2\neval_episodes = 3\n")
+    return str(path)
+
+
 def test_cli_reports_the_split_guard(cli, tmp_path, models):
     data = write_feature_table(tmp_path / "f.parquet", "shooter", episodes=12)
     args = ["--models", models, "--role", "shooter", "--env", "model", "--data", data]
@@ -591,6 +606,8 @@ def test_cli_reports_the_split_guard(cli, tmp_path, models):
         "1",
         "--split-episodes",
         "3",
+        "--config",
+        few_evaluations(tmp_path),
     )
     assert code == 0, err
     doc = json.loads((tmp_path / "p" / "policy.json").read_text())
