@@ -24,6 +24,7 @@ COMMANDS = (
     "extract",
     "identify",
     "train",
+    "act",
     "evaluate",
     "transfer",
     "pipeline",

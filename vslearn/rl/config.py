@@ -14,10 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
+from vslearn.actions import DEFAULT_ACTIONS
 from vslearn.config import ADVANCED, check_choice, fallback, nested, seed_setting, setting
 from vslearn.errors import VslearnError
 from vslearn.rl.discretise import LOST_CODES
-from vslearn.rl.modular import COMPOSITE_SCENARIO
+from vslearn.rl.modular import COMPOSITE_SCENARIO, TASK, soccer_role
 from vslearn.rl.qlearning import Schedule
 
 ROLES = ("passer", "shooter")
@@ -75,7 +76,13 @@ class TrainConfig:
 
     SECTION = "train"
 
-    role: str | None = setting(None, "passer or shooter", flag="--role", default_text="required")
+    role: str | None = setting(
+        None,
+        "passer or shooter, or the observer of your own robot's table (one task module "
+        "rewarded by its reward column; --env log or model)",
+        flag="--role",
+        default_text="required",
+    )
     env: str = setting(
         "sim",
         "sim (pymunk world), log (replay --data), model (Dyna rollouts of the models)",
@@ -92,6 +99,13 @@ class TrainConfig:
         + " (passer/shooter)",
     )
     seed: int = seed_setting()
+    actions: int | None = setting(
+        None,
+        "your own robot: its discrete actions are the k-means centres of this many logged "
+        "commands (the soccer robots have their 7)",
+        flag="--actions",
+        default_text=f"{DEFAULT_ACTIONS} for your own robot",
+    )
     dims: int | None = setting(
         None,
         "CVA state components used per target",
@@ -201,12 +215,32 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.role is None:
             raise VslearnError("--role is required: passer or shooter")
-        check_choice(self.role, ROLES, "--role")
+        if not isinstance(self.role, str) or not self.role.strip() or "/" in self.role:
+            raise VslearnError(
+                f"--role must be passer, shooter or an observer name, got {self.role!r}"
+            )
         if self.env not in ENVS:
             raise VslearnError(f"--env must be one of {', '.join(ENVS)}, got {self.env!r}")
         check_choice(self.init_mode, INIT_MODES, "--init-mode")
+        if soccer_role(self.role):
+            if self.actions is not None:
+                raise VslearnError(
+                    "--actions is for your own robot's table: the soccer robots have their 7"
+                )
+        else:
+            if self.env == "sim":
+                raise VslearnError(
+                    f"--role {self.role}: the sim world has only passer and shooter; train "
+                    "your own robot with --env log or --env model and --data TABLE"
+                )
+            if self.init_policy is not None:
+                raise VslearnError("--init-policy is for the soccer robots (passer, shooter)")
+            self.actions = DEFAULT_ACTIONS if self.actions is None else int(self.actions)
+            if self.actions < 1:
+                raise VslearnError(f"--actions must be >= 1, got {self.actions}")
         if self.episodes is None:
-            self.episodes = DEFAULT_EPISODES[self.env][self.role]
+            budget = DEFAULT_EPISODES[self.env]
+            self.episodes = budget.get(self.role, budget["passer"])
         if int(self.episodes) < 1:
             raise VslearnError("--episodes must be >= 1")
         if self.init_policy is None:
@@ -246,14 +280,16 @@ class TrainConfig:
 
     def phases(self) -> list[tuple[str, int]]:
         """(phase, episodes) in order; an online module phase counts all its restarts."""
+        shares = PHASE_SHARE.get(self.role, ((TASK, 1.0),))
         if self.env == "log":
-            return [(name, self.episodes) for name, _ in PHASE_SHARE[self.role]]
-        shares = PHASE_SHARE[self.role]
+            return [(name, self.episodes) for name, _ in shares]
         counts = [max(1, int(round(self.episodes * s))) for _, s in shares]
         counts[-1] = max(1, self.episodes - sum(counts[:-1]))
         return [(name, c * self.runs(name)) for (name, _), c in zip(shares, counts, strict=True)]
 
     def to_json(self) -> dict:
         data = asdict(self)
+        if data["actions"] is None:  # a soccer robot: its policy.json as before --actions
+            del data["actions"]
         data["schedule"] = self.schedule.to_json()
         return data

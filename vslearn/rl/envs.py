@@ -26,9 +26,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vslearn.actions import ACTIONS, COMMAND_COLUMNS, action_command, action_index
+from vslearn.actions import (
+    ACTIONS,
+    COMMAND_COLUMNS,
+    DEFAULT_ACTIONS,
+    ROBOT_ACTIONS,
+    ActionSet,
+    action_command,
+    action_index,
+    kmeans_actions,
+)
 from vslearn.errors import BadInput, VslearnError
-from vslearn.logs.tables import other_role, table_to_numpy
+from vslearn.logs.tables import INPUTS_KEY, other_role, table_inputs, table_to_numpy
 from vslearn.rl.discretise import Discretiser, side_key
 from vslearn.rl.estimator import (
     CvaModel,
@@ -139,6 +148,7 @@ class LoggedTransitions:
     step: np.ndarray
     extra: dict = field(default_factory=dict)
     models: dict[str, CvaModel] = field(default_factory=dict)  # key -> the model of Y[key]
+    action_set: ActionSet = ROBOT_ACTIONS  # the actions of ``actions`` (-1: no command logged)
 
     @property
     def n(self) -> int:
@@ -148,8 +158,46 @@ class LoggedTransitions:
         return [e for e, v in self.events.items() if v[i]]
 
 
-def logged_transitions(path, role: str, models: dict[str, CvaModel]) -> LoggedTransitions:
-    """Read a feature table and build the learner's transitions (rows of ``observer == role``)."""
+def table_action_set(
+    path, table, role: str, n_actions: int | None = None, seed: int = 0
+) -> ActionSet:
+    """The actions of a learner's table: the soccer robots' 7, or (your own robot) the
+    k-means centres of its logged command columns (``vslearn.inputs``)."""
+    from vslearn.rl.modular import soccer_role
+
+    if soccer_role(role):
+        return ROBOT_ACTIONS
+    if INPUTS_KEY not in (table.schema.metadata or {}):
+        raise BadInput(
+            path,
+            "no logged commands (no vslearn.inputs in the table's metadata): extract the log "
+            "with --command-topic TOPIC so that its commands become cmd_ columns",
+        )
+    columns = table_inputs(table)
+    missing = [c for c in columns if c not in table.column_names]
+    if missing:
+        raise BadInput(path, f"command column(s) {', '.join(missing)} missing")
+    try:
+        return kmeans_actions(
+            table_to_numpy(table, columns), columns, n_actions or DEFAULT_ACTIONS, seed
+        )
+    except ValueError as exc:
+        raise BadInput(path, f"cannot make the actions from the logged commands: {exc}") from None
+
+
+def logged_transitions(
+    path,
+    role: str,
+    models: dict[str, CvaModel],
+    actions: ActionSet | None = None,
+    n_actions: int | None = None,
+    seed: int = 0,
+) -> LoggedTransitions:
+    """Read a feature table and build the learner's transitions (rows of ``observer == role``).
+
+    ``actions``: the action set the rows' commands map to (default: the soccer robots' 7, or
+    for your own robot the ``n_actions`` k-means centres of the logged commands, seeded with
+    ``seed``: :func:`table_action_set`)."""
     import pyarrow.compute as pc
 
     from vslearn.logs.tables import read_feature_table
@@ -158,6 +206,8 @@ def logged_transitions(path, role: str, models: dict[str, CvaModel]) -> LoggedTr
     table = table.filter(pc.equal(table.column("observer"), role))
     if table.num_rows < 2:
         raise BadInput(path, f"fewer than 2 rows with observer == {role!r}")
+    if actions is None:
+        actions = table_action_set(path, table, role, n_actions, seed)
     logs = table.column("log").to_pylist()
     _, log_id = np.unique(np.asarray(logs, dtype=object).astype(str), return_inverse=True)
     ep = table.column("episode").to_numpy().astype(np.int64)
@@ -167,16 +217,23 @@ def logged_transitions(path, role: str, models: dict[str, CvaModel]) -> LoggedTr
     episode = (log_id[order].astype(np.int64) << 32) + ep[order]
     step = st[order]
     mine = {k: m for k, m in models.items() if m.observer == role}
+    action_set = actions
+    columns = list(COMMAND_COLUMNS) if action_set.robot else list(action_set.columns)
     for k, m in mine.items():
-        check_command_inputs(m)
-        missing = [c for c in [*COMMAND_COLUMNS, *m.outputs] if c not in table.column_names]
+        check_command_inputs(m, action_set)
+        missing = [c for c in [*columns, *m.outputs] if c not in table.column_names]
         if missing:
             raise BadInput(path, f"model {k} needs column(s) {', '.join(missing)}")
-    U = table_to_numpy(table, list(COMMAND_COLUMNS))
-    actions = np.array([action_index(int(v), int(p)) for v, p in U], dtype=np.int64)
-    U = ACTIONS[actions].astype(np.float64)
+    U = table_to_numpy(table, columns)
+    if action_set.robot:
+        actions = np.array([action_index(int(v), int(p)) for v, p in U], dtype=np.int64)
+        U = ACTIONS[actions].astype(np.float64)
+    else:  # the nearest centre; the states read the commands as logged (NaN: unknown)
+        actions = action_set.index_batch(U)
     Y = {k: table_to_numpy(table, m.outputs) for k, m in mine.items()}
-    states = {k: batch_states(m, U, Y[k], episode, step) for k, m in mine.items()}
+    states = {
+        k: batch_states(m, U, Y[k], episode, step, actions=action_set) for k, m in mine.items()
+    }
     N = table.num_rows
     sides = {side_key(k): batch_sides(m, Y[k], episode, step) for k, m in mine.items()}
     has_next = np.zeros(N, dtype=bool)
@@ -204,7 +261,7 @@ def logged_transitions(path, role: str, models: dict[str, CvaModel]) -> LoggedTr
     done = np.where(has_next, row_done[nxt], False)
     rewards = np.where(has_next, row_rewards[nxt], 0.0)
     terminal = done & ~events["timeout"]
-    usable = has_next & ~row_done
+    usable = has_next & ~row_done & (actions >= 0)  # a row without a logged command: no action
     return LoggedTransitions(
         list(mine),
         states,
@@ -219,8 +276,9 @@ def logged_transitions(path, role: str, models: dict[str, CvaModel]) -> LoggedTr
         Y,
         episode,
         step,
-        {"has_next": has_next},
+        {"has_next": has_next, "rows": order},  # rows: each row's place in the observer's rows
         mine,
+        action_set,
     )
 
 
@@ -244,7 +302,9 @@ class ModelEnv:
         self.horizon = int(horizon)
         if self.horizon < 1:
             raise VslearnError("the model horizon must be >= 1")
-        self.estimators = {k: StateEstimator(m) for k, m in self.models.items()}
+        self.estimators = {
+            k: StateEstimator(m, actions=data.action_set) for k, m in self.models.items()
+        }
         lmax = max(m.l for m in self.models.values())
         self._lmax = lmax
         # start rows: lmax-1 contiguous rows of history inside the episode
@@ -262,20 +322,27 @@ class ModelEnv:
             ok = np.all(np.isfinite(y), axis=1)
             self.ranges[k] = (np.min(y[ok], axis=0), np.max(y[ok], axis=0)) if ok.any() else None
         s_idx = disc.index(data.states)
-        n_a = len(ACTIONS)
-        flat = s_idx * n_a + data.actions
+        self.action_set = data.action_set
+        n_a = len(self.action_set)
+        self.n_actions = n_a
+        acted = data.actions >= 0  # (your own robot) rows without a logged command: no action
+        flat = (s_idx * n_a + data.actions)[acted]
         size = disc.n_states * n_a
         counts = np.bincount(flat, minlength=size).astype(np.float64)
         safe = np.maximum(counts, 1.0)
         self.p_event = {
-            e: np.bincount(flat, weights=data.events[e].astype(np.float64), minlength=size) / safe
+            e: np.bincount(flat, weights=data.events[e][acted].astype(np.float64), minlength=size)
+            / safe
             for e in ("pass", "goal", "collision")
         }
         self.p_end = (
-            np.bincount(flat, weights=data.terminal.astype(np.float64), minlength=size) / safe
+            np.bincount(flat, weights=data.terminal[acted].astype(np.float64), minlength=size)
+            / safe
         )
+        # your own robot: the mean logged reward of the (state, action)
+        self.mean_reward = np.bincount(flat, weights=data.rewards[acted], minlength=size) / safe
         reward_of = {"pass": 1.0, "goal": 1.0, "collision": -0.3}
-        self._own = {"passer": ("pass", "collision"), "shooter": ("goal", "collision")}[role]
+        self._own = {"passer": ("pass", "collision"), "shooter": ("goal", "collision")}.get(role)
         self._reward_of = reward_of
         self._rng = np.random.default_rng(0)
         self._t = 0
@@ -306,17 +373,23 @@ class ModelEnv:
 
     def step(self, action: int) -> EnvStep:
         s_idx = self.disc.index_one(self._states)
-        flat = s_idx * len(ACTIONS) + int(action)
+        flat = s_idx * self.n_actions + int(action)
         events = [
             e for e in ("pass", "goal", "collision") if self._rng.random() < self.p_event[e][flat]
         ]
         end = bool(self._rng.random() < self.p_end[flat])
-        u = ACTIONS[int(action)].astype(np.float64)
+        if self.action_set.robot:
+            u = ACTIONS[int(action)].astype(np.float64)
+        else:
+            u = self.action_set.command(action)
         predicted = {k: self._predict(k, u) for k in self.estimators}
         for k, est in self.estimators.items():
             est.update(u, predicted[k])
         self._states = current_states(self.estimators)
         self._t += 1
         truncated = not end and self._t >= self.horizon
-        reward = sum(self._reward_of[e] for e in events if e in self._own)
+        if self._own is None:  # your own robot: the logged reward of the (state, action)
+            reward = float(self.mean_reward[flat])
+        else:
+            reward = sum(self._reward_of[e] for e in events if e in self._own)
         return EnvStep(dict(self._states), float(reward), events, end or truncated, truncated)

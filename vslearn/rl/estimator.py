@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vslearn.actions import command_inputs
+from vslearn.actions import ROBOT_ACTIONS, ActionSet
 from vslearn.errors import BadInput
 from vslearn.feature_rows import features_to_row
 from vslearn.rl.discretise import side_key
@@ -162,9 +162,10 @@ def load_models(folder: str | Path) -> dict[str, CvaModel]:
 class StateEstimator:
     """Ring buffers of the last l scaled inputs and outputs of one (observer, target)."""
 
-    def __init__(self, model: CvaModel, fill: bool = True):
+    def __init__(self, model: CvaModel, fill: bool = True, actions: ActionSet = ROBOT_ACTIONS):
         self.model = model
         self.fill = bool(fill)
+        self.actions = actions
         lag, m, q = model.l, model.m, model.q
         P = model.state_projection
         self._Pu = P[:, : lag * m].reshape(model.n, lag, m)  # block j multiplies u~(t-1-j)
@@ -172,7 +173,7 @@ class StateEstimator:
         self._offset = P @ model.past_mean
         self._column = column_output(model)
         self._side_at = None if self._column is None else model.output_mean[self._column]
-        check_command_inputs(model)
+        check_command_inputs(model, actions)
         self.reset()
 
     def reset(self) -> None:
@@ -184,9 +185,11 @@ class StateEstimator:
         self.side = UNSEEN  # where in the image column the target was last seen
 
     def scale_input(self, command) -> np.ndarray:
-        """u~ of the robot's command (v, phi): the model's inputs from it, scaled."""
-        u = command_inputs(command, self.model.inputs)
-        return (u - self.model.input_mean) / self.model.input_scale
+        """u~ of the robot's command (its action set's command vector, for the soccer robots
+        (v, phi)): the model's inputs from it, scaled."""
+        u = self.actions.model_inputs(command, self.model.inputs)
+        u = (u - self.model.input_mean) / self.model.input_scale
+        return np.where(np.isfinite(u), u, 0.0)  # an unknown (NaN) command: the data mean
 
     def update(self, u_prev, y) -> np.ndarray | None:
         """Push the command u(t-1) (ignored at the first step; None: the data mean) and y(t)
@@ -265,15 +268,17 @@ class StateEstimator:
         )
 
 
-def check_command_inputs(model: CvaModel) -> None:
+def check_command_inputs(model: CvaModel, actions: ActionSet = ROBOT_ACTIONS) -> None:
     """A robot's model must take inputs that follow from its command (bad input otherwise)."""
     try:
-        command_inputs(np.zeros(2), model.inputs)
+        actions.model_inputs(np.zeros(len(actions.columns)), model.inputs)
     except KeyError as e:
+        if actions.robot:
+            why = "the robot's command (u_v, u_phi): a generic-mode model cannot drive a robot"
+        else:
+            why = f"the logged commands ({', '.join(actions.columns)})"
         raise BadInput(
-            model.path or model.key,
-            f"model input {e.args[0]!r} does not follow from the robot's command (u_v, u_phi):"
-            " a generic-mode model cannot drive a robot",
+            model.path or model.key, f"model input {e.args[0]!r} does not follow from {why}"
         ) from None
 
 
@@ -353,17 +358,20 @@ def batch_states(
     episode: np.ndarray,
     step: np.ndarray,
     fill: bool = True,
+    actions: ActionSet = ROBOT_ACTIONS,
 ) -> np.ndarray:
     """Decision states s(t) of every row of a table at once; NaN rows where the target is lost.
 
-    ``U`` holds the rows' commands (u_v, u_phi); the model's inputs are computed from them.
+    ``U`` holds the rows' commands (the action set's command vectors, for the soccer robots
+    (u_v, u_phi)); the model's inputs are computed from them.
     Rows must be sorted by episode then step; a lag is usable only if the row j back is in the
     same episode with step exactly j less (gaps and episode starts break the window). Matches
     :class:`StateEstimator` fed the same rows one by one.
     """
     N = len(Y)
     lag = model.l
-    Us = (command_inputs(U, model.inputs) - model.input_mean) / model.input_scale
+    Us = (actions.model_inputs(U, model.inputs) - model.input_mean) / model.input_scale
+    Us = np.where(np.isfinite(Us), Us, 0.0)  # an unknown (NaN) command: the data mean
     Ys = (np.asarray(Y, dtype=np.float64) - model.output_mean) / model.output_scale
     present = np.all(np.isfinite(Ys), axis=1)
     Ys = np.where(present[:, None], Ys, 0.0)

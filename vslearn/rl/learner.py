@@ -16,7 +16,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vslearn.rl.config import TrainConfig
-from vslearn.rl.modular import COMPOSITE_SCENARIO, RELEARN, ModularController, choose_kernel
+from vslearn.rl.modular import (
+    COMPOSITE_SCENARIO,
+    RELEARN,
+    REWARD_COLUMN,
+    ModularController,
+    choose_kernel,
+)
 from vslearn.rl.qlearning import batch_update, td_targets
 from vslearn.rl.shaping import module_potential
 
@@ -117,7 +123,7 @@ class ModuleEpisode:
         return self.module.q.act(obs, rng, epsilon)
 
     def reward(self, res) -> float:
-        return self.module.spec.reward(res.events)
+        return self.module.spec.reward(res.events, res.reward)
 
     @staticmethod
     def learns(obs) -> bool:
@@ -622,6 +628,8 @@ def train_log(
             for e, v in module.spec.rewards:
                 if e in data.events:
                     rewards += v * data.events[e].astype(np.float64)
+                elif e == REWARD_COLUMN:  # your own robot's task: the logged reward column
+                    rewards += v * data.rewards
             shaped = rewards + _logged_shaping(data, module, sched)
             S_all = module.index_batch(data.states)
             S2_all = module.index_batch(data.next_states)

@@ -40,6 +40,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vslearn.actions import N_ACTIONS
 from vslearn.errors import VslearnError
 from vslearn.rl.discretise import Discretiser, side_key
 from vslearn.rl.qlearning import QTable
@@ -57,9 +58,14 @@ class ModuleSpec:
     scenario: str
     success: str | None  # the event that counts as success (None: success = no penalty event)
 
-    def reward(self, events) -> float:
+    def reward(self, events, logged: float = 0.0) -> float:
+        """The module's reward of a step's events (and, for a module rewarded by the logged
+        ``reward`` column, that reward ``logged``)."""
         table = dict(self.rewards)
-        return float(sum(table.get(e, 0.0) for e in events))
+        out = float(sum(table.get(e, 0.0) for e in events))
+        if REWARD_COLUMN in table:
+            out += table[REWARD_COLUMN] * float(logged)
+        return out
 
     def succeeded(self, events_so_far) -> bool:
         if self.success is not None:
@@ -99,6 +105,26 @@ ROLE_MODULES: dict[str, tuple[ModuleSpec, ...]] = {
 }
 #: the composite (re-learning) phase: full play with the robot's own reward from the world.
 COMPOSITE_SCENARIO = "pass_shoot"
+#: your own robot (a learner that is not passer or shooter): one module, ``task``, on every
+#: target of its observer's models, rewarded by the table's ``reward`` column
+TASK = "task"
+#: the "event" of a module's rewards that stands for the logged ``reward`` column
+REWARD_COLUMN = "reward"
+
+
+def soccer_role(role: str) -> bool:
+    """Whether ``role`` is one of the soccer robots (with their own modules and rewards)."""
+    return role in ROLE_MODULES
+
+
+def task_spec(targets) -> ModuleSpec:
+    """The single module of your own robot: every target, the logged reward (weight 1)."""
+    return ModuleSpec(TASK, tuple(targets), ((REWARD_COLUMN, 1.0),), TASK, None)
+
+
+def role_modules(role: str, targets=()) -> tuple[ModuleSpec, ...]:
+    """The modules of a learner: the soccer robot's own, else the one ``task`` on ``targets``."""
+    return ROLE_MODULES[role] if soccer_role(role) else (task_spec(targets),)
 
 
 class Module:
@@ -116,6 +142,7 @@ class Module:
         disc: Discretiser,
         q: QTable | None = None,
         tilings: list[Discretiser] | None = None,
+        n_actions: int = N_ACTIONS,
     ):
         self.spec = spec
         self.role = role
@@ -127,7 +154,7 @@ class Module:
                 raise VslearnError(f"module {spec.name}: bins for {d.keys}, expected {self.keys}")
             if d.n_states != disc.n_states:
                 raise VslearnError(f"module {spec.name}: its tilings differ in their states")
-        self.q = q if q is not None else QTable(disc.n_states, tilings=len(self.tiles))
+        self.q = q if q is not None else QTable(disc.n_states, n_actions, tilings=len(self.tiles))
         if self.q.tilings != len(self.tiles) or self.q.n_states != disc.n_states:
             raise VslearnError(
                 f"module {spec.name}: a Q of {self.q.tilings} x {self.q.n_states} states, "

@@ -26,12 +26,12 @@ from pathlib import Path
 
 import numpy as np
 
-from vslearn.actions import action_command
+from vslearn.actions import ROBOT_ACTIONS, ActionSet, action_command
 from vslearn.errors import BadInput, VslearnError
 from vslearn.logs.artifacts import load_npz, read_versioned_json, save_npz_atomic, write_json_atomic
 from vslearn.rl.discretise import Discretiser, TargetBins
 from vslearn.rl.estimator import CvaModel, StateEstimator, load_model, observe
-from vslearn.rl.modular import Kernel, ModularController, Module, ModuleSpec
+from vslearn.rl.modular import RELEARN, Kernel, ModularController, Module, ModuleSpec
 from vslearn.rl.qlearning import QTable
 from vslearn.world.behaviours import Behaviour, register_behaviour
 
@@ -186,12 +186,66 @@ def save_policy(
     return out
 
 
+def greedy_batch(
+    controller: ModularController, states: dict, rng: np.random.Generator | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(actions, area, known) of many states at once (a states dict of (N, n) arrays, as
+    :func:`vslearn.rl.envs.logged_transitions` gives): the greedy action of each row as
+    :meth:`ModularController.act` chooses it (exact ties broken with ``rng``, lowest index
+    without), its area, and whether training updated that state's Q at all (``known``)."""
+    idx = [m.index_batch(states) for m in controller.modules]
+    area = controller.classify_batch(states, idx)
+    n, width = len(area), controller.modules[0].q.q.shape[1]
+    q = np.zeros((n, width))
+    visits = np.zeros(n)
+    for i, m in enumerate(controller.modules):
+        rows = area == i
+        q[rows] = m.q.rows(idx[i][rows])
+        visits[rows] = m.q.counts(idx[i][rows]).sum(axis=-1)
+    relearn = area == RELEARN
+    if relearn.any():
+        c = np.asarray(controller.composite_index([np.asarray(ix)[relearn] for ix in idx]))
+        q[relearn] = controller.composite.rows(c)
+        visits[relearn] = controller.composite.counts(c).sum(axis=-1)
+    best = q == q.max(axis=1, keepdims=True)
+    actions = np.argmax(best, axis=1)
+    if rng is not None:
+        for i in np.flatnonzero(best.sum(axis=1) > 1):
+            choice = np.flatnonzero(best[i])
+            actions[i] = choice[rng.integers(len(choice))]
+    return actions.astype(np.int64), area, visits > 0
+
+
+def own_robot_record(data, table) -> dict:
+    """policy.json's record of your own robot's training (not a soccer robot's): the
+    ``actions`` (the action set: kind, command columns, names, vectors, the scale of the
+    nearest-centre distance, how they were made) and where its ``reward`` came from."""
+    acted = data.actions >= 0
+    return {
+        "actions": data.action_set.to_json(),
+        "reward": {
+            "source": "column",
+            "column": "reward",
+            "table": None if table is None else str(table),
+            "rows": int(data.n),
+            "transitions": int(data.usable.sum()),
+            "mean": float(data.rewards[data.usable].mean()) if data.usable.any() else 0.0,
+            "logged_action_counts": np.bincount(
+                data.actions[acted], minlength=len(data.action_set)
+            ).tolist(),
+        },
+    }
+
+
 class Policy:
     """A learned robot: estimators of its models and the modular controller.
 
-    ``act(observation)`` takes the robot's Observation (or its features JSON dict), updates the
-    state estimators with the previous action and returns an action index (0..6). Call
-    ``reset()`` at the start of every episode. Greedy by default (exact ties broken with
+    ``act(observation)`` takes the robot's Observation (or its features JSON dict, or a
+    feature-table row as a dict), updates the state estimators with the previous action and
+    returns an action index (0..6 for the soccer robots, 0..K-1 for your own robot's K
+    actions); :meth:`command` returns the action's command vector instead (the values of
+    ``actions.columns``, e.g. ``cmd_linear_x``, ``cmd_angular_z``): a robot's control loop.
+    Call ``reset()`` at the start of every episode. Greedy by default (exact ties broken with
     ``rng``, or the policy's own generator ``ties``, seeded at every reset); ``epsilon`` > 0 with an
     ``rng`` gives semi-uniform exploration (the paper's 80 % learned / 20 % random).
     """
@@ -214,8 +268,19 @@ class Policy:
         if missing:
             raise VslearnError(f"{path or 'policy'}: no model for {', '.join(missing)}")
         fill = bool(self.meta.get("estimator", {}).get("fill", True))
-        self.estimators = {k: StateEstimator(models[k], fill=fill) for k in keys}
+        #: the actions (the soccer robots' 7, or your own robot's from its logged commands)
+        self.actions = (
+            ActionSet.from_json(self.meta["actions"]) if self.meta.get("actions") else ROBOT_ACTIONS
+        )
+        self.estimators = {
+            k: StateEstimator(models[k], fill=fill, actions=self.actions) for k in keys
+        }
         self.reset()
+
+    @classmethod
+    def load(cls, folder: str | Path) -> Policy:
+        """:func:`load_policy`."""
+        return load_policy(folder)
 
     def reset(self) -> None:
         for est in self.estimators.values():
@@ -238,10 +303,23 @@ class Policy:
         self.played(a)
         return int(a)
 
+    def command(self, observation, rng: np.random.Generator | None = None) -> np.ndarray:
+        """The command vector of the action :meth:`act` chooses (the values of
+        ``actions.columns``): what a robot's control loop sends, once per frame."""
+        return self.actions.command(self.act(observation, rng))
+
     def played(self, action: int) -> None:
         """Record the action carried out: the next :meth:`states` feed the estimators its
         command (for an ``act`` of a subclass)."""
-        self._u_prev = action_command(action)
+        self._u_prev = (
+            action_command(action) if self.actions.robot else self.actions.command(action)
+        )
+
+    def carried_out(self, command) -> None:
+        """Record the command actually carried out since the last :meth:`act` (e.g. the
+        logged one, or a clipped one), instead of the chosen action's: the next
+        :meth:`states` feed the estimators this command."""
+        self._u_prev = np.asarray(command, dtype=np.float64)
 
 
 def load_policy(folder: str | Path) -> Policy:
@@ -251,9 +329,18 @@ def load_policy(folder: str | Path) -> Policy:
         raise BadInput(folder, "no such policy folder")
     meta = read_versioned_json(folder / "policy.json", "vslearn.policy", (1,))
     arrays = load_npz(folder / str(meta.get("arrays", "policy.npz")))
-    role = str(meta.get("role"))
-    if role not in ("passer", "shooter"):
-        raise BadInput(folder / "policy.json", f"role {role!r} is not passer or shooter")
+    role = meta.get("role")
+    if not isinstance(role, str) or not role:
+        raise BadInput(folder / "policy.json", f"role {role!r} is not a robot's name")
+    if role not in ("passer", "shooter") and not meta.get("actions"):
+        raise BadInput(
+            folder / "policy.json", f"role {role!r} is not passer or shooter and has no actions"
+        )
+    if meta.get("actions"):
+        try:
+            ActionSet.from_json(meta["actions"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise BadInput(folder / "policy.json", f"bad actions record: {exc}") from None
     models = {}
     for entry in meta.get("models", []):
         path = folder / entry["file"]

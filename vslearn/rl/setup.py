@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from vslearn.actions import N_ACTIONS
 from vslearn.errors import BadInput, VslearnError
 from vslearn.rl.config import TrainConfig
 from vslearn.rl.discretise import (
@@ -16,11 +17,35 @@ from vslearn.rl.discretise import (
 )
 from vslearn.rl.estimator import column_component
 from vslearn.rl.learner import episode_rng
-from vslearn.rl.modular import COMPOSITE_SCENARIO, ROLE_MODULES, ModularController, Module
+from vslearn.rl.modular import (
+    COMPOSITE_SCENARIO,
+    ROLE_MODULES,
+    ModularController,
+    Module,
+    role_modules,
+    soccer_role,
+)
+
+
+def role_targets(models: dict, role: str) -> list[str]:
+    """The targets a role's modules read: the soccer robot's own, or (your own robot) every
+    target of the models whose observer is ``role``."""
+    if soccer_role(role):
+        return sorted({t for spec in ROLE_MODULES[role] for t in spec.targets})
+    return sorted(m.target for m in models.values() if m.observer == role)
 
 
 def role_models(models: dict, role: str, source) -> dict:
     """The models a role's modules read, by key; a missing one is bad input naming ``source``."""
+    if not soccer_role(role):
+        keys = [f"{role}/{t}" for t in role_targets(models, role)]
+        if not keys:
+            raise BadInput(
+                source,
+                f"no model of observer {role!r} (found: {', '.join(sorted(models)) or 'none'});"
+                " --role is passer, shooter or the observer of your own robot's models",
+            )
+        return {k: models[k] for k in keys}
     keys = [f"{role}/{t}" for spec in ROLE_MODULES[role] for t in spec.targets]
     missing = [k for k in keys if k not in models]
     if missing:
@@ -33,8 +58,9 @@ def role_models(models: dict, role: str, source) -> dict:
 
 def scenarios(role: str) -> list[str]:
     """The scenarios a role learns in: each module's, then the full play for several."""
-    out = [s.scenario for s in ROLE_MODULES[role]]
-    if len(ROLE_MODULES[role]) > 1:
+    specs = role_modules(role)
+    out = [s.scenario for s in specs]
+    if len(specs) > 1:
         out.append(COMPOSITE_SCENARIO)
     return list(dict.fromkeys(out))
 
@@ -76,7 +102,7 @@ def sample_states(
                     rows[k].append(
                         states[k] if states[k] is not None else np.full(models[k].n, np.nan)
                     )
-                res = env.step(int(rng.integers(7)))
+                res = env.step(int(rng.integers(getattr(env, "n_actions", 7))))
                 states = res.states
                 if res.done:
                     break
@@ -94,7 +120,8 @@ def build_modules(
     (:func:`~vslearn.rl.discretise.bins_for_column`); without, the counts are in component
     order."""
     pooled = {}
-    keys = {f"{role}/{t}" for spec in ROLE_MODULES[role] for t in spec.targets}
+    specs = role_modules(role, role_targets(models or {}, role))
+    keys = {f"{role}/{t}" for spec in specs for t in spec.targets}
     for key in sorted(keys):
         pooled[key] = np.vstack([per[key] for per in samples.values() if key in per])
     edges = {}  # (key, tiling) -> edges; a target's components are numbered across the keys
@@ -109,7 +136,7 @@ def build_modules(
             except VslearnError as exc:
                 raise VslearnError(f"cannot place the bins of {key}: {exc}") from None
     modules = []
-    for spec in ROLE_MODULES[role]:
+    for spec in specs:
         tiles = [
             Discretiser(
                 [
@@ -119,5 +146,6 @@ def build_modules(
             )
             for k in range(config.tilings)
         ]
-        modules.append(Module(spec, role, tiles[0], tilings=tiles[1:]))
+        n_actions = config.actions or N_ACTIONS  # your own robot: its k-means actions
+        modules.append(Module(spec, role, tiles[0], tilings=tiles[1:], n_actions=n_actions))
     return ModularController(modules)

@@ -17,7 +17,7 @@ from vslearn.rl.checkpoint import load_checkpoint, save_checkpoint
 from vslearn.rl.config import TrainConfig
 from vslearn.rl.estimator import load_models
 from vslearn.rl.learner import Progress, train_log, train_online
-from vslearn.rl.policy import POLICY_FORMAT, save_policy
+from vslearn.rl.policy import POLICY_FORMAT, own_robot_record, save_policy
 from vslearn.rl.setup import build_modules, make_env, role_models, sample_states, scenarios
 
 CHECKPOINT_DIR = "checkpoint"
@@ -124,6 +124,8 @@ def train(
         "config": config.to_json(),
         "training": training,
     }
+    if dataset is not None and not dataset.action_set.robot:  # your own robot
+        extra.update(own_robot_record(dataset, data))
     title = f"{role}: {config.env}, seed {config.seed}"
     write_curves(progress.rows, out, title=title, evals=progress.evals)
     if start is not None:
@@ -148,7 +150,9 @@ def _environment(config: TrainConfig, models: dict, data, partner, env_factory):
     if config.env in ("log", "model"):
         from vslearn.rl.envs import logged_transitions
 
-        dataset = logged_transitions(data, config.role, models)
+        dataset = logged_transitions(
+            data, config.role, models, n_actions=config.actions, seed=config.seed
+        )
     if config.env == "sim" and env_factory is not None:
         env = env_factory(config.role, models, config)
     elif config.env in ("sim", "model"):
