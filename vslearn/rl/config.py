@@ -104,6 +104,7 @@ class TrainConfig:
         "your own robot: its discrete actions are the k-means centres of this many logged "
         "commands (the soccer robots have their 7)",
         flag="--actions",
+        panel=METHOD,
         default_text=f"{DEFAULT_ACTIONS} for your own robot",
     )
     dims: int | None = setting(
@@ -230,12 +231,14 @@ class TrainConfig:
         else:
             if self.env == "sim":
                 raise VslearnError(
-                    f"--role {self.role}: the sim world has only passer and shooter; train "
-                    "your own robot with --env log or --env model and --data TABLE"
+                    f"--role {self.role}: the sim world trains passer or shooter; train your "
+                    "own robot (an observer of your table) with --env log or model --data TABLE"
                 )
             if self.init_policy is not None:
                 raise VslearnError("--init-policy is for the soccer robots (passer, shooter)")
             self.actions = DEFAULT_ACTIONS if self.actions is None else int(self.actions)
+            # no success event to score greedy snapshots or restarts by: the last Q is kept
+            self.eval_points = 0
             if self.actions < 1:
                 raise VslearnError(f"--actions must be >= 1, got {self.actions}")
         if self.episodes is None:
@@ -276,7 +279,9 @@ class TrainConfig:
 
     def runs(self, phase: str) -> int:
         """Independent runs of a phase: ``restarts`` for an online module, else one."""
-        return 1 if self.env == "log" or phase == "composite" else int(self.restarts)
+        if self.env == "log" or phase == "composite" or not soccer_role(self.role):
+            return 1  # your own robot: no success event to rank restarts by
+        return int(self.restarts)
 
     def phases(self) -> list[tuple[str, int]]:
         """(phase, episodes) in order; an online module phase counts all its restarts."""

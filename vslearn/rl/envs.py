@@ -339,8 +339,15 @@ class ModelEnv:
             np.bincount(flat, weights=data.terminal[acted].astype(np.float64), minlength=size)
             / safe
         )
-        # your own robot: the mean logged reward of the (state, action)
-        self.mean_reward = np.bincount(flat, weights=data.rewards[acted], minlength=size) / safe
+        # your own robot: the mean logged reward of the (state, action); an unseen pair gets
+        # its state's mean over the actions seen there (else the mean of all): 0 would be an
+        # optimistic bonus for a negative reward
+        total = np.bincount(flat, weights=data.rewards[acted], minlength=size)
+        per_state = total.reshape(-1, n_a).sum(axis=1)
+        seen_state = counts.reshape(-1, n_a).sum(axis=1)
+        overall = float(data.rewards[acted].mean()) if acted.any() else 0.0
+        state_mean = np.where(seen_state > 0, per_state / np.maximum(seen_state, 1.0), overall)
+        self.mean_reward = np.where(counts > 0, total / safe, np.repeat(state_mean, n_a))
         reward_of = {"pass": 1.0, "goal": 1.0, "collision": -0.3}
         self._own = {"passer": ("pass", "collision"), "shooter": ("goal", "collision")}.get(role)
         self._reward_of = reward_of

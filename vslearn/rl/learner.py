@@ -639,6 +639,8 @@ def train_log(
             G_task = _segment_batch(key, S_all, None, data, rewards, every_row, sched)[2]
             S2 = S2_all[last]
             T = data.terminal[last]
+            # your own robot's task (the logged reward): batch-constrained, see supported_value
+            supported = REWARD_COLUMN in dict(module.spec.rewards)
         start = progress.episode_index if pi == progress.phase_index else 0
         for k in range(start, n_sweeps):
             t0 = time.perf_counter()
@@ -647,6 +649,9 @@ def train_log(
                 for i, m in enumerate(controller.modules):
                     v2 = np.where(a2 == i, m.q.value(S2m[i]), v2)
                 table = controller.composite
+            elif supported:
+                v2 = supported_value(module.q, S2)
+                table = module.q
             else:
                 v2 = module.q.value(S2)
                 table = module.q
@@ -681,5 +686,32 @@ def train_log(
                 checkpoint(progress)
             if stop_after is not None and done_here >= stop_after:
                 return progress
+        if phase != "composite" and supported:
+            pessimistic_fill(module.q)
         progress.phase_index, progress.episode_index = pi + 1, 0
     return progress
+
+
+def supported_value(table, S) -> np.ndarray:
+    """max over the *logged* actions of Q(x', u) (all actions where none was logged yet).
+
+    Your own robot's task learns from its logged reward, often negative (a cost): the zeros
+    of actions never logged in a state would be the largest values, and the sweeps would
+    propagate that optimism everywhere (measured on the foreign-bag test: the greedy action
+    agreed with the optimal one on 0.38 of the frames, 0.7 and more with this). So the
+    bootstrap uses only supported actions (batch-constrained Q-learning, Fujimoto et al.
+    2019, in its tabular form)."""
+    q = table.rows(S)
+    seen = table.counts(S) > 0
+    any_seen = seen.any(axis=-1, keepdims=True)
+    return np.where(any_seen, np.where(seen, q, -np.inf), q).max(axis=-1)
+
+
+def pessimistic_fill(table) -> None:
+    """After the sweeps: in every row with a logged action, the actions never logged there
+    take the row's lowest logged Q, so the greedy choice is always a supported action."""
+    seen = table.visits > 0
+    rows = seen.any(axis=1) & ~seen.all(axis=1)
+    low = np.where(seen, table.q, np.inf).min(axis=1)
+    fill = rows[:, None] & ~seen
+    table.q[fill] = np.broadcast_to(low[:, None], table.q.shape)[fill]
