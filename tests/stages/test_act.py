@@ -1,4 +1,4 @@
-"""Your own robot's logs end to end: a foreign bag -> extract -> models -> train --env log
+"""Your own robot's logs end to end: a foreign bag -> extract -> identify -> train --env log
 -> act; the learned policy against the optimal action of the bag's known law."""
 
 from __future__ import annotations
@@ -39,24 +39,6 @@ def _reward_table(path):
     write_table_atomic(table, path)
 
 
-def _fit_models(table_path, folder):
-    """The ball model of observer robot, fitted with the library (identify on foreign
-    tables is another piece of work)."""
-    from vslearn.sysid import CVASearch
-    from vslearn.sysid.model_file import save_model
-
-    table = read_feature_table(table_path)
-    u = np.stack([_column(table, c) for c in COMMANDS], axis=1)
-    y = np.stack([_column(table, c) for c in ("ball_cx", "ball_cy")], axis=1)
-    ok = np.all(np.isfinite(u), axis=1)
-    search = CVASearch().fit(
-        u[ok], y[ok], input_names=COMMANDS, output_names=["ball_cx", "ball_cy"]
-    )
-    folder.mkdir()
-    save_model(search.best_, folder / "robot_ball.json", observer="robot", target="ball")
-    return folder
-
-
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory):
     """(folder, table, models, policy) of one run of the chain on a 40 s ROS1 bag."""
@@ -70,7 +52,9 @@ def trained(tmp_path_factory):
     assert run(args) == 0
     _reward_table(table)
     assert table_inputs(read_feature_table(table)) == COMMANDS
-    models = _fit_models(table, root / "models")
+    models = root / "models"  # identify's defaults: every target the table shows
+    assert run(["identify", str(table), "--out", str(models)]) == 0
+    assert sorted(p.name for p in models.glob("*.json")) == ["robot_ball.json"]
     policy = root / "pol"
     args = ["train", "--models", str(models), "--role", "robot", "--env", "log"]
     args += ["--data", str(table), "--out", str(policy), "--bins", "5", "--json"]

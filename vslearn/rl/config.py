@@ -311,11 +311,12 @@ class TrainConfig:
         split guard's; the totals. ``split_guard=False``: a controller without kernels (a
         warm start whose policy dropped its split) skips the guard."""
         online = self.env != "log"
+        scored = soccer_role(self.role)  # your own robot: no greedy evaluations to rank by
         rows = []
         for name, n in self.phases():
             runs = self.runs(name)
             evals = selection = 0
-            if online:
+            if online and scored:
                 evals = runs * self.evaluations_per_run(n // runs)
                 if self.init_policy is not None and self.eval_points > 0:
                     evals += 1  # the warm-started Q is evaluated before the phase learns
@@ -331,7 +332,7 @@ class TrainConfig:
                     "selection_episodes": selection,
                 }
             )
-        modular = any(name == "composite" for name, _ in PHASE_SHARE[self.role])
+        modular = any(name == "composite" for name, _ in PHASE_SHARE.get(self.role, ()))
         split = 2 * int(self.split_episodes) if online and modular and split_guard else 0
         learning = sum(r["learning"] for r in rows)
         greedy = split + sum(r["evaluation_episodes"] + r["selection_episodes"] for r in rows)
@@ -352,10 +353,13 @@ class TrainConfig:
         if self.env == "log":
             phases = ", ".join(f"{r['phase']} {r['learning']}" for r in plan["phases"])
             return [f"{head}: replay sweeps over the logged transitions, {phases}"]
-        lines = [
-            f"{head} (--episodes {self.episodes} per run, module phases x --restarts "
-            f"{self.restarts}; {plan['learning']} learning, {plan['greedy']} greedy):"
-        ]
+        restarted = any(r["runs"] > 1 for r in plan["phases"])
+        budget = (
+            f"--episodes {self.episodes} per run, module phases x --restarts {self.restarts}"
+            if restarted
+            else f"--episodes {self.episodes}"
+        )
+        lines = [f"{head} ({budget}; {plan['learning']} learning, {plan['greedy']} greedy):"]
         for r in plan["phases"]:
             runs = f"{r['runs']} runs x {r['per_run']} = " if r["runs"] > 1 else ""
             text = f"  {r['phase']}: {runs}{r['learning']} learning"
