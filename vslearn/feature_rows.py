@@ -18,7 +18,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from vslearn.logs.tables import TARGET_FEATURES
+from vslearn.logs.tables import CUSTOM_TARGET_KEYS, TARGET_FEATURES
 
 #: per target, the JSON keys in column order (column = f"{target}_{key}").
 TARGET_KEYS: dict[str, list[str]] = {
@@ -27,10 +27,15 @@ TARGET_KEYS: dict[str, list[str]] = {
 FEATURE_DIMS = {t: len(k) for t, k in TARGET_KEYS.items()}  # ball 4, goal 11, robot 5
 
 
-def features_to_row(features: Mapping) -> dict[str, float | bool]:
-    """JSON form -> row form (NaN for targets that are not visible or missing)."""
+def _keys(targets) -> dict[str, list[str]]:
+    return {**TARGET_KEYS, **{t: list(CUSTOM_TARGET_KEYS) for t in targets}}
+
+
+def features_to_row(features: Mapping, targets=()) -> dict[str, float | bool]:
+    """JSON form -> row form (NaN for targets that are not visible or missing); ``targets``:
+    the custom targets to include besides the ball, goal and robot."""
     row: dict[str, float | bool] = {}
-    for target, keys in TARGET_KEYS.items():
+    for target, keys in _keys(targets).items():
         entry = features.get(target) or {}
         visible = bool(entry.get("visible", False))
         row[f"{target}_visible"] = visible
@@ -40,10 +45,10 @@ def features_to_row(features: Mapping) -> dict[str, float | bool]:
     return row
 
 
-def row_to_features(row: Mapping) -> dict[str, dict]:
-    """Row form -> JSON form."""
+def row_to_features(row: Mapping, targets=()) -> dict[str, dict]:
+    """Row form -> JSON form (with the custom ``targets`` too)."""
     out: dict[str, dict] = {}
-    for target, keys in TARGET_KEYS.items():
+    for target, keys in _keys(targets).items():
         visible = bool(row.get(f"{target}_visible", False))
         entry: dict = {"visible": visible}
         if visible:
@@ -57,4 +62,5 @@ def target_vector(features: Mapping, target: str) -> np.ndarray | None:
     entry = features.get(target) or {}
     if not entry.get("visible", False):
         return None
-    return np.array([float(entry[k]) for k in TARGET_KEYS[target]], dtype=np.float64)
+    keys = TARGET_KEYS.get(target, CUSTOM_TARGET_KEYS)  # a custom target: the ball's keys
+    return np.array([float(entry[k]) for k in keys], dtype=np.float64)

@@ -70,7 +70,7 @@ def test_user_toml_profile(tmp_path):
     "text, problem",
     [
         ("[ball]\nhsv_min = [0, 0, 0]\nhsv_max = [10, 255, 255]\ncolour = 3\n", "unknown key"),
-        ("[bal]\nhsv_min = [0, 0, 0]\nhsv_max = [10, 255, 255]\n", "unknown key"),
+        ("[Ball]\nhsv_min = [0, 0, 0]\nhsv_max = [10, 255, 255]\n", "is not a target name"),
         ("[ball]\nhsv_min = [0, 0, 0]\n", "needs hsv_max"),
         ("[ball]\nhsv_min = [0, 0, 0]\nhsv_max = [200, 255, 255]\n", "out of range"),
         ("[ball]\nhsv_min = [0, 0]\nhsv_max = [10, 255, 255]\n", "three integers"),

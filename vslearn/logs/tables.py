@@ -55,20 +55,59 @@ FEATURE_COLUMNS = FEATURE_SCHEMA.names
 INPUTS_KEY = b"vslearn.inputs"
 INPUT_SOURCES_KEY = b"vslearn.input_sources"
 COMMAND_PREFIX = "cmd_"
+#: Parquet key-value metadata of a table with a colour profile's custom targets (``[marker]``):
+#: the JSON list of their names, in the order of their columns
+TARGETS_KEY = b"vslearn.targets"
+#: the features of a custom target, like the ball's: columns ``NAME_area`` ... ``NAME_r``
+CUSTOM_TARGET_KEYS = ("area", "cx", "cy", "r")
 
 
-def feature_schema(inputs: list[str] | None = None, sources: dict | None = None) -> pa.Schema:
-    """The contract schema, plus float64 command columns ``inputs`` after it, listed in the
-    metadata (``vslearn.inputs``). Without inputs: exactly :data:`FEATURE_SCHEMA`."""
-    if not inputs:
+def custom_target_columns(target: str) -> list[str]:
+    """The columns of a custom target, in table order: ``NAME_visible`` then its features."""
+    return [f"{target}_visible", *[f"{target}_{k}" for k in CUSTOM_TARGET_KEYS]]
+
+
+def feature_schema(
+    inputs: list[str] | None = None,
+    sources: dict | None = None,
+    targets: list[str] | tuple[str, ...] | None = None,
+) -> pa.Schema:
+    """The contract schema, plus the columns of custom ``targets`` after it (bool
+    ``NAME_visible`` and float64 ``NAME_area, NAME_cx, NAME_cy, NAME_r``, listed in the metadata
+    as ``vslearn.targets``), then float64 command columns ``inputs``, listed as
+    ``vslearn.inputs``. Without either: exactly :data:`FEATURE_SCHEMA`."""
+    if not inputs and not targets:
         return FEATURE_SCHEMA
     import json
 
-    schema = pa.schema([*FEATURE_SCHEMA, *[(c, pa.float64()) for c in inputs]])
-    meta = {INPUTS_KEY: json.dumps(list(inputs)).encode()}
-    if sources:
-        meta[INPUT_SOURCES_KEY] = json.dumps(sources).encode()
+    extra = []
+    for target in targets or ():
+        visible, *features = custom_target_columns(target)
+        extra += [(visible, pa.bool_()), *[(c, pa.float64()) for c in features]]
+    schema = pa.schema([*FEATURE_SCHEMA, *extra, *[(c, pa.float64()) for c in inputs or ()]])
+    meta = {}
+    if targets:
+        meta[TARGETS_KEY] = json.dumps(list(targets)).encode()
+    if inputs:
+        meta[INPUTS_KEY] = json.dumps(list(inputs)).encode()
+        if sources:
+            meta[INPUT_SOURCES_KEY] = json.dumps(sources).encode()
     return schema.with_metadata(meta)
+
+
+def table_targets(table_or_schema: pa.Table | pa.Schema) -> list[str]:
+    """The custom targets a table declares (``vslearn.targets``), else none."""
+    import json
+
+    schema = table_or_schema if isinstance(table_or_schema, pa.Schema) else table_or_schema.schema
+    raw = (schema.metadata or {}).get(TARGETS_KEY)
+    try:
+        names = json.loads(raw) if raw else []
+    except ValueError:
+        return []
+    if isinstance(names, list) and all(isinstance(n, str) for n in names):
+        return names
+    return []
 
 
 def table_inputs(table_or_schema: pa.Table | pa.Schema) -> list[str]:

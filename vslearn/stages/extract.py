@@ -27,11 +27,13 @@ from vslearn.logs.readers import IMAGE_FILE_TYPE, IMAGE_FOLDER_TOPIC, find_input
 from vslearn.logs.ros_msgs import IMAGE_TYPES
 from vslearn.logs.tables import (
     BALL_FEATURES,
+    CUSTOM_TARGET_KEYS,
     FEATURE_SCHEMA,
     GOAL_FEATURES,
     ROBOT_FEATURES,
     ROLES,
     TARGETS,
+    custom_target_columns,
 )
 from vslearn.stages.configs import SOURCES, ExtractConfig, parse_camera_topics  # noqa: F401
 
@@ -320,11 +322,19 @@ def held(last: tuple[int, tuple[float, ...]] | None, t_ns: int, max_age_ns: int 
 class _Rows:
     """Column buffers of one part file, flushed every ``batch_rows`` rows."""
 
-    def __init__(self, writer, log_name: str, batch_rows: int, inputs: list[str] | None = None):
+    def __init__(
+        self,
+        writer,
+        log_name: str,
+        batch_rows: int,
+        inputs: list[str] | None = None,
+        targets: tuple[str, ...] = (),
+    ):
         self.writer = writer
         self.log_name = log_name
         self.batch_rows = batch_rows
         self.inputs = list(inputs or [])
+        self.targets = tuple(targets)  # the profile's custom targets: their columns follow the 20
         self.total = 0
         self._reset()
 
@@ -378,6 +388,12 @@ class _Rows:
             ("robot", len(BALL_FEATURES) + len(GOAL_FEATURES)),
         ):
             cols[f"{target}_visible"] = pa.array(~np.isnan(vec[:, first]))
+        for k, target in enumerate(self.targets):
+            first = len(VECTOR_COLUMNS) + k * len(CUSTOM_TARGET_KEYS)
+            visible, *features = custom_target_columns(target)
+            cols[visible] = pa.array(~np.isnan(vec[:, first]))
+            for j, name in enumerate(features):
+                cols[name] = pa.array(vec[:, first + j])
         cols["reward"] = pa.array(np.asarray(reward, np.float64))
         cols["event"] = pa.array(list(event), pa.string())
         cols["done"] = pa.array(np.asarray(done, bool))
@@ -566,13 +582,14 @@ def _extract_log(task: _Task) -> dict:
     streams = camera_streams(log, task.source, task.camera_topics)
     plan = _plan(log, task.config, streams)
     inputs = plan.columns if plan is not None else []
-    schema = feature_schema(inputs, plan.sources if plan is not None else None)
+    targets = _custom_targets(task.profile) if task.source == "images" else ()
+    schema = feature_schema(inputs, plan.sources if plan is not None else None, targets)
     extractors: dict[str, Any] = {}
     steps: dict[str, int] = {}
     episode_of: dict[str, int] = {}
     frames = 0
     with FeatureTableWriter(task.part, schema) as writer:
-        rows = _Rows(writer, task.path, task.batch_rows, inputs)
+        rows = _Rows(writer, task.path, task.batch_rows, inputs, targets)
         for f in _iter_frames(task, log, streams, plan):
             observer = f.observer
             if task.source == "images":
@@ -616,6 +633,11 @@ def _extract_log(task: _Task) -> dict:
         "inputs": inputs,
         "sources": plan.sources if plan is not None else {},
     }
+
+
+def _custom_targets(profile) -> tuple[str, ...]:
+    """The colour profile's custom targets (``[marker]``...): their columns follow the standard ones."""
+    return tuple(getattr(profile, "targets", ())) if profile is not None else ()
 
 
 def _run_task(task: _Task) -> dict:
@@ -705,8 +727,13 @@ def extract(config: ExtractConfig, inputs: list[Path], out: Path, *, executor=No
                 if column not in inputs:
                     inputs.append(column)
                     sources[column] = r["sources"][column]
+        targets = _custom_targets(profile) if source == "images" else ()
         rows, visible = _merge(
-            [t.part for t, _ in good], out, FeatureTableWriter, feature_schema(inputs, sources)
+            [t.part for t, _ in good],
+            out,
+            FeatureTableWriter,
+            feature_schema(inputs, sources, targets),
+            targets,
         )
     finally:
         shutil.rmtree(partdir, ignore_errors=True)
@@ -723,20 +750,23 @@ def extract(config: ExtractConfig, inputs: list[Path], out: Path, *, executor=No
         "rows": rows,
         "observers": sorted({o for _, r in good for o in r["observers"]}),
         "command_columns": inputs,
-        "visible": {t: (visible[t] / rows if rows else 0.0) for t in TARGETS},
+        "targets": list(targets),
+        "visible": {t: (visible[t] / rows if rows else 0.0) for t in (*TARGETS, *targets)},
         "seconds": round(seconds, 3),
         "frames_per_second": round(frames / seconds, 1) if seconds > 0 else None,
     }
 
 
-def _merge(parts: list[str], out: Path, writer_cls, schema=None) -> tuple[int, dict[str, int]]:
+def _merge(
+    parts: list[str], out: Path, writer_cls, schema=None, targets: tuple[str, ...] = ()
+) -> tuple[int, dict[str, int]]:
     """Concatenate part files in order into ``out`` (atomic), one row group at a time; a
     command column that a part lacks (a log without that command topic) is NaN there."""
     import pyarrow as pa
     import pyarrow.compute as pc
     import pyarrow.parquet as pq
 
-    visible = dict.fromkeys(TARGETS, 0)
+    visible = dict.fromkeys((*TARGETS, *targets), 0)
     schema = schema if schema is not None else FEATURE_SCHEMA
     with writer_cls(out, schema) as writer:
         for part in parts:
@@ -748,7 +778,7 @@ def _merge(parts: list[str], out: Path, writer_cls, schema=None) -> tuple[int, d
                         table = table.append_column(
                             name, pa.array(np.full(table.num_rows, np.nan), pa.float64())
                         )
-                for t in TARGETS:
+                for t in visible:
                     visible[t] += int(
                         pc.sum(table.column(f"{t}_visible").cast(pa.int64())).as_py() or 0
                     )

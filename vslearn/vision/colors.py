@@ -20,6 +20,13 @@ that wraps around 180 when ``hsv_min[0] > hsv_max[0]`` (reds), top-level ``name`
 ``description``, and a ``[cleaning]`` table (``median`` blur and morphological ``open``
 kernel sizes, 0 = off). Unknown keys are rejected so that a typo never silently does nothing.
 
+Custom targets: any other table whose name is a target name (lowercase letters, digits and
+underscores, starting with a letter; not a column prefix of the feature table such as ``cmd``
+or ``u``, and not ``NAME_...`` of another target) is one more target, e.g. ``[marker]`` or
+``[cone]``, with the ball's keys except the field (``min_area``, ``min_roundness``,
+``border``) and the ball's features: extract writes ``NAME_visible, NAME_area, NAME_cx,
+NAME_cy, NAME_r`` after the standard columns (docs/extract.md).
+
 Shipped profiles live in ``vslearn/data/colors/NAME.toml``: ``sim`` (the contract colours
 of our rendered world, the default), ``real`` (the same colours with wider ranges and
 cleaning, for the world's ``real`` profile and real cameras painted in those colours) and
@@ -28,6 +35,7 @@ cleaning, for the world's ``real`` profile and real cameras painted in those col
 
 from __future__ import annotations
 
+import re
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -44,6 +52,44 @@ BORDER_MODES = ("fit", "visible")
 _FIELD_KEYS = {"hsv_min", "hsv_max", "margin"}
 _CLEANING_KEYS = {"median", "open"}
 _TOP_KEYS = {"name", "description", "cleaning", *TARGET_TABLES}
+#: a custom target's table name (its columns are NAME_visible, NAME_area, ...)
+CUSTOM_TARGET_NAME = re.compile(r"[a-z][a-z0-9_]*\Z")
+#: names a custom target cannot take, nor start with followed by ``_``: the feature table's
+#: columns and column prefixes (standard targets, ``u_``, ``cmd_`` commands) and the profile's
+#: own top-level keys
+RESERVED_NAMES = frozenset(
+    {
+        *_TOP_KEYS,
+        "log",
+        "episode",
+        "step",
+        "t",
+        "observer",
+        "u",
+        "reward",
+        "event",
+        "done",
+        "cmd",
+        "visible",
+    }
+)
+
+
+def check_target_name(name: str) -> str | None:
+    """Why ``name`` cannot be a custom target's name (None: it can)."""
+    if not CUSTOM_TARGET_NAME.match(name):
+        return (
+            f"[{name}] is not a target name (lowercase letters, digits and underscores, "
+            f"starting with a letter; shipped tables: {', '.join(TARGET_TABLES)}, cleaning)"
+        )
+    if name in RESERVED_NAMES:
+        return f"[{name}] clashes with the feature table's column {name!r}"
+    for prefix in sorted(RESERVED_NAMES):
+        if name.startswith(prefix + "_"):
+            return f"[{name}] clashes with the feature table's {prefix}_ columns"
+    if name.endswith("_"):
+        return f"[{name}] must not end with an underscore"
+    return None
 
 
 @dataclass(frozen=True)
@@ -80,6 +126,8 @@ class ColorProfile:
     open: int = 0
     description: str = ""
     source: str = ""
+    #: the custom targets (tables besides the shipped ones), in file order; in ``ranges`` too
+    targets: tuple[str, ...] = ()
 
     def robot_range(self, observer: str) -> HsvRange | None:
         """The colour of "the other robot" seen by ``observer``.
@@ -113,19 +161,33 @@ def _triple(value, where: str, key: str) -> tuple[int, int, int]:
 def parse_profile(data: dict, name: str, source: str) -> ColorProfile:
     """Validate a parsed TOML document; raise BadInput naming ``source`` on any problem."""
     try:
-        unknown = sorted(set(data) - _TOP_KEYS)
+        custom = [k for k in data if k not in _TOP_KEYS]
+        unknown = [k for k in custom if not isinstance(data[k], dict)]
         if unknown:
             raise VslearnError(
-                f"unknown key(s) {', '.join(unknown)} (tables: {', '.join(TARGET_TABLES)}, cleaning)"
+                f"unknown key(s) {', '.join(sorted(unknown))} (tables: {', '.join(TARGET_TABLES)}, "
+                "cleaning, or a custom target table such as [marker])"
             )
+        for target in custom:
+            problem = check_target_name(target)
+            if problem:
+                raise VslearnError(problem)
+        for target in custom:
+            for other in custom:
+                if other != target and other.startswith(target + "_"):
+                    raise VslearnError(
+                        f"[{other}] clashes with the {target}_ columns of [{target}]"
+                    )
         ranges: dict[str, HsvRange] = {}
-        for target in TARGET_TABLES:
+        for target in [*TARGET_TABLES, *custom]:
             if target not in data:
                 continue
             table = data[target]
             if not isinstance(table, dict):
                 raise VslearnError(f"[{target}] must be a table with hsv_min and hsv_max")
-            allowed = {"field": _FIELD_KEYS, "ball": _BALL_KEYS}.get(target, _TARGET_KEYS)
+            allowed = {"field": _FIELD_KEYS, "ball": _BALL_KEYS}.get(
+                target, _BALL_KEYS if target in custom else _TARGET_KEYS
+            )
             bad = sorted(set(table) - allowed)
             if bad:
                 raise VslearnError(f"[{target}] has unknown key(s) {', '.join(bad)}")
@@ -174,6 +236,7 @@ def parse_profile(data: dict, name: str, source: str) -> ColorProfile:
             open=kernels["open"],
             description=str(data.get("description", "")),
             source=source,
+            targets=tuple(custom),
         )
     except BadInput:
         raise

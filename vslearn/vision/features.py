@@ -11,6 +11,8 @@ x right, y down, the centre of pixel (i, j) at (i, j). ``area`` is the visible p
   quadrilateral, clockwise from top-left: the extreme points of the goal pixels' convex hull
   grown by half a pixel (pixel centres lie inside the true outline), see :func:`goal_corners`.
 * robot: ``cx, cy`` the pixel centroid; ``h, w`` the height and width of the bounding box.
+* a profile's custom target (``[marker]``...): the ball's features (``area, cx, cy, r``), from
+  the roundest big blob, not restricted to the ``[field]``.
 
 A target with no component of at least ``min_area`` pixels is not visible: NaN features.
 """
@@ -22,7 +24,13 @@ import math
 import cv2
 import numpy as np
 
-from vslearn.logs.tables import BALL_FEATURES, GOAL_FEATURES, ROBOT_FEATURES, TARGET_FEATURES
+from vslearn.logs.tables import (
+    BALL_FEATURES,
+    CUSTOM_TARGET_KEYS,
+    GOAL_FEATURES,
+    ROBOT_FEATURES,
+    TARGET_FEATURES,
+)
 from vslearn.vision.colors import ColorProfile, load_color_profile
 from vslearn.vision.segment import Blob, Segmenter, field_region, find_blob
 
@@ -205,14 +213,29 @@ class FeatureExtractor:
             "robot": self.profile.robot_range(observer),
         }
         self.field = self.profile.ranges.get("field")
+        self.targets = tuple(getattr(self.profile, "targets", ()))
 
     def vector(self, rgb: np.ndarray) -> np.ndarray:
-        """The 20 feature columns (:data:`VECTOR_COLUMNS`), NaN for targets not visible."""
-        out = np.full(len(VECTOR_COLUMNS), np.nan)
+        """The 20 feature columns (:data:`VECTOR_COLUMNS`), NaN for targets not visible; then,
+        for each custom target of the profile, its ``area, cx, cy, r`` (4 more columns each)."""
+        out = np.full(len(VECTOR_COLUMNS) + len(CUSTOM_TARGET_KEYS) * len(self.targets), np.nan)
         height, width = rgb.shape[:2]
         hsv = self.segmenter.hsv(rgb)
         robot_rng = self.ranges["robot"]
         robot_mask = self.segmenter.mask(hsv, robot_rng) if robot_rng is not None else None
+        for k, target in enumerate(self.targets):
+            rng = self.profile.ranges[target]
+            blob = find_blob(
+                self.segmenter.mask(hsv, rng),
+                rng.min_area,
+                prefer_round=True,
+                min_roundness=rng.min_roundness,
+            )
+            if blob is not None:
+                first = len(VECTOR_COLUMNS) + k * len(CUSTOM_TARGET_KEYS)
+                out[first : first + len(CUSTOM_TARGET_KEYS)] = ball_features(
+                    blob, width, height, robot_mask, fit_radius=rng.border == "fit"
+                )
         rng = self.ranges["ball"]
         blob = self._ball_blob(hsv, rng) if rng is not None else None
         if blob is not None:
@@ -249,17 +272,24 @@ class FeatureExtractor:
 
     def __call__(self, rgb: np.ndarray) -> dict[str, dict]:
         """The features in the JSON form of vslearn.feature_rows (``/ROBOT/camera/features``)."""
-        return vector_to_features(self.vector(rgb))
+        return vector_to_features(self.vector(rgb), self.targets)
 
 
-def vector_to_features(vec: np.ndarray) -> dict[str, dict]:
+def vector_to_features(vec: np.ndarray, targets: tuple[str, ...] = ()) -> dict[str, dict]:
+    """A feature vector (with the custom ``targets``' columns after the 20) -> the JSON form."""
+    groups = [
+        (target, [c[len(target) + 1 :] for c in cols], vec[_SLICES[target]])
+        for target, cols in TARGET_FEATURES.items()
+    ]
+    n = len(CUSTOM_TARGET_KEYS)
+    for k, target in enumerate(targets):
+        first = len(VECTOR_COLUMNS) + k * n
+        groups.append((target, list(CUSTOM_TARGET_KEYS), vec[first : first + n]))
     out: dict[str, dict] = {}
-    for target, cols in TARGET_FEATURES.items():
-        values = vec[_SLICES[target]]
+    for target, keys, values in groups:
         if np.isnan(values[0]):
             out[target] = {"visible": False}
         else:
-            keys = [c[len(target) + 1 :] for c in cols]
             out[target] = {
                 "visible": True,
                 **{k: float(v) for k, v in zip(keys, values, strict=True)},
