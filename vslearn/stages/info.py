@@ -128,7 +128,7 @@ def _maybe_json(text: str) -> Any:
 def describe_table(path: Path) -> dict[str, Any]:
     import pyarrow.compute as pc
 
-    from vslearn.logs.tables import FEATURE_COLUMNS, read_parquet
+    from vslearn.logs.tables import FEATURE_COLUMNS, read_parquet, table_inputs, table_targets
 
     table = read_parquet(path)
     out: dict[str, Any] = {
@@ -144,8 +144,11 @@ def describe_table(path: Path) -> dict[str, Any]:
         out["episodes"] = len(pc.unique(table.column("episode")))
         out["visible"] = {
             t: round(float(pc.mean(table.column(f"{t}_visible").cast("float64")).as_py() or 0.0), 4)
-            for t in ("ball", "goal", "robot")
+            for t in ("ball", "goal", "robot", *table_targets(table))
+            if f"{t}_visible" in table.column_names
         }
+        if list(table_inputs(table)) != ["u_v", "u_phi"]:
+            out["commands"] = list(table_inputs(table))
     return out
 
 
