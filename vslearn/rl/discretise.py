@@ -31,6 +31,7 @@ finer than one tiling while every update still generalises over a whole bin.
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from dataclasses import dataclass
 
 import numpy as np
@@ -85,6 +86,60 @@ class TargetBins:
         """The lost code for a last-seen side (0 unseen, 1 low, 2 high; None: unseen)."""
         side = np.asarray(0 if side is None else side, dtype=np.int64)
         return self.lost_code + np.clip(side, 0, self.lost_codes - 1)
+
+    def _scalars(self) -> tuple:
+        """(edges per component as lists of floats, bins per component, codes, first lost
+        code) for the one-state path, rebuilt when ``edges`` is replaced (never changed in
+        place) or an edge is NaN (None then: the one-state path uses ``code``)."""
+        cache = self.__dict__.get("_scalar_cache")
+        if cache is None or cache[0] is not self.edges or cache[1] != self.lost_codes:
+            edges = self.edges
+            per = self.bins_per_dim
+            codes = int(np.prod(per)) + self.lost_codes
+            lists = None if np.isnan(edges).any() else [e.tolist() for e in edges]
+            cache = (edges, self.lost_codes, lists, per, codes, codes - self.lost_codes)
+            self.__dict__["_scalar_cache"] = cache
+        return cache
+
+    @property
+    def codes_one(self) -> int:
+        """``codes`` of the one-state path (cached with the edges)."""
+        return self._scalars()[4]
+
+    def lost_code_one(self, side) -> int:
+        """``lost_code_of`` for one side (an int, or None: unseen)."""
+        _, lost_codes, _, _, _, lost = self._scalars()
+        if side is None:
+            return lost
+        return lost + min(max(int(side), 0), lost_codes - 1)
+
+    def code_one(self, state) -> int:
+        """``code`` of one state vector (the first lost code when it is not finite).
+
+        ``bisect_right`` on the finite edges (+inf pads) gives the index of
+        ``np.searchsorted(..., side="right")``: the comparisons are the same IEEE ones."""
+        _, _, lists, per, _, lost = self._scalars()
+        dims = len(per)
+        if (
+            lists is None
+            or not isinstance(state, np.ndarray)
+            or state.ndim != 1
+            or state.dtype != np.float64
+        ):
+            return int(self.code(np.asarray(state)[None, :])[0])
+        if state.shape[0] < dims:
+            raise VslearnError(
+                f"{self.key}: state has {state.shape[0]} components, the bins need {dims}"
+            )
+        x = state[:dims].tolist()
+        code = 0
+        for d in range(dims):
+            v = x[d]
+            if not math.isfinite(v):
+                return lost
+            b = per[d]
+            code = code * b + min(bisect_right(lists[d], v), b - 1)
+        return code
 
     def code(self, states: np.ndarray, sides=None) -> np.ndarray:
         """(N, n) states (NaN rows = lost) and (N,) last-seen sides -> (N,) codes."""
@@ -196,15 +251,19 @@ class Discretiser:
         return out if out is not None else np.zeros(1, dtype=np.int64)
 
     def index_one(self, states: dict[str, np.ndarray | None]) -> int:
-        """One step: dict key -> state vector or None (lost) -> state index."""
+        """One step: dict key -> state vector or None (lost) -> state index.
+
+        In scalars (what ``index`` gives for one row): a state that is not None but not
+        finite in the binned components takes the first lost code, as a row of ``index``
+        without sides."""
         index = 0
         for t in self.targets:
             s = states.get(t.key)
             if s is None:
-                code = int(t.lost_code_of(states.get(side_key(t.key))))
+                code = t.lost_code_one(states.get(side_key(t.key)))
             else:
-                code = int(t.code(np.asarray(s)[None, :])[0])
-            index = index * t.codes + code
+                code = t.code_one(s)
+            index = index * t.codes_one + code
         return index
 
     def to_json(self) -> list[dict]:

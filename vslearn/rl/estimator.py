@@ -38,12 +38,13 @@ import numpy as np
 
 from vslearn.actions import command_inputs
 from vslearn.errors import BadInput
-from vslearn.feature_rows import features_to_row
+from vslearn.feature_rows import TARGET_KEYS, features_to_row
 from vslearn.rl.discretise import side_key
 from vslearn.sysid import model_file
 from vslearn.sysid.cva import CVA
 
 UNSEEN, LOW, HIGH = 0, 1, 2
+_STALE = object()  # StateEstimator._state before it is computed
 
 
 #: the view's names of the CVA's fitted attributes (the model file's field names)
@@ -173,14 +174,21 @@ class StateEstimator:
         self._column = column_output(model)
         self._side_at = None if self._column is None else model.output_mean[self._column]
         check_command_inputs(model)
+        # the per-step path reads these plain attributes, not the model's properties
+        self._lag = lag
+        self._Pu1 = self._Pu[:, 1:]  # u blocks 1..l-1 of p(t+1)
+        self._output_mean, self._output_scale = model.output_mean, model.output_scale
         self.reset()
 
     def reset(self) -> None:
         lag = self.model.l
         self._u = np.zeros((lag, self.model.m))  # row j: u~(t-1-j)
+        self._u_head = self._u[:-1]  # u~(t-1)..u~(t-l+1)
         self._y = np.zeros((lag + 1, self.model.q))  # row j: y~(t-j)
         self._ok = np.zeros(lag + 1, dtype=bool)  # row j present
+        self._run = 0  # frames 0..run-1 present (the current run of visible frames)
         self._steps = 0
+        self._state = _STALE  # s(t), computed on the first state() after an update
         self.side = UNSEEN  # where in the image column the target was last seen
 
     def scale_input(self, command) -> np.ndarray:
@@ -191,45 +199,62 @@ class StateEstimator:
     def update(self, u_prev, y) -> np.ndarray | None:
         """Push the command u(t-1) (ignored at the first step; None: the data mean) and y(t)
         (None/NaN = missing); return s(t)."""
+        # the buffers shift in place by one row (row j -> j + 1); row 0 is then written
         if self._steps > 0:
-            self._u = np.roll(self._u, 1, axis=0)
-            self._u[0] = 0.0 if u_prev is None else self.scale_input(u_prev)
+            u = self._u
+            u[1:] = u[:-1]
+            u[0] = 0.0 if u_prev is None else self.scale_input(u_prev)
         self._steps += 1
         y_arr = None if y is None else np.asarray(y, dtype=np.float64)
-        self._y = np.roll(self._y, 1, axis=0)
-        self._ok = np.roll(self._ok, 1)
-        present = y_arr is not None and bool(np.all(np.isfinite(y_arr)))
-        self._ok[0] = present
-        self._y[0] = (y_arr - self.model.output_mean) / self.model.output_scale if present else 0.0
-        if present and self._column is not None:
-            self.side = LOW if y_arr[self._column] < self._side_at else HIGH
+        present = y_arr is not None and bool(np.isfinite(y_arr).all())
+        ys, ok = self._y, self._ok
+        ys[1:] = ys[:-1]
+        ok[1:] = ok[:-1]
+        ok[0] = present
+        if present:
+            ys[0] = (y_arr - self._output_mean) / self._output_scale
+            self._run += 1
+            if self._column is not None:
+                self.side = LOW if y_arr[self._column] < self._side_at else HIGH
+        else:
+            ys[0] = 0.0
+            self._run = 0
+        self._state = _STALE
         return self.state()
 
     @property
     def lost(self) -> bool:
         if self.fill:
-            return not bool(self._ok[0])
-        return not bool(np.all(self._ok[: self.model.l]))
+            return not self._run
+        return self._run < self._lag
 
     def output(self) -> np.ndarray | None:
         """y(t), the newest outputs in their own units; None when not in the frame."""
-        if not bool(self._ok[0]):
+        if not self._run:
             return None
-        return self.model.output_mean + self.model.output_scale * self._y[0]
+        return self._output_mean + self._output_scale * self._y[0]
 
     def state(self) -> np.ndarray | None:
-        """s(t): the decision state (module docstring); None when the target is lost."""
+        """s(t): the decision state (module docstring); None when the target is lost.
+
+        Computed once per update (the same array until the next update or reset)."""
+        s = self._state
+        if s is _STALE:
+            s = self._state = self._compute_state()
+        return s
+
+    def _compute_state(self) -> np.ndarray | None:
         if self.lost:
             return None
-        lag = self.model.l
+        lag = self._lag
         y = self._y[:lag]
-        if self.fill and not np.all(self._ok[:lag]):
-            run = int(np.argmin(self._ok[:lag]))  # frames 0..run-1 are the visible run
+        run = self._run  # frames 0..run-1 are the visible run
+        if self.fill and run < lag:
             y = y.copy()
             y[run:] = y[run - 1]
         s = np.einsum("nlq,lq->n", self._Py, y) - self._offset
         if lag > 1:  # p(t+1) with u~(t) = 0: u blocks 1..l-1 hold u~(t-1)..u~(t-l+1)
-            s = s + np.einsum("nlm,lm->n", self._Pu[:, 1:], self._u[:-1])
+            s = s + np.einsum("nlm,lm->n", self._Pu1, self._u_head)
         return s
 
     def predict_next(self, command) -> np.ndarray | None:
@@ -304,9 +329,11 @@ def current_states(estimators: dict[str, StateEstimator]) -> dict:
 
 def observe(estimators: dict[str, StateEstimator], u_prev, observation) -> dict:
     """Feed every estimator u(t-1) and its outputs from ``observation``; the states dict."""
-    for est in estimators.values():
-        est.update(u_prev, observation_outputs(est.model, observation))
-    return current_states(estimators)
+    out: dict = {}
+    for k, est in estimators.items():
+        out[k] = est.update(u_prev, observation_outputs(est.model, observation))
+        out[side_key(k)] = est.side
+    return out
 
 
 def batch_sides(
@@ -338,12 +365,38 @@ def batch_sides(
 def observation_outputs(model: CvaModel, observation) -> np.ndarray | None:
     """The model's output vector from an observation (features JSON dict, Observation or row)."""
     features = getattr(observation, "features", observation)
-    row = features if any(k in features for k in model.outputs) else features_to_row(features)
+    outputs = model.outputs
+    if not any(k in features for k in outputs):  # the JSON form: read the columns' entries
+        plan = _json_plan(tuple(outputs))
+        if plan is not None:
+            values = []
+            for target, key in plan:
+                entry = features.get(target) or {}
+                value = entry.get(key) if entry.get("visible", False) else None
+                if value is None:
+                    return None  # NaN in the row form: not finite
+                values.append(float(value))
+            y = np.array(values, dtype=np.float64)
+            return y if np.isfinite(y).all() else None
+        features = features_to_row(features)
     try:
-        y = np.array([float(row[c]) for c in model.outputs], dtype=np.float64)
+        y = np.array([float(features[c]) for c in outputs], dtype=np.float64)
     except KeyError as exc:
         raise BadInput(model.path, f"model output {exc} is not a feature column") from None
     return y if np.all(np.isfinite(y)) else None
+
+
+_JSON_PLANS: dict[tuple[str, ...], tuple[tuple[str, str], ...] | None] = {}
+
+
+def _json_plan(outputs: tuple[str, ...]) -> tuple[tuple[str, str], ...] | None:
+    """(target, JSON key) of each output column (what :func:`features_to_row` reads for it);
+    None when some output is not such a column (``*_visible``, or not a feature at all)."""
+    if outputs not in _JSON_PLANS:
+        columns = {f"{t}_{k}": (t, k) for t, keys in TARGET_KEYS.items() for k in keys}
+        plan = tuple(columns.get(c) for c in outputs)
+        _JSON_PLANS[outputs] = None if None in plan else plan
+    return _JSON_PLANS[outputs]
 
 
 def batch_states(
