@@ -107,7 +107,9 @@ class SimEnv:
 
     def step(self, action: int) -> EnvStep:
         other = self._active.act(self._obs[self.other]) if self._active is not None else 0
-        step = self.world.step({self.role: int(action), self.other: int(other)})
+        # the other robot's camera only for a partner that plays on it
+        seen = None if self._active is not None else (self.role,)
+        step = self.world.step({self.role: int(action), self.other: int(other)}, observe=seen)
         self._obs = step.observations
         states = self.observe_states(self._obs[self.role], action_command(action))
         events = list(step.events)

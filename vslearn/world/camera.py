@@ -74,11 +74,16 @@ class Camera:
 
     def pose(self, x: float, y: float, theta: float) -> tuple[np.ndarray, np.ndarray]:
         """Camera origin (3,) and rotation (3, 3) (rows: camera x, y, z axes in the world)."""
+        origin, rot = self.pose_lists(x, y, theta)
+        return np.array(origin), np.array(rot)
+
+    def pose_lists(self, x: float, y: float, theta: float) -> tuple[list, list]:
+        """:meth:`pose` as lists of floats (to stack the cameras of a world in one array)."""
         c, s = math.cos(theta), math.sin(theta)
         ct, st = self._ct, self._st
         mx = self.params.mount_x
-        origin = np.array([x + c * mx, y + s * mx, self.params.mount_height])
-        rot = np.array([[s, -c, 0.0], [-c * st, -s * st, -ct], [c * ct, s * ct, -st]])
+        origin = [x + c * mx, y + s * mx, self.params.mount_height]
+        rot = [[s, -c, 0.0], [-c * st, -s * st, -ct], [c * ct, s * ct, -st]]
         return origin, rot
 
     def project(self, pc: np.ndarray) -> np.ndarray:
@@ -87,17 +92,18 @@ class Camera:
 
     # -- the three targets (pc: camera-frame points, uv: their projections, maybe invalid) --
     def ball(
-        self, pc: np.ndarray, uv: np.ndarray, radius: float
-    ) -> tuple[np.ndarray, float, float] | None:
-        """The ball's image circle as a polygon (float32), its apparent radius and distance."""
+        self, pc: np.ndarray, uv: np.ndarray, radius: float, drawn: bool = True
+    ) -> tuple[np.ndarray, float, float, np.ndarray | None] | None:
+        """The ball's image circle as a polygon (float32), its apparent radius and distance,
+        and the polygon the renderer draws (None with ``drawn=False``: no image is made)."""
         if pc[2] < NEAR + radius:
             return None
         d2 = float(pc @ pc)
         r = self.fx * radius / math.sqrt(max(d2 - radius * radius, 1e-12))
         poly = (_UNIT_CIRCLE * r + uv).astype(np.float32)
         # what is drawn: the circle shrunk by the renderer's mean inset (see render.INSET)
-        drawn = _UNIT_CIRCLE * max(r - DRAW_SHRINK, 0.05) + uv
-        return poly, r, math.sqrt(d2), drawn
+        inset = _UNIT_CIRCLE * max(r - DRAW_SHRINK, 0.05) + uv if drawn else None
+        return poly, r, math.sqrt(d2), inset
 
     def polygon(self, pc: np.ndarray, uv: np.ndarray) -> np.ndarray | None:
         """A planar convex polygon (n, 3), near-clipped and projected -> (k, 2) float32."""

@@ -17,6 +17,11 @@ import pymunk
 
 from vslearn.world.profiles import ROLES, WorldProfile
 
+_GET_ANGLE = pymunk.Body.angle.fget
+_SET_VELOCITY = pymunk.Body.velocity.fset
+_SET_ANGULAR_VELOCITY = pymunk.Body.angular_velocity.fset
+_GET_VELOCITY = pymunk.Body.velocity.fget
+
 BALL, SHOOTER, PASSER, WALL, GOAL_SENSOR, END_WALL = 1, 2, 3, 4, 5, 6
 ROLE_TYPE = {"shooter": SHOOTER, "passer": PASSER}
 
@@ -65,11 +70,14 @@ class Robot:
     def drive(self, a_speed: float, a_steer: float) -> None:
         """One substep of the drive: first-order lag toward the command, then the control body."""
         p = self.params
-        self.speed += (p.motor_gain * p.max_speed * self.v_cmd - self.speed) * a_speed
-        self.steer += (self._max_steer * self.phi_cmd - self.steer) * a_steer
-        theta = self.body.angle
-        self.control.velocity = (self.speed * math.cos(theta), self.speed * math.sin(theta))
-        self.control.angular_velocity = self.speed * math.tan(self.steer) / self._half_wb
+        speed = self.speed + (p.motor_gain * p.max_speed * self.v_cmd - self.speed) * a_speed
+        steer = self.steer + (self._max_steer * self.phi_cmd - self.steer) * a_steer
+        self.speed, self.steer = speed, steer
+        theta = _GET_ANGLE(self.body)
+        control = self.control
+        # the properties' setters called directly: pymunk's __setattr__ hook adds only time
+        _SET_VELOCITY(control, (speed * math.cos(theta), speed * math.sin(theta)))
+        _SET_ANGULAR_VELOCITY(control, speed * math.tan(steer) / self._half_wb)
 
 
 class Field:
@@ -177,12 +185,12 @@ class Field:
         for _ in range(substeps):
             for robot, a_speed, a_steer in lag:
                 robot.drive(a_speed, a_steer)
-            vx, vy = ball.velocity
+            vx, vy = _GET_VELOCITY(ball)
             speed = math.hypot(vx, vy)
             if speed > 0.0:
                 k = max(0.0, 1.0 - dv / speed)
-                ball.velocity = (vx * k, vy * k)
-                ball.angular_velocity *= 0.9
+                _SET_VELOCITY(ball, (vx * k, vy * k))
+                _SET_ANGULAR_VELOCITY(ball, ball.angular_velocity * 0.9)
             step(h)
 
     def ball_distance_to(self, role: str) -> float:

@@ -162,8 +162,12 @@ class SoccerWorld:
         self._pass_touch = True
 
     # -- stepping ------------------------------------------------------------------------
-    def step(self, actions: dict[str, int]) -> StepResult:
-        """Apply {"passer": a, "shooter": a} (action indices; a missing role stops) for dt."""
+    def step(self, actions: dict[str, int], observe=None) -> StepResult:
+        """Apply {"passer": a, "shooter": a} (action indices; a missing role stops) for dt.
+
+        ``observe``: the roles whose camera features are wanted (default: both); the others
+        have no entry in ``observations`` (their random draws of the frame noise are made
+        all the same, so the world's stream does not depend on it). With images, both."""
         if self.done:
             raise RuntimeError("the episode is over: call reset()")
         for role in ROLES:
@@ -212,7 +216,7 @@ class SoccerWorld:
             events.append("timeout")
             done = True
         self.done = done
-        observations, self.truth = self._observe()
+        observations, self.truth = self._observe(observe)
         return StepResult(observations, rewards, events, done, self.truth)
 
     # -- sensing ---------------------------------------------------------------------------
@@ -238,7 +242,7 @@ class SoccerWorld:
         out["last_touch"] = fld.last_touch
         return out
 
-    def _observe(self) -> tuple[dict[str, Observation], dict]:
+    def _observe(self, roles=None) -> tuple[dict[str, Observation], dict]:
         truth = self._truth()
         rb = self.profile.ball.radius
         buf = self._points
@@ -251,7 +255,7 @@ class SoccerWorld:
         loc = self._box_stack
         buf[::-1, 5:, 0] = xs[:, None] + c * loc[:, :, 0] - s * loc[:, :, 1]
         buf[::-1, 5:, 1] = ys[:, None] + s * loc[:, :, 0] + c * loc[:, :, 1]
-        frames = [self.cameras[r].pose(*poses[i]) for i, r in enumerate(ROLES)]
+        frames = [self.cameras[r].pose_lists(*poses[i]) for i, r in enumerate(ROLES)]
         origins = np.array([f[0] for f in frames])
         rots = np.array([f[1] for f in frames])
         pc = np.matmul(buf - origins[:, None, :], rots.transpose(0, 2, 1))
@@ -260,14 +264,21 @@ class SoccerWorld:
         noise = self.profile.noise
         observations = {}
         for i, role in enumerate(ROLES):
+            if roles is not None and role not in roles and not self.images:
+                # nobody reads this camera: only its draws of the frame noise
+                dropped = noise.drop_prob > 0 and self.rng.random() < noise.drop_prob
+                if not dropped and noise.feature_sigma > 0:
+                    self.rng.standard_normal(20)  # as _perturb
+                continue
             cam = self.cameras[role]
             pci, uvi = pc[i], uv[i]
-            ball = cam.ball(pci[0], uvi[0], rb)
+            ball = cam.ball(pci[0], uvi[0], rb, drawn=self.images)
             goal_poly = cam.polygon(pci[1:5], uvi[1:5])
             hull = cam.box(pci[5:], uvi[5:])
             robot_dist = 0.0
             if hull is not None:
-                centre = pci[5:].mean(axis=0)
+                corners = pci[5:]
+                centre = np.add.reduce(corners, axis=0) / len(corners)  # as .mean(axis=0)
                 robot_dist = math.sqrt(float(centre @ centre))
             robot_in_front = ball is not None and robot_dist < ball[2]
             features = view_features(cam, ball, goal_poly, hull, robot_in_front)
@@ -288,8 +299,7 @@ class SoccerWorld:
                     ]
                     if ball is not None:
                         items.append((ball[2], COLOURS["ball"], ball[3]))
-                    origin, rot = frames[i]
-                    image = renderer.render(origin, rot, items, self._render_rng)
+                    image = renderer.render(origins[i], rots[i], items, self._render_rng)
             observations[role] = Observation(role, features, image, truth, dropped)
         return observations, truth
 
