@@ -175,16 +175,34 @@ class Field:
     def advance(self, dt: float, substeps: int) -> None:
         """Advance dt seconds in ``substeps`` pymunk steps, with the drives and rolling friction."""
         h = dt / substeps
-        lag = []
+        # Robot.drive of every substep, inlined: its commands' targets are fixed for the step
+        drives = []
         for robot in self.robots.values():
             p = robot.params
-            lag.append((robot, _alpha(h, p.motor_lag), _alpha(h, p.steer_lag)))
+            drives.append(
+                (
+                    robot,
+                    robot.body,
+                    robot.control,
+                    _alpha(h, p.motor_lag),
+                    _alpha(h, p.steer_lag),
+                    p.motor_gain * p.max_speed * robot.v_cmd,
+                    robot._max_steer * robot.phi_cmd,
+                    robot._half_wb,
+                )
+            )
         ball = self.ball
         dv = self._decel * h
         step = self.space.step
+        cos, sin, tan = math.cos, math.sin, math.tan
         for _ in range(substeps):
-            for robot, a_speed, a_steer in lag:
-                robot.drive(a_speed, a_steer)
+            for robot, body, control, a_speed, a_steer, v_to, steer_to, half_wb in drives:
+                speed = robot.speed + (v_to - robot.speed) * a_speed
+                steer = robot.steer + (steer_to - robot.steer) * a_steer
+                robot.speed, robot.steer = speed, steer
+                theta = _GET_ANGLE(body)
+                _SET_VELOCITY(control, (speed * cos(theta), speed * sin(theta)))
+                _SET_ANGULAR_VELOCITY(control, speed * tan(steer) / half_wb)
             vx, vy = _GET_VELOCITY(ball)
             speed = math.hypot(vx, vy)
             if speed > 0.0:
