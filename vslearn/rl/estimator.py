@@ -199,14 +199,22 @@ class StateEstimator:
     def update(self, u_prev, y) -> np.ndarray | None:
         """Push the command u(t-1) (ignored at the first step; None: the data mean) and y(t)
         (None/NaN = missing); return s(t)."""
+        self._push_input(u_prev)
+        y_arr = None if y is None else np.asarray(y, dtype=np.float64)
+        present = y_arr is not None and bool(np.isfinite(y_arr).all())
+        return self._push(y_arr, present)
+
+    def _push_input(self, u_prev) -> None:
+        """The u(t-1) part of :meth:`update`."""
         # the buffers shift in place by one row (row j -> j + 1); row 0 is then written
         if self._steps > 0:
             u = self._u
             u[1:] = u[:-1]
             u[0] = 0.0 if u_prev is None else self.scale_input(u_prev)
         self._steps += 1
-        y_arr = None if y is None else np.asarray(y, dtype=np.float64)
-        present = y_arr is not None and bool(np.isfinite(y_arr).all())
+
+    def _push(self, y_arr: np.ndarray | None, present: bool) -> np.ndarray | None:
+        """The y(t) part of :meth:`update` (``present``: y_arr is a finite float64 vector)."""
         ys, ok = self._y, self._ok
         ys[1:] = ys[:-1]
         ok[1:] = ok[:-1]
@@ -331,7 +339,9 @@ def observe(estimators: dict[str, StateEstimator], u_prev, observation) -> dict:
     """Feed every estimator u(t-1) and its outputs from ``observation``; the states dict."""
     out: dict = {}
     for k, est in estimators.items():
-        out[k] = est.update(u_prev, observation_outputs(est.model, observation))
+        y = observation_outputs(est.model, observation)  # None or finite float64
+        est._push_input(u_prev)
+        out[k] = est._push(y, y is not None)
         out[side_key(k)] = est.side
     return out
 

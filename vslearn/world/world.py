@@ -99,6 +99,7 @@ class SoccerWorld:
                 ]
             )
         self._box_stack = np.stack([self._box_local[r] for r in ROLES])
+        self._box_lx, self._box_ly = self._box_stack[:, :, 0], self._box_stack[:, :, 1]
         self._points = np.zeros((len(ROLES), 13, 3))
         self._points[:, 0, 2] = self.profile.ball.radius
         self._points[:, 1:5] = self._goal_world
@@ -246,15 +247,19 @@ class SoccerWorld:
         truth = self._truth()
         rb = self.profile.ball.radius
         buf = self._points
-        buf[:, 0, 0] = truth["ball"]["x"]
-        buf[:, 0, 1] = truth["ball"]["y"]
+        buf[:, 0, :2] = truth["ball"]["x"], truth["ball"]["y"]
         poses = [(truth[r]["x"], truth[r]["y"], truth[r]["theta"]) for r in ROLES]
-        # both robots' box corners at once; camera i sees the other robot
-        xs, ys, ths = np.array(poses).T
-        c, s = np.cos(ths)[:, None], np.sin(ths)[:, None]
-        loc = self._box_stack
-        buf[::-1, 5:, 0] = xs[:, None] + c * loc[:, :, 0] - s * loc[:, :, 1]
-        buf[::-1, 5:, 1] = ys[:, None] + s * loc[:, :, 0] + c * loc[:, :, 1]
+        # both robots' box corners at once; camera i sees the other robot:
+        # x + cos * lx - sin * ly and y + sin * lx + cos * ly (in x, as + (-sin) * ly)
+        ths = np.array(poses).T[2]
+        (c0, c1), (s0, s1) = np.cos(ths).tolist(), np.sin(ths).tolist()
+        (x0, y0, _), (x1, y1, _) = poses
+        corners = (
+            np.array([[[x0], [x1]], [[y0], [y1]]])
+            + np.array([[[c0], [c1]], [[s0], [s1]]]) * self._box_lx
+            + np.array([[[-s0], [-s1]], [[c0], [c1]]]) * self._box_ly
+        )
+        buf[::-1, 5:, :2] = corners.transpose(1, 2, 0)
         frames = [self.cameras[r].pose_lists(*poses[i]) for i, r in enumerate(ROLES)]
         origins = np.array([f[0] for f in frames])
         rots = np.array([f[1] for f in frames])
