@@ -9,9 +9,10 @@ state of one module (``Discretiser.index_one``, bins fitted on a warm-up of rand
 the model outputs the shaping potential reads. ``bare`` is the world alone (``SoccerWorld.step``).
 
 ``--baseline REV``: the same measurement of the code at git revision REV (exported to a
-temporary folder) and of this tree, in child processes taken in turns (base, new, base, new,
-...), so a machine whose load changes affects both alike; the report gives every pair's
-speed-up and their median. The steps are the same in both (same seeds), and the benchmark
+temporary folder) and of this tree, in child processes taken in turns (base, new, new, base,
+...) or with ``--together`` both at once, so a machine whose load changes affects both
+alike (with ``--together`` only the learner figures start at the same time: the bare
+world runs after them); the report gives every pair's speed-up and their median. The steps are the same in both (same seeds), and the benchmark
 checks that both trees give the same discrete states (a hash of them).
 """
 
@@ -82,12 +83,32 @@ def measure(models_dir: Path, role: str, steps: int, warmup: int = 300) -> dict:
     return {"steps_per_s": learner, "bare_world_steps_per_s": bare, "states": digest.hexdigest()}
 
 
-def _child(tree: Path, args) -> dict:
+def _start(tree: Path, args) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": str(tree), "VSLEARN_QUIET": "1"}
     cmd = [sys.executable, str(Path(__file__).resolve()), "--models", str(args.models)]
     cmd += ["--role", args.role, "--steps", str(args.steps), "--json"]
-    out = subprocess.run(cmd, env=env, check=True, capture_output=True, text=True, cwd=tree)
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    return subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, text=True, cwd=tree)
+
+
+def _result(proc: subprocess.Popen) -> dict:
+    out, _ = proc.communicate()
+    if proc.returncode:
+        raise RuntimeError(f"benchmark child failed ({proc.returncode})")
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def _pair(base: Path, args, rep: int) -> tuple[dict, dict]:
+    """One run of each tree: at the same time (``--together``: both see the same load), or
+    one after the other (the order alternating between repetitions)."""
+    trees = [("base", base), ("new", ROOT)]
+    if rep % 2:
+        trees.reverse()
+    if args.together:
+        procs = {name: _start(tree, args) for name, tree in trees}
+        res = {name: _result(p) for name, p in procs.items()}
+    else:
+        res = {name: _result(_start(tree, args)) for name, tree in trees}
+    return res["base"], res["new"]
 
 
 def compare(args) -> dict:
@@ -101,9 +122,10 @@ def compare(args) -> dict:
         ).stdout
         subprocess.run(["tar", "-x", "-C", str(base)], input=archive, check=True)
         runs: dict[str, list[dict]] = {"base": [], "new": []}
-        for _ in range(args.reps):
-            runs["base"].append(_child(base, args))
-            runs["new"].append(_child(ROOT, args))
+        for rep in range(args.reps):
+            b, n = _pair(base, args, rep)
+            runs["base"].append(b)
+            runs["new"].append(n)
     ratios = [
         n["steps_per_s"] / b["steps_per_s"] for b, n in zip(runs["base"], runs["new"], strict=True)
     ]
@@ -116,6 +138,7 @@ def compare(args) -> dict:
         "baseline": args.baseline,
         "role": args.role,
         "steps": args.steps,
+        "together": bool(args.together),
         "base_steps_per_s": [round(r["steps_per_s"], 1) for r in runs["base"]],
         "new_steps_per_s": [round(r["steps_per_s"], 1) for r in runs["new"]],
         "speedup": [round(r, 3) for r in ratios],
@@ -136,6 +159,11 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--baseline", help="a git revision to compare with (child processes)")
     ap.add_argument("--reps", type=int, default=5, help="pairs of runs with --baseline")
+    ap.add_argument(
+        "--together",
+        action="store_true",
+        help="with --baseline: run each pair at the same time (a machine whose load changes)",
+    )
     ap.add_argument("--json", action="store_true", help="one JSON line (for --baseline)")
     args = ap.parse_args(argv)
     result = compare(args) if args.baseline else measure(args.models, args.role, args.steps)
