@@ -12,8 +12,9 @@ the model outputs the shaping potential reads. ``bare`` is the world alone (``So
 temporary folder) and of this tree, in child processes taken in turns (base, new, new, base,
 ...) or with ``--together`` both at once, so a machine whose load changes affects both
 alike (with ``--together`` only the learner figures start at the same time: the bare
-world runs after them); the report gives every pair's speed-up and their median. The steps are the same in both (same seeds), and the benchmark
-checks that both trees give the same discrete states (a hash of them).
+world runs after them); the report gives every pair's speed-up and their median. The steps
+are the same in both (same seeds), and the benchmark checks that both trees give the same
+discrete states (a hash of them).
 """
 
 from __future__ import annotations
