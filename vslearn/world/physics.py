@@ -17,6 +17,11 @@ import pymunk
 
 from vslearn.world.profiles import ROLES, WorldProfile
 
+_GET_ANGLE = pymunk.Body.angle.fget
+_SET_VELOCITY = pymunk.Body.velocity.fset
+_SET_ANGULAR_VELOCITY = pymunk.Body.angular_velocity.fset
+_GET_VELOCITY = pymunk.Body.velocity.fget
+
 BALL, SHOOTER, PASSER, WALL, GOAL_SENSOR, END_WALL = 1, 2, 3, 4, 5, 6
 ROLE_TYPE = {"shooter": SHOOTER, "passer": PASSER}
 
@@ -65,11 +70,14 @@ class Robot:
     def drive(self, a_speed: float, a_steer: float) -> None:
         """One substep of the drive: first-order lag toward the command, then the control body."""
         p = self.params
-        self.speed += (p.motor_gain * p.max_speed * self.v_cmd - self.speed) * a_speed
-        self.steer += (self._max_steer * self.phi_cmd - self.steer) * a_steer
-        theta = self.body.angle
-        self.control.velocity = (self.speed * math.cos(theta), self.speed * math.sin(theta))
-        self.control.angular_velocity = self.speed * math.tan(self.steer) / self._half_wb
+        speed = self.speed + (p.motor_gain * p.max_speed * self.v_cmd - self.speed) * a_speed
+        steer = self.steer + (self._max_steer * self.phi_cmd - self.steer) * a_steer
+        self.speed, self.steer = speed, steer
+        theta = _GET_ANGLE(self.body)
+        control = self.control
+        # the properties' setters called directly: pymunk's __setattr__ hook adds only time
+        _SET_VELOCITY(control, (speed * math.cos(theta), speed * math.sin(theta)))
+        _SET_ANGULAR_VELOCITY(control, speed * math.tan(steer) / self._half_wb)
 
 
 class Field:
@@ -167,22 +175,40 @@ class Field:
     def advance(self, dt: float, substeps: int) -> None:
         """Advance dt seconds in ``substeps`` pymunk steps, with the drives and rolling friction."""
         h = dt / substeps
-        lag = []
+        # Robot.drive of every substep, inlined: its commands' targets are fixed for the step
+        drives = []
         for robot in self.robots.values():
             p = robot.params
-            lag.append((robot, _alpha(h, p.motor_lag), _alpha(h, p.steer_lag)))
+            drives.append(
+                (
+                    robot,
+                    robot.body,
+                    robot.control,
+                    _alpha(h, p.motor_lag),
+                    _alpha(h, p.steer_lag),
+                    p.motor_gain * p.max_speed * robot.v_cmd,
+                    robot._max_steer * robot.phi_cmd,
+                    robot._half_wb,
+                )
+            )
         ball = self.ball
         dv = self._decel * h
         step = self.space.step
+        cos, sin, tan = math.cos, math.sin, math.tan
         for _ in range(substeps):
-            for robot, a_speed, a_steer in lag:
-                robot.drive(a_speed, a_steer)
-            vx, vy = ball.velocity
+            for robot, body, control, a_speed, a_steer, v_to, steer_to, half_wb in drives:
+                speed = robot.speed + (v_to - robot.speed) * a_speed
+                steer = robot.steer + (steer_to - robot.steer) * a_steer
+                robot.speed, robot.steer = speed, steer
+                theta = _GET_ANGLE(body)
+                _SET_VELOCITY(control, (speed * cos(theta), speed * sin(theta)))
+                _SET_ANGULAR_VELOCITY(control, speed * tan(steer) / half_wb)
+            vx, vy = _GET_VELOCITY(ball)
             speed = math.hypot(vx, vy)
             if speed > 0.0:
                 k = max(0.0, 1.0 - dv / speed)
-                ball.velocity = (vx * k, vy * k)
-                ball.angular_velocity *= 0.9
+                _SET_VELOCITY(ball, (vx * k, vy * k))
+                _SET_ANGULAR_VELOCITY(ball, ball.angular_velocity * 0.9)
             step(h)
 
     def ball_distance_to(self, role: str) -> float:

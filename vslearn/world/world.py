@@ -99,6 +99,7 @@ class SoccerWorld:
                 ]
             )
         self._box_stack = np.stack([self._box_local[r] for r in ROLES])
+        self._box_lx, self._box_ly = self._box_stack[:, :, 0], self._box_stack[:, :, 1]
         self._points = np.zeros((len(ROLES), 13, 3))
         self._points[:, 0, 2] = self.profile.ball.radius
         self._points[:, 1:5] = self._goal_world
@@ -162,8 +163,12 @@ class SoccerWorld:
         self._pass_touch = True
 
     # -- stepping ------------------------------------------------------------------------
-    def step(self, actions: dict[str, int]) -> StepResult:
-        """Apply {"passer": a, "shooter": a} (action indices; a missing role stops) for dt."""
+    def step(self, actions: dict[str, int], observe=None) -> StepResult:
+        """Apply {"passer": a, "shooter": a} (action indices; a missing role stops) for dt.
+
+        ``observe``: the roles whose camera features are wanted (default: both); the others
+        have no entry in ``observations`` (their random draws of the frame noise are made
+        all the same, so the world's stream does not depend on it). With images, both."""
         if self.done:
             raise RuntimeError("the episode is over: call reset()")
         for role in ROLES:
@@ -212,7 +217,7 @@ class SoccerWorld:
             events.append("timeout")
             done = True
         self.done = done
-        observations, self.truth = self._observe()
+        observations, self.truth = self._observe(observe)
         return StepResult(observations, rewards, events, done, self.truth)
 
     # -- sensing ---------------------------------------------------------------------------
@@ -238,20 +243,24 @@ class SoccerWorld:
         out["last_touch"] = fld.last_touch
         return out
 
-    def _observe(self) -> tuple[dict[str, Observation], dict]:
+    def _observe(self, roles=None) -> tuple[dict[str, Observation], dict]:
         truth = self._truth()
         rb = self.profile.ball.radius
         buf = self._points
-        buf[:, 0, 0] = truth["ball"]["x"]
-        buf[:, 0, 1] = truth["ball"]["y"]
+        buf[:, 0, :2] = truth["ball"]["x"], truth["ball"]["y"]
         poses = [(truth[r]["x"], truth[r]["y"], truth[r]["theta"]) for r in ROLES]
-        # both robots' box corners at once; camera i sees the other robot
-        xs, ys, ths = np.array(poses).T
-        c, s = np.cos(ths)[:, None], np.sin(ths)[:, None]
-        loc = self._box_stack
-        buf[::-1, 5:, 0] = xs[:, None] + c * loc[:, :, 0] - s * loc[:, :, 1]
-        buf[::-1, 5:, 1] = ys[:, None] + s * loc[:, :, 0] + c * loc[:, :, 1]
-        frames = [self.cameras[r].pose(*poses[i]) for i, r in enumerate(ROLES)]
+        # both robots' box corners at once; camera i sees the other robot:
+        # x + cos * lx - sin * ly and y + sin * lx + cos * ly (in x, as + (-sin) * ly)
+        ths = np.array(poses).T[2]
+        (c0, c1), (s0, s1) = np.cos(ths).tolist(), np.sin(ths).tolist()
+        (x0, y0, _), (x1, y1, _) = poses
+        corners = (
+            np.array([[[x0], [x1]], [[y0], [y1]]])
+            + np.array([[[c0], [c1]], [[s0], [s1]]]) * self._box_lx
+            + np.array([[[-s0], [-s1]], [[c0], [c1]]]) * self._box_ly
+        )
+        buf[::-1, 5:, :2] = corners.transpose(1, 2, 0)
+        frames = [self.cameras[r].pose_lists(*poses[i]) for i, r in enumerate(ROLES)]
         origins = np.array([f[0] for f in frames])
         rots = np.array([f[1] for f in frames])
         pc = np.matmul(buf - origins[:, None, :], rots.transpose(0, 2, 1))
@@ -260,14 +269,21 @@ class SoccerWorld:
         noise = self.profile.noise
         observations = {}
         for i, role in enumerate(ROLES):
+            if roles is not None and role not in roles and not self.images:
+                # nobody reads this camera: only its draws of the frame noise
+                dropped = noise.drop_prob > 0 and self.rng.random() < noise.drop_prob
+                if not dropped and noise.feature_sigma > 0:
+                    self.rng.standard_normal(20)  # as _perturb
+                continue
             cam = self.cameras[role]
             pci, uvi = pc[i], uv[i]
-            ball = cam.ball(pci[0], uvi[0], rb)
+            ball = cam.ball(pci[0], uvi[0], rb, drawn=self.images)
             goal_poly = cam.polygon(pci[1:5], uvi[1:5])
             hull = cam.box(pci[5:], uvi[5:])
             robot_dist = 0.0
             if hull is not None:
-                centre = pci[5:].mean(axis=0)
+                corners = pci[5:]
+                centre = np.add.reduce(corners, axis=0) / len(corners)  # as .mean(axis=0)
                 robot_dist = math.sqrt(float(centre @ centre))
             robot_in_front = ball is not None and robot_dist < ball[2]
             features = view_features(cam, ball, goal_poly, hull, robot_in_front)
@@ -288,8 +304,7 @@ class SoccerWorld:
                     ]
                     if ball is not None:
                         items.append((ball[2], COLOURS["ball"], ball[3]))
-                    origin, rot = frames[i]
-                    image = renderer.render(origin, rot, items, self._render_rng)
+                    image = renderer.render(origins[i], rots[i], items, self._render_rng)
             observations[role] = Observation(role, features, image, truth, dropped)
         return observations, truth
 
