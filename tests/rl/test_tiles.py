@@ -159,7 +159,7 @@ def test_a_tiled_policy_warm_starts_and_learns_from_a_log(tmp_path, models):
 
 def test_a_q_table_that_does_not_fit_its_tilings_is_bad_input(tmp_path, models):
     kw = dict(episodes=30, env_factory=chase_factory, warmup_episodes=3, eval_episodes=3, tilings=2)
-    train_role(models, "passer", tmp_path / "p", **kw)
+    train_role(models, "passer", tmp_path / "p", restarts=1, **kw)  # any saved tiled policy
     arrays = load_npz(tmp_path / "p" / "policy.npz")
     arrays["q__pass"] = arrays["q__pass"][:-1]
     arrays["visits__pass"] = arrays["visits__pass"][:-1]

@@ -60,8 +60,9 @@ def act(policy_dir, table, out=None, plot=None) -> dict:
     if not table.is_file() or table.suffix.lower() != ".parquet":
         raise BadInput(
             table,
-            "not a feature table (.parquet): run `vslearn extract LOG --out TABLE.parquet` first"
-            " (your own robot's logs: with --camera-topic TOPIC=OBSERVER --command-topic TOPIC)",
+            "not a feature table (.parquet): run `vslearn extract LOG --out TABLE.parquet "
+            "--camera-topic TOPIC=OBSERVER --command-topic TOPIC` first (the topic options "
+            "for your own robot's logs)",
         )
     policy = load_policy(policy_dir)
     out = default_out(table) if out is None else Path(out)
