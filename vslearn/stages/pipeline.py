@@ -70,7 +70,7 @@ BUDGETS = {
         relearn_episodes=2,
     ),
     "quick": Budget(
-        cost="about 8 min on 2 cores",
+        cost="about 4 min on 2 cores (measured)",
         collect_episodes=40,
         passer_episodes=300,
         shooter_episodes=500,
@@ -83,7 +83,7 @@ BUDGETS = {
         relearn_episodes=100,
     ),
     "paper": Budget(
-        cost="about 1.5 h on 2 cores",
+        cost="about 1 h on 2 cores (estimated from the rates of quick)",
         collect_episodes=100,
         passer_episodes=None,
         shooter_episodes=None,
@@ -94,11 +94,11 @@ BUDGETS = {
         transfer_eval_trials=50,
     ),
     "full": Budget(
-        cost="about 4 h on 2 cores",
+        cost="about 1.5 h on 2 cores (estimated)",
         collect_episodes=300,
         passer_episodes=None,
         shooter_episodes=None,
-        restarts=None,
+        restarts=5,
         split_episodes=None,
         trials=500,
         transfer_trials=200,
@@ -304,7 +304,7 @@ def run_pipeline(
     keys: dict[str, str] = {}
     result = {"out": str(out), "budget": config.budget, "steps": state, "ran": [], "failed": None}
     log(
-        f"pipeline: budget {config.budget} ({BUDGETS[config.budget].cost}): "
+        f"pipeline: budget {config.budget}, {BUDGETS[config.budget].cost}: "
         f"{', '.join(s.name for s in steps)} into {out}"
     )
     for i, step in enumerate(steps, 1):
