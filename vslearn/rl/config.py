@@ -79,7 +79,7 @@ class TrainConfig:
     role: str | None = setting(
         None,
         "passer or shooter, or the observer of your own robot's table (one task module "
-        "rewarded by its reward column; --env log or model)",
+        "rewarded by its reward column or --task; --env log or model)",
         flag="--role",
         default_text="required",
     )
@@ -109,6 +109,23 @@ class TrainConfig:
         flag="--actions",
         panel=METHOD,
         default_text=f"{DEFAULT_ACTIONS} for your own robot",
+    )
+    reward_column: str = setting(
+        "reward",
+        "your own robot: the table column its rewards are read from (the soccer robots have "
+        "their paper rewards)",
+        flag="--reward-column",
+        panel=METHOD,
+    )
+    task: str | None = setting(
+        None,
+        "your own robot: a TOML task file of reward rules on the table's feature columns "
+        "(when, frames, value, done) that gives its rewards instead of a column",
+        flag="--task",
+        panel=METHOD,
+        type=Path,
+        parse=_path_text,
+        default_text="none",
     )
     dims: int | None = setting(
         None,
@@ -233,6 +250,11 @@ class TrainConfig:
                 raise VslearnError(
                     "--actions is for your own robot's table: the soccer robots have their 7"
                 )
+            if self.task is not None or self.reward_column != "reward":
+                raise VslearnError(
+                    f"--task and --reward-column are for your own robot's table: --role "
+                    f"{self.role} keeps the paper's rewards"
+                )
         else:
             if self.env == "sim":
                 raise VslearnError(
@@ -241,6 +263,12 @@ class TrainConfig:
                 )
             if self.init_policy is not None:
                 raise VslearnError("--init-policy is for the soccer robots (passer, shooter)")
+            if self.task is not None and self.reward_column != "reward":
+                raise VslearnError("give --task or --reward-column, not both")
+            if not isinstance(self.reward_column, str) or not self.reward_column:
+                raise VslearnError(
+                    f"--reward-column must be a column name, got {self.reward_column!r}"
+                )
             self.actions = DEFAULT_ACTIONS if self.actions is None else int(self.actions)
             # no success event to score greedy snapshots or restarts by: the last Q is kept
             self.eval_points = 0
@@ -385,5 +413,7 @@ class TrainConfig:
         data = asdict(self)
         if data["actions"] is None:  # a soccer robot: its policy.json as before --actions
             del data["actions"]
+        if soccer_role(self.role):  # and without your own robot's reward source
+            del data["reward_column"], data["task"]
         data["schedule"] = self.schedule.to_json()
         return data

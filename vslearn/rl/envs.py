@@ -194,8 +194,13 @@ def logged_transitions(
     actions: ActionSet | None = None,
     n_actions: int | None = None,
     seed: int = 0,
+    reward="reward",
 ) -> LoggedTransitions:
     """Read a feature table and build the learner's transitions (rows of ``observer == role``).
+
+    ``reward``: the column the rewards are read from, or a :class:`vslearn.rl.task.Task`
+    whose rules give each row's reward and done (your own robot's ``--task``); the rows of an
+    episode after a task's ``done`` are no transitions.
 
     ``actions``: the action set the rows' commands map to (default: the soccer robots' 7, or
     for your own robot the ``n_actions`` k-means centres of the logged commands, seeded with
@@ -256,14 +261,13 @@ def logged_transitions(
     parsed = [set(parse_events(c)) for c in event_cells]
     row_events = {e: np.array([e in p for p in parsed], dtype=bool) for e in EVENTS}
     row_done = table.column("done").to_numpy(zero_copy_only=False).astype(bool)
-    row_rewards = np.nan_to_num(
-        table.column("reward").to_numpy(zero_copy_only=False).astype(np.float64)
-    )
+    row_rewards, after_done = _row_rewards(path, table, reward, episode, step, row_done)
     events = {e: np.where(has_next, v[nxt], False) for e, v in row_events.items()}
     done = np.where(has_next, row_done[nxt], False)
     rewards = np.where(has_next, row_rewards[nxt], 0.0)
     terminal = done & ~events["timeout"]
-    usable = has_next & ~row_done & (actions >= 0)  # a row without a logged command: no action
+    # a row without a logged command: no action; after a task's done: not used
+    usable = has_next & ~row_done & ~after_done & (actions >= 0)
     return LoggedTransitions(
         list(mine),
         states,
@@ -278,10 +282,44 @@ def logged_transitions(
         Y,
         episode,
         step,
-        {"has_next": has_next, "rows": order},  # rows: each row's place in the observer's rows
+        # rows: each row's place in the observer's rows
+        {"has_next": has_next, "rows": order, "after_done": after_done},
         mine,
         action_set,
     )
+
+
+def _row_rewards(path, table, reward, episode, step, row_done):
+    """(each row's reward, rows after a task's done in their episode); ``row_done`` gains the
+    task's done rows (in place)."""
+    import pyarrow as pa
+
+    after = np.zeros(table.num_rows, dtype=bool)
+    if isinstance(reward, str):
+        if reward not in table.column_names:
+            raise BadInput(path, f"no reward column {reward!r} (--reward-column)")
+        t = table.column(reward).type
+        if not (pa.types.is_integer(t) or pa.types.is_floating(t) or pa.types.is_boolean(t)):
+            raise BadInput(path, f"reward column {reward!r} is {t}, not a number")
+        values = table.column(reward).to_pylist()
+        rewards = np.array([np.nan if v is None else float(v) for v in values], np.float64)
+        return np.nan_to_num(rewards), after
+    from vslearn.rl.task import task_rewards
+
+    rewards, done = task_rewards(reward, table, episode, step)
+    # the episode ends at the first done: later rows of the same episode are not used
+    seen = -1
+    current = None
+    for i in range(len(done)):
+        if episode[i] != current:
+            current, seen = episode[i], -1
+        if seen >= 0:
+            after[i] = True
+        elif done[i]:
+            seen = i
+    first = done & ~after
+    row_done |= first
+    return rewards, after
 
 
 class ModelEnv:
@@ -327,7 +365,8 @@ class ModelEnv:
         self.action_set = data.action_set
         n_a = len(self.action_set)
         self.n_actions = n_a
-        acted = data.actions >= 0  # (your own robot) rows without a logged command: no action
+        # (your own robot) rows without a logged command, or after a task's done: no action
+        acted = (data.actions >= 0) & ~data.extra.get("after_done", np.zeros(data.n, bool))
         flat = (s_idx * n_a + data.actions)[acted]
         size = disc.n_states * n_a
         counts = np.bincount(flat, minlength=size).astype(np.float64)

@@ -216,16 +216,21 @@ def greedy_batch(
     return actions.astype(np.int64), area, visits > 0
 
 
-def own_robot_record(data, table) -> dict:
+def own_robot_record(data, table, reward="reward") -> dict:
     """policy.json's record of your own robot's training (not a soccer robot's): the
     ``actions`` (the action set: kind, command columns, names, vectors, the scale of the
-    nearest-centre distance, how they were made) and where its ``reward`` came from."""
+    nearest-centre distance, how they were made) and where its ``reward`` came from: a
+    column (``reward``: its name) or a task file (a :class:`vslearn.rl.task.Task`: its path,
+    its rules and its text verbatim)."""
     acted = data.actions >= 0
+    if isinstance(reward, str):
+        source = {"source": "column", "column": reward}
+    else:
+        source = {"source": "task", **reward.to_json(), "text": reward.text}
     return {
         "actions": data.action_set.to_json(),
         "reward": {
-            "source": "column",
-            "column": "reward",
+            **source,
             "table": None if table is None else str(table),
             "rows": int(data.n),
             "transitions": int(data.usable.sum()),

@@ -153,7 +153,7 @@ def train(
         "training": training,
     }
     if dataset is not None and not dataset.action_set.robot:  # your own robot
-        extra.update(own_robot_record(dataset, data))
+        extra.update(own_robot_record(dataset, data, dataset.extra.get("reward", "reward")))
     title = f"{role}: {config.env}, seed {config.seed}"
     write_curves(progress.rows, out, title=title, evals=progress.evals)
     if start is not None:
@@ -178,9 +178,15 @@ def _environment(config: TrainConfig, models: dict, data, partner, env_factory):
     if config.env in ("log", "model"):
         from vslearn.rl.envs import logged_transitions
 
+        reward = config.reward_column
+        if config.task is not None:
+            from vslearn.rl.task import load_task
+
+            reward = load_task(config.task)
         dataset = logged_transitions(
-            data, config.role, models, n_actions=config.actions, seed=config.seed
+            data, config.role, models, n_actions=config.actions, seed=config.seed, reward=reward
         )
+        dataset.extra["reward"] = reward
     if config.env == "sim" and env_factory is not None:
         env = env_factory(config.role, models, config)
     elif config.env in ("sim", "model"):
