@@ -290,3 +290,16 @@ def test_train_task_rewards_learn_the_known_law(tmp_path, cli):
     code, _, err = cli("train", "--models", models, "--role", "shooter", "--task", task,
                        "--out", tmp_path / "p2")  # fmt: skip
     assert code == 2 and "--task" in err and len(err.strip().splitlines()) == 1
+    # a bad task file or a missing reward column: one line naming the file, exit 2
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[[reward]]\nwhen = "ball_cx.real > 1"\nvalue = 1\n')
+    for option, value, names in [
+        ("--task", bad, ["bad.toml", "rule 1", "attribute"]),
+        ("--reward-column", "nope", ["t.parquet", "'nope'"]),
+    ]:
+        code, _, err = cli(
+            "train", "--models", models, "--role", "robot", "--env", "log", "--data", table,
+            "--out", tmp_path / "p3", option, value,
+        )  # fmt: skip
+        assert code == 2 and all(n in err for n in names), err
+        assert len(err.strip().splitlines()) == 1
