@@ -96,33 +96,10 @@ def check_agent(spec: str | None, role: str) -> str | None:
     return spec
 
 
-def play(
-    agents: dict[str, str | None],
-    world: str = "sim",
-    trials: int = 100,
-    seed: int = 0,
-    scenario: str = "pass_shoot",
-    epsilon: float = 0.0,
-    record: int = 0,
-    executor: str = "local",
-    scheduler: str | None = None,
-    workers: int | None = None,
-    max_steps: int | None = None,
-) -> list[dict]:
-    """Play ``trials`` trials, split in chunks over the executor; rows in trial order."""
-    return play_runs(
-        [agents],
-        world,
-        trials,
-        seed,
-        scenario,
-        epsilon,
-        record,
-        executor,
-        scheduler,
-        workers,
-        max_steps,
-    )[0]
+def play(agents: dict[str, str | None], *args, **kwargs) -> list[dict]:
+    """Play the trials of one agent set (:func:`play_runs` with one run); rows in trial
+    order."""
+    return play_runs([agents], *args, **kwargs)[0]
 
 
 def play_runs(
