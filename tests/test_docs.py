@@ -116,3 +116,26 @@ def test_shell_examples_and_readme_commands_use_existing_options():
                 raise AssertionError(f"{source.name}: vslearn {' '.join(argv)}: {exc}") from exc
             checked += 1
     assert checked >= 10
+
+
+def test_the_command_contract_of_formats_md_parses():
+    """The invocations of docs/formats.md's "Commands (contract)" work as written: each
+    line's options, with a placeholder value, are options of its command."""
+    import typer
+
+    from vslearn.cli import app
+
+    commands = typer.main.get_command(app).commands
+    text = (DOCS / "formats.md").read_text().split("## Commands (contract)", 1)[1]
+    block = text.split("```", 2)[1]
+    current = None
+    for line in block.splitlines():
+        words = line.split()
+        if words[:1] == ["vslearn"]:
+            current = commands[words[1]]
+            assert current is not None, line
+        if current is None:
+            continue
+        options = {o for p in current.params for o in (*p.opts, *p.secondary_opts)}
+        for flag in re.findall(r"--[a-z][a-z-]*", line):
+            assert flag in options, f"formats.md: {flag} is not an option of {current.name}"
