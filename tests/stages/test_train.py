@@ -642,3 +642,18 @@ def test_log_env_curve_return_is_per_logged_episode(tmp_path, models):
     goals_per_episode = sum(r["reward"] for r in rows if r["observer"] == "shooter") / episodes
     assert returns["once"] == pytest.approx(returns["twice"])
     assert 0 < returns["once"] <= goals_per_episode + 1e-12
+
+
+def test_a_planted_symlink_in_the_policy_folder_is_not_followed(tmp_path, models):
+    """Bug (#14, item 3): the model files were copied through the fixed name
+    models/<name>.json.part, so a symlink planted there made train write outside --out."""
+    outside = tmp_path / "outside.txt"
+    outside.write_text("keep me")
+    out = tmp_path / "p"
+    (out / "models").mkdir(parents=True)
+    for name in ("passer_ball", "passer_shooter"):
+        (out / "models" / f"{name}.json.part").symlink_to(outside)
+    data = write_feature_table(tmp_path / "f.parquet", "passer", episodes=4)
+    train_role(models, "passer", out, env="log", data=data, episodes=1)
+    assert outside.read_text() == "keep me"
+    assert load_policy(out).role == "passer"

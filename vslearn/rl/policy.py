@@ -28,7 +28,13 @@ import numpy as np
 
 from vslearn.actions import ROBOT_ACTIONS, ActionSet, action_command
 from vslearn.errors import BadInput, VslearnError
-from vslearn.logs.artifacts import load_npz, read_versioned_json, save_npz_atomic, write_json_atomic
+from vslearn.logs.artifacts import (
+    atomic_path,
+    load_npz,
+    read_versioned_json,
+    save_npz_atomic,
+    write_json_atomic,
+)
 from vslearn.rl.discretise import Discretiser, TargetBins
 from vslearn.rl.estimator import CvaModel, StateEstimator, load_model, observe
 from vslearn.rl.modular import RELEARN, Kernel, ModularController, Module, ModuleSpec
@@ -160,9 +166,9 @@ def save_policy(
         name = f"{model.observer}_{model.target}.json"
         dest = out / "models" / name
         if Path(model.path).resolve() != dest.resolve():
-            tmp = dest.with_suffix(".json.part")
-            shutil.copyfile(model.path, tmp)
-            tmp.replace(dest)
+            # a fresh temporary name (never a fixed one a planted symlink could redirect)
+            with atomic_path(dest) as tmp:
+                shutil.copyfile(model.path, tmp)
         entries.append(
             {
                 "key": key,
