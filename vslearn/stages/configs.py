@@ -17,17 +17,14 @@ REPORT = f"{ADVANCED}: report"
 
 
 def parse_camera_topics(specs: list[str] | None) -> dict[str, str] | None:
-    """``["TOPIC=OBSERVER", ...]`` -> {topic: observer}; a malformed entry is a usage error."""
-    if not specs:
-        return None
-    mapping: dict[str, str] = {}
-    for spec in specs:
-        topic, sep, observer = spec.rpartition("=")
-        if not sep or not topic.strip() or not observer.strip():
+    """``["TOPIC=OBSERVER", ...]`` -> {topic: observer}: :func:`parse_topic_observers` where
+    every camera must be named."""
+    mapping = parse_topic_observers(specs, "--camera-topic")
+    for spec, observer in (mapping or {}).items():
+        if not observer:
             raise VslearnError(
                 f"--camera-topic {spec!r}: expected TOPIC=OBSERVER, e.g. /cam/image=shooter"
             )
-        mapping[topic.strip()] = observer.strip()
     return mapping
 
 
