@@ -303,3 +303,18 @@ def test_train_task_rewards_learn_the_known_law(tmp_path, cli):
         )  # fmt: skip
         assert code == 2 and all(n in err for n in names), err
         assert len(err.strip().splitlines()) == 1
+
+
+@given(st.lists(st.tuples(st.booleans(), st.booleans()), max_size=40))
+def test_run_length_counts_the_rows_a_condition_has_held(rows):
+    """The vectorised run length against a row-by-row count (a row not contiguous with the
+    one before restarts it)."""
+    from vslearn.rl.task import run_length
+
+    holds = np.array([h for h, _ in rows], dtype=bool)
+    contiguous = np.array([c for _, c in rows], dtype=bool)
+    expected, count = [], 0
+    for h, c in rows:
+        count = (count + 1 if c else 1) if h else 0
+        expected.append(count)
+    assert run_length(holds, contiguous).tolist() == expected

@@ -222,12 +222,13 @@ class Task:
 def run_length(holds: np.ndarray, contiguous: np.ndarray) -> np.ndarray:
     """How many consecutive rows up to each row ``holds`` has been true (0 where false);
     a row not ``contiguous`` with the one before starts a new run."""
-    out = np.zeros(len(holds), dtype=np.int64)
-    count = 0
-    for i, (h, c) in enumerate(zip(holds, contiguous, strict=True)):
-        count = (count + 1 if c else 1) if h else 0
-        out[i] = count
-    return out
+    h = np.asarray(holds, dtype=bool)
+    prev = np.zeros_like(h)
+    prev[1:] = h[:-1]
+    start = h & ~(np.asarray(contiguous, dtype=bool) & prev)  # a run begins here
+    index = np.arange(len(h))
+    first = np.maximum.accumulate(np.where(start, index, 0))  # the current run's first row
+    return np.where(h, index - first + 1, 0).astype(np.int64)
 
 
 def load_task(path: str | Path) -> Task:
