@@ -240,7 +240,8 @@ def table_to_numpy(table: pa.Table, columns: list[str]) -> np.ndarray:
     """Stack numeric columns as a float64 (rows x columns) array; nulls become NaN."""
     out = np.empty((table.num_rows, len(columns)), dtype=np.float64)
     for j, name in enumerate(columns):
-        out[:, j] = table.column(name).to_numpy(zero_copy_only=False).astype(np.float64)
+        # cast in Arrow first: a null of a bool or int column becomes NaN, not None
+        out[:, j] = table.column(name).cast(pa.float64()).to_numpy(zero_copy_only=False)
     return out
 
 

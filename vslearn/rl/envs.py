@@ -301,22 +301,18 @@ def _row_rewards(path, table, reward, episode, step, row_done):
         t = table.column(reward).type
         if not (pa.types.is_integer(t) or pa.types.is_floating(t) or pa.types.is_boolean(t)):
             raise BadInput(path, f"reward column {reward!r} is {t}, not a number")
-        values = table.column(reward).to_pylist()
-        rewards = np.array([np.nan if v is None else float(v) for v in values], np.float64)
-        return np.nan_to_num(rewards), after
+        return np.nan_to_num(table_to_numpy(table, [reward])[:, 0]), after
     from vslearn.rl.task import task_rewards
 
     rewards, done = task_rewards(reward, table, episode, step)
     # the episode ends at the first done: later rows of the same episode are not used
-    seen = -1
-    current = None
-    for i in range(len(done)):
-        if episode[i] != current:
-            current, seen = episode[i], -1
-        if seen >= 0:
-            after[i] = True
-        elif done[i]:
-            seen = i
+    ep = np.asarray(episode)
+    index = np.arange(len(done))
+    starts = np.ones(len(done), dtype=bool)
+    starts[1:] = ep[1:] != ep[:-1]
+    before = np.cumsum(done) - done  # dones strictly before each row
+    start = np.maximum.accumulate(np.where(starts, index, 0))  # the row's episode's first row
+    after = before - before[start] > 0
     first = done & ~after
     row_done |= first
     return rewards, after

@@ -279,6 +279,8 @@ def table_columns(path, table, names) -> dict[str, np.ndarray]:
     non-numeric column is a BadInput naming it."""
     import pyarrow as pa
 
+    from vslearn.logs.tables import table_to_numpy
+
     out = {}
     for name in sorted(names):
         if name not in table.column_names:
@@ -287,8 +289,7 @@ def table_columns(path, table, names) -> dict[str, np.ndarray]:
         t = col.type
         if not (pa.types.is_boolean(t) or pa.types.is_integer(t) or pa.types.is_floating(t)):
             raise ConditionError(f"column {name!r} is {t}, not a bool or number")
-        values = col.to_pylist()
-        out[name] = np.array([np.nan if v is None else float(v) for v in values], np.float64)
+        out[name] = table_to_numpy(table, [name])[:, 0]
     return out
 
 
