@@ -163,3 +163,21 @@ def test_smoke_budget_runs_the_chain_and_writes_one_report(cli, tmp_path):
     assert code == 0, err
     assert json.loads(stdout)["ran"] == []
     assert {p: p.stat().st_mtime_ns for p in (out / "passer").iterdir()} == before
+
+
+def test_changed_train_settings_redo_the_training_and_what_follows(tmp_path, monkeypatch):
+    """The budget's settings without a flag reach train through its --config file: a change
+    of them redoes the steps that read the file (and the later ones), not the collection."""
+    import dataclasses
+
+    import vslearn.stages.pipeline as pipeline
+
+    _no_report(monkeypatch)
+    out = tmp_path / "run"
+    run_pipeline(PipelineConfig(out=str(out), budget="smoke"), FakeRunner(out))
+    smoke = BUDGETS["smoke"]
+    changed = dataclasses.replace(smoke, train_settings={**smoke.train_settings, "eval_points": 2})
+    monkeypatch.setitem(pipeline.BUDGETS, "smoke", changed)
+    again = FakeRunner(out)
+    run_pipeline(PipelineConfig(out=str(out), budget="smoke"), again)
+    assert [c[0] for c in again.calls] == ["train", "train", "evaluate", "transfer"]

@@ -4,9 +4,10 @@ stage's output under one folder, then one report.
 
 The pipeline only orchestrates: every step is a command line of the public CLI, run in
 this process, so its files are exactly those a user gets by hand, and the report lists the
-lines. ``pipeline.json`` records each step's key (a hash of its command line, the keys of
-the steps it reads and vslearn's version); a rerun skips a step whose key and outputs are
-unchanged and redoes a changed one and everything after it.
+lines. ``pipeline.json`` records each step's key (a hash of its command line, of a
+``--config`` file it names, of the keys of the steps it reads and of vslearn's version); a
+rerun skips a step whose key and outputs are unchanged and redoes a changed one and
+everything after it.
 """
 
 from __future__ import annotations
@@ -238,14 +239,26 @@ def plan(config: PipelineConfig, execution: list[str] | None = None) -> list[Ste
     return steps
 
 
-def _key(step: Step, keys: dict[str, str], extra: str) -> str:
+def _key(step: Step, keys: dict[str, str]) -> str:
+    """The step's command line, the keys of the steps it reads, the text of any --config
+    file it names, and vslearn's version."""
     from vslearn import __version__
 
+    configs = [
+        Path(step.argv[i + 1]).read_text()
+        for i, arg in enumerate(step.argv[:-1])
+        if arg == "--config" and Path(step.argv[i + 1]).is_file()
+    ]
     text = json.dumps(
-        {"argv": step.argv, "reads": [keys[r] for r in step.reads], "version": __version__},
+        {
+            "argv": step.argv,
+            "reads": [keys[r] for r in step.reads],
+            "configs": configs,
+            "version": __version__,
+        },
         sort_keys=True,
     )
-    return hashlib.sha256((text + extra).encode()).hexdigest()[:16]
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 def _read_state(path: Path) -> dict:
@@ -273,16 +286,15 @@ def _write_state(out: Path, config: PipelineConfig, steps: dict) -> None:
     )
 
 
-def _train_settings(out: Path, budget: Budget) -> str:
+def _train_settings(out: Path, budget: Budget) -> None:
     """The budget's train settings without a flag, as the TOML file train reads."""
     from vslearn.logs.artifacts import write_bytes_atomic
 
     if not budget.train_settings:
-        return ""
+        return
     text = "# written by vslearn pipeline: the budget's train settings that have no flag\n"
     text += "[train]\n" + "".join(f"{k} = {v!r}\n" for k, v in budget.train_settings.items())
     write_bytes_atomic(out / TRAIN_SETTINGS, text.encode())
-    return text
 
 
 def run_pipeline(
@@ -297,7 +309,7 @@ def run_pipeline(
         raise VslearnError(f"--out {out}: exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
     (out / STEP_OUTPUT).mkdir(exist_ok=True)
-    extra = _train_settings(out, BUDGETS[config.budget])
+    _train_settings(out, BUDGETS[config.budget])
     steps = plan(config, execution)
     recorded = {} if config.force else _read_state(out / STATE_FILE)
     state: dict[str, dict] = {}
@@ -308,7 +320,7 @@ def run_pipeline(
         f"{', '.join(s.name for s in steps)} into {out}"
     )
     for i, step in enumerate(steps, 1):
-        keys[step.name] = key = _key(step, keys, extra if step.name.startswith("train") else "")
+        keys[step.name] = key = _key(step, keys)
         done = recorded.get(step.name, {})
         finished = done.get("key") == key and done.get("status") == "done"
         if finished and all((out / o).exists() for o in step.outputs):
