@@ -28,6 +28,7 @@ COMMANDS = (
     "evaluate",
     "transfer",
     "pipeline",
+    "merge",
 )
 for _name in COMMANDS:
     importlib.import_module(f"vslearn.cli.{_name}")

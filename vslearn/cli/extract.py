@@ -28,7 +28,11 @@ def extract(
         ..., help="MCAP logs, ROS1 .bag files, ROS2 bag folders, image folders, or folders of them"
     ),
     out: Path = typer.Option(
-        ..., "--out", help="the feature table to write (.parquet)", rich_help_panel=RUN_PANEL
+        ...,
+        "--out",
+        help="the feature table to write (.parquet), or - for stdout (a pipe; the summary "
+        "line goes to stderr)",
+        rich_help_panel=RUN_PANEL,
     ),
     executor: str = ExecutorOpt,
     scheduler: str = SchedulerOpt,
@@ -37,10 +41,15 @@ def extract(
     config: ExtractConfig = None,
 ) -> None:
     """Turn camera frames into the Parquet feature table: one row per observer per frame."""
+    from vslearn.errors import VslearnError
+    from vslearn.logs.tables import is_stdio
     from vslearn.parallel import get_executor
     from vslearn.progress import log
     from vslearn.stages.extract import extract as run_extract
 
+    piped = is_stdio(out)
+    if piped and json_out:
+        raise VslearnError("--json and --out - both write on stdout: choose one")
     with get_executor(executor, scheduler, workers) as ex:
         summary = run_extract(config, inputs, out, executor=ex)
     if json_out:
@@ -50,7 +59,7 @@ def extract(
         log(f"skipped {item['problem']}")
     visible = ", ".join(f"{t} {v:.1%}" for t, v in summary["visible"].items())
     commands = summary.get("command_columns")
-    typer.echo(
+    (log if piped else typer.echo)(
         f"{summary['out']}: {summary['rows']} rows from {summary['logs']} log(s)"
         f" ({summary['skipped']} skipped), observers {', '.join(summary['observers']) or '-'};"
         + (f" commands: {', '.join(commands)};" if commands else "")

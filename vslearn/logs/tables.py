@@ -296,3 +296,59 @@ def write_table_atomic(table: pa.Table, path: str | Path) -> Path:
     with atomic_path(path) as tmp:
         pq.write_table(table, tmp, compression="zstd", write_page_checksum=True)
     return Path(path)
+
+
+# --------------------------------------------------------------------------- pipes
+#: the file name that stands for stdin (an input table) or stdout (an output table)
+STDIO = "-"
+
+
+def is_stdio(path: str | Path | None) -> bool:
+    return path is not None and str(path) == STDIO
+
+
+def read_stdin_table() -> pa.Table:
+    """The Parquet table piped on stdin, read whole into memory: Parquet's footer (the schema
+    and where the columns are) is at the end, so a reader needs the whole file anyway, and
+    every stage that reads a table holds it in memory; a temp file would only add a copy on
+    disk and its cleanup."""
+    import sys
+
+    data = sys.stdin.buffer.read()
+    if not data:
+        raise BadInput(
+            STDIO, "stdin is empty (expected a Parquet table, e.g. from extract --out -)"
+        )
+    try:
+        return pq.read_table(pa.BufferReader(data), page_checksum_verification=True)
+    except (pa.ArrowInvalid, OSError) as exc:
+        if "CRC checksum" in str(exc):
+            raise BadInput(STDIO, CORRUPTED_PAGE) from None
+        problem = str(exc).splitlines()[0]
+        raise BadInput(STDIO, f"stdin is not a readable Parquet table ({problem})") from None
+
+
+def read_feature_table_arg(path: str | Path) -> pa.Table:
+    """:func:`read_feature_table` of a file, or of stdin for ``-``."""
+    if is_stdio(path):
+        return validate_feature_table(read_stdin_table(), STDIO)
+    return read_feature_table(path)
+
+
+def check_stdout_free() -> None:
+    """Binary Parquet on a terminal helps nobody: ``--out -`` wants a pipe or a file."""
+    import sys
+
+    if sys.stdout.isatty():
+        raise BadInput(STDIO, "stdout is a terminal: pipe --out - into a command or a file")
+
+
+def copy_to_stdout(path: str | Path) -> None:
+    """The bytes of a finished table file onto stdout (written complete first: a failed run
+    sends nothing down the pipe)."""
+    import shutil
+    import sys
+
+    with open(path, "rb") as src:
+        shutil.copyfileobj(src, sys.stdout.buffer, 1 << 20)
+    sys.stdout.buffer.flush()

@@ -28,6 +28,7 @@ from typing import Any
 from vslearn.config import ADVANCED, scenario_setting, seed_setting, setting
 from vslearn.errors import BadInput, VslearnError
 from vslearn.progress import log
+from vslearn.shards import Shard, shard_setting
 
 FORMAT = "vslearn.episode/1"
 STEP_NS = 100_000_000  # 10 Hz
@@ -156,6 +157,7 @@ class CollectConfig:
         flag="--start-time",
         panel=LOGS,
     )
+    shard: Shard | None = shard_setting("episodes")
 
     def __post_init__(self) -> None:
         if self.episodes < 1:
@@ -419,9 +421,14 @@ def collect(
         make_behaviour("policy", role, path=folder, epsilon=config.epsilon)
     fingerprint = config.fingerprint(profile.to_dict() | {"source": ""})
     start_ns = start_time_ns(config.start_time)  # "now": once, for every episode of the run
+    indices = range(config.episodes)
+    if config.shard is not None:
+        config.shard.check(config.episodes, "episodes")
+        indices = config.shard.span(config.episodes)
+        _check_shard_folder(out, config.shard)
     results: dict[int, dict] = {}
     todo = []
-    for index in range(config.episodes):
+    for index in indices:
         done = _existing(episode_path(out, index), fingerprint)
         if done is not None:
             results[index] = done
@@ -449,8 +456,50 @@ def collect(
             run = ex.map(collect_episode, todo, "collect", unit="episodes")
             for result in run:
                 results[result["episode"]] = result
-    episodes = [results[i] for i in range(config.episodes)]
-    return summarise(episodes, config, profile.name)
+    episodes = [results[i] for i in indices]
+    summary = summarise(episodes, config, profile.name)
+    if config.shard is not None:
+        _write_shard_manifest(out, config, fingerprint, profile.name, indices)
+        summary["shard"] = str(config.shard)
+    return summary
+
+
+def _check_shard_folder(out: Path, shard: Shard) -> None:
+    """Each shard of a job array needs its own --out (one manifest per folder)."""
+    from vslearn.logs.artifacts import read_json
+    from vslearn.shards import MANIFEST
+
+    manifest = out / MANIFEST
+    if manifest.is_file():
+        doc = read_json(manifest)
+        held = doc.get("shard") if isinstance(doc, dict) else None
+        if held != list(shard):
+            raise BadInput(
+                manifest,
+                f"holds another shard ({'/'.join(map(str, held or ['?']))}), not {shard}: give "
+                "each shard its own --out folder (vslearn merge joins them)",
+            )
+
+
+def _write_shard_manifest(
+    out: Path, config: CollectConfig, fingerprint: str, world: str, indices: range
+) -> None:
+    """What vslearn merge needs to check the shards and rebuild the whole run's summary."""
+    from vslearn.logs.artifacts import write_json_atomic
+    from vslearn.shards import MANIFEST
+
+    write_json_atomic(
+        out / MANIFEST,
+        {
+            "stage": "collect",
+            "shard": list(config.shard),
+            "items": config.episodes,
+            "span": [indices.start, indices.stop],
+            "key": fingerprint,
+            "world": world,
+            "config": {**asdict(config), "out": None, "shard": None},
+        },
+    )
 
 
 def summarise(episodes: list[dict], config: CollectConfig, world: str) -> dict[str, Any]:

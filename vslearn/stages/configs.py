@@ -9,6 +9,7 @@ from pathlib import Path
 
 from vslearn.config import ADVANCED, check_choice, scenario_setting, seed_setting, setting
 from vslearn.errors import VslearnError
+from vslearn.shards import Shard, shard_setting
 
 SOURCES = ("images", "features")
 DEFAULT_BASELINE = "scripted"
@@ -146,6 +147,7 @@ class ExtractConfig:
         default_text="one episode per file",
         panel=FOREIGN,
     )
+    shard: Shard | None = shard_setting("input files (one file is not split)")
 
     def __post_init__(self) -> None:
         if self.source not in SOURCES:
@@ -203,6 +205,7 @@ class EvaluateConfig:
         flag="--with-baseline/--no-baseline",
         panel=REPORT,
     )
+    shard: Shard | None = shard_setting("trials")
 
     def __post_init__(self) -> None:
         if self.trials < 1:

@@ -114,14 +114,18 @@ def play_runs(
     scheduler: str | None = None,
     workers: int | None = None,
     max_steps: int | None = None,
+    only: range | None = None,
 ) -> list[list[dict]]:
     """The same ``trials`` (same seeds, same starts) for each agent set of ``runs``, on one
-    executor; the first run films the first ``record`` trials. Rows per run in trial order."""
+    executor; the first run films the first ``record`` trials. Rows per run in trial order.
+    ``only``: play just these trial indices of the ``trials`` (a shard), seeded as in the
+    whole run."""
     if trials < 1:
         raise VslearnError("--trials must be at least 1")
+    indices = np.arange(trials) if only is None else np.asarray(only)
     with get_executor(executor, scheduler, workers) as ex:
-        n_chunks = max(1, min(trials, 4 * getattr(ex, "workers", 2)))
-        chunks = [c.tolist() for c in np.array_split(np.arange(trials), n_chunks) if len(c)]
+        n_chunks = max(1, min(len(indices), 4 * getattr(ex, "workers", 2)))
+        chunks = [c.tolist() for c in np.array_split(indices, n_chunks) if len(c)]
         film = list(range(min(record, trials)))
         specs = [
             TrialSpec(
@@ -138,7 +142,7 @@ def play_runs(
             for chunk in chunks
         ]
         log(
-            f"evaluate: {trials} trial(s) of {scenario} in world {world} x {len(runs)} run(s), "
+            f"evaluate: {len(indices)} trial(s) of {scenario} in world {world} x {len(runs)} run(s), "
             f"in {len(specs)} chunk(s) over {getattr(ex, 'workers', None) or 'dask'} worker(s)"
         )
         results = ex.map(
@@ -241,6 +245,8 @@ def evaluate(
         "shooter": check_agent(shooter, "shooter") or check_agent(baseline, "shooter"),
     }
     others = comparison_runs(c, agents) if c.compare else []
+    if c.shard is not None:
+        c.shard.check(trials, "trials")
     rows, *other_rows = play_runs(
         [agents, *(a for _, _, a in others)],
         world,
@@ -251,10 +257,39 @@ def evaluate(
         executor=executor,
         scheduler=scheduler,
         workers=workers,
+        only=c.shard.span(trials) if c.shard is not None else None,
     )
-    out = Path(out)
+    world_name = str(getattr(profile, "name", world))
+    if c.shard is not None:
+        return write_shard(Path(out), c, world_name, agents, others, rows, other_rows, training)
+    return write_outputs(Path(out), c, world_name, agents, others, rows, other_rows, training)
+
+
+def labelled(others: list[tuple[str, str, dict]], other_rows: list[list[dict]]) -> list[dict]:
+    """The comparison runs' rows in one list, each with its run's label first."""
+    return [
+        {"run": label, **r}
+        for (label, _, _), played in zip(others, other_rows, strict=True)
+        for r in played
+    ]
+
+
+def write_outputs(
+    out: Path,
+    config: EvaluateConfig,
+    world_name: str,
+    agents: dict,
+    others: list[tuple[str, str, dict]],
+    rows: list[dict],
+    other_rows: list[list[dict]],
+    training: list | None,
+) -> dict:
+    """summary.json, results.parquet, comparison.parquet and report.md of played trials (a
+    whole run's, or the merged shards')."""
+    c = config
+    scenario, seed = c.scenario, c.seed
     out.mkdir(parents=True, exist_ok=True)
-    summary = summarise(rows, str(getattr(profile, "name", world)))
+    summary = summarise(rows, world_name)
     summary["scenario"] = scenario
     summary["seed"] = seed
     summary["agents"] = agents
@@ -270,14 +305,66 @@ def evaluate(
     write_report(out, rows, summary, training or [])
     write_table_atomic(rows_table(rows), out / "results.parquet")
     if others:
-        labelled = [
-            {"run": label, **r}
-            for (label, _, _), played in zip(others, other_rows, strict=True)
-            for r in played
-        ]
-        write_table_atomic(rows_table(labelled), out / "comparison.parquet")
+        write_table_atomic(rows_table(labelled(others, other_rows)), out / "comparison.parquet")
     write_json_atomic(out / "summary.json", summary)
     log(
         f"{out}: {summary['trials']} trials, pass {summary['pass_success']}, shoot {summary['shoot_success']}"
     )
+    return summary
+
+
+def run_key(config: EvaluateConfig, agents: dict) -> str:
+    """What makes two shards parts of one run: the settings but the shard, and the agents by
+    content (a policy retrained between the shards would mix two runs)."""
+    import hashlib
+    import json
+    from dataclasses import asdict
+
+    from vslearn.stages.collect import _folder_digest
+
+    key = {
+        "config": {**asdict(config), "shard": None},
+        "agents": {r: _folder_digest(a) if Path(a).is_dir() else a for r, a in agents.items()},
+    }
+    return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def write_shard(
+    out: Path,
+    config: EvaluateConfig,
+    world_name: str,
+    agents: dict,
+    others: list[tuple[str, str, dict]],
+    rows: list[dict],
+    other_rows: list[list[dict]],
+    training: list | None,
+) -> dict:
+    """A shard's trial rows (results.parquet, comparison.parquet) and its manifest; the
+    summary and the report are the merge's, over every trial."""
+    from dataclasses import asdict
+
+    from vslearn.shards import MANIFEST
+
+    out.mkdir(parents=True, exist_ok=True)
+    write_table_atomic(rows_table(rows), out / "results.parquet")
+    if others:
+        write_table_atomic(rows_table(labelled(others, other_rows)), out / "comparison.parquet")
+    span = config.shard.span(config.trials)
+    write_json_atomic(
+        out / MANIFEST,
+        {
+            "stage": "evaluate",
+            "shard": list(config.shard),
+            "items": config.trials,
+            "span": [span.start, span.stop],
+            "key": run_key(config, agents),
+            "world": world_name,
+            "config": {**asdict(config), "shard": None},
+            "agents": agents,
+            "others": [list(o) for o in others],
+            "training": [str(t) for t in training or []],
+        },
+    )
+    summary = summarise(rows, world_name) | {"shard": str(config.shard)}
+    log(f"{out}: shard {config.shard}, trials {span.start}-{span.stop - 1}")
     return summary

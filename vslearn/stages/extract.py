@@ -659,15 +659,24 @@ def extract(config: ExtractConfig, inputs: list[Path], out: Path, *, executor=No
     BadInput/VslearnError (no output written) on bad input.
     """
     from vslearn.logs.readers import LOG_SUFFIXES
-    from vslearn.logs.tables import FeatureTableWriter, feature_schema
+    from vslearn.logs.tables import (
+        FeatureTableWriter,
+        check_stdout_free,
+        copy_to_stdout,
+        feature_schema,
+        is_stdio,
+    )
     from vslearn.parallel import get_executor
 
     started = time.perf_counter()
     source, colors = config.source, config.colors
     camera_topics, skip_bad = config.camera_topics, config.skip_bad
+    to_stdout = is_stdio(out)
+    if to_stdout:
+        check_stdout_free()
     out = Path(out)
-    if out.suffix != ".parquet":
-        raise VslearnError(f"--out {out}: expected a .parquet file name")
+    if out.suffix != ".parquet" and not to_stdout:
+        raise VslearnError(f"--out {out}: expected a .parquet file name, or - for stdout")
     profile = None
     if source == "images":
         from vslearn.vision.colors import load_color_profile
@@ -686,8 +695,16 @@ def extract(config: ExtractConfig, inputs: list[Path], out: Path, *, executor=No
             missing.append(
                 {"path": str(raw), "error": str(exc), "bad_path": exc.path, "problem": exc.problem}
             )
-    out.parent.mkdir(parents=True, exist_ok=True)
-    partdir = Path(tempfile.mkdtemp(prefix=f".{out.name}.parts-", dir=out.parent))
+    shard_meta = None
+    if config.shard is not None:
+        config.shard.check(len(paths), "input files")
+        shard_meta = _shard_metadata(config, paths)
+        span = config.shard.span(len(paths))
+        paths = paths[span.start : span.stop]
+    stdout_dir = Path(tempfile.mkdtemp(prefix="vslearn-extract-")) if to_stdout else None
+    table_path = stdout_dir / "stdout.parquet" if stdout_dir is not None else out
+    table_path.parent.mkdir(parents=True, exist_ok=True)
+    partdir = Path(tempfile.mkdtemp(prefix=f".{out.name}.parts-", dir=table_path.parent))
     try:
         tasks = [
             _Task(
@@ -728,18 +745,22 @@ def extract(config: ExtractConfig, inputs: list[Path], out: Path, *, executor=No
                     inputs.append(column)
                     sources[column] = r["sources"][column]
         targets = _custom_targets(profile) if source == "images" else ()
-        rows, visible = _merge(
-            [t.part for t, _ in good],
-            out,
-            FeatureTableWriter,
-            feature_schema(inputs, sources, targets),
-            targets,
+        schema = feature_schema(inputs, sources, targets)
+        if shard_meta is not None:
+            schema = schema.with_metadata({**(schema.metadata or {}), **shard_meta})
+        rows, visible = concatenate_parts(
+            [t.part for t, _ in good], table_path, FeatureTableWriter, schema, targets
         )
+        if to_stdout:
+            copy_to_stdout(table_path)
     finally:
         shutil.rmtree(partdir, ignore_errors=True)
+        if stdout_dir is not None:
+            shutil.rmtree(stdout_dir, ignore_errors=True)
     seconds = time.perf_counter() - started
     frames = sum(r["frames"] for _, r in good)
-    return {
+    shard = {"shard": str(config.shard)} if config.shard is not None else {}
+    return shard | {
         "out": str(out),
         "source": source,
         "colors": profile.name if profile is not None else None,
@@ -757,7 +778,31 @@ def extract(config: ExtractConfig, inputs: list[Path], out: Path, *, executor=No
     }
 
 
-def _merge(
+#: Parquet key-value metadata of a shard's table (extract --shard): which shard of which run
+SHARD_KEY = b"vslearn.shard"
+
+
+def _shard_metadata(config: ExtractConfig, paths: list[Path]) -> dict[bytes, bytes]:
+    """The shard, the whole run's input count and a key of the run (every input path and
+    setting but the shard): vslearn merge checks them and drops them."""
+    import hashlib
+    import json
+    from dataclasses import asdict
+
+    span = config.shard.span(len(paths))
+    run = {"inputs": [str(p) for p in paths], "config": {**asdict(config), "shard": None}}
+    key = hashlib.sha256(json.dumps(run, sort_keys=True, default=str).encode()).hexdigest()
+    doc = {
+        "stage": "extract",
+        "shard": list(config.shard),
+        "items": len(paths),
+        "span": [span.start, span.stop],
+        "key": key[:16],
+    }
+    return {SHARD_KEY: json.dumps(doc).encode()}
+
+
+def concatenate_parts(
     parts: list[str], out: Path, writer_cls, schema=None, targets: tuple[str, ...] = ()
 ) -> tuple[int, dict[str, int]]:
     """Concatenate part files in order into ``out`` (atomic), one row group at a time; a

@@ -184,6 +184,9 @@ def _expand(paths: list[Path]) -> tuple[list[Path], list[Path]]:
     """Split INPUTs into feature tables and logs (for extraction)."""
     tables, logs = [], []
     for path in paths:
+        if str(path) == "-":  # a feature table piped on stdin
+            tables.append(path)
+            continue
         if not path.exists():
             raise BadInput(path, "no such file or folder")
         if path.is_file() and path.suffix in TABLE_SUFFIXES:
@@ -311,7 +314,7 @@ def _extract(logs: list[Path], tmpdir: Path, settings: IdentifyExtract | None = 
 def loaded_tables(paths: list[Path], extract: IdentifyExtract | None = None, strict=True):
     """(path, table) of every feature table among ``paths``, logs extracted first
     (``strict``: extract options without logs are a usage error)."""
-    from vslearn.logs.tables import read_feature_table
+    from vslearn.logs.tables import is_stdio, read_feature_table_arg
 
     tables, logs = _expand(paths)
     given = extract.given() if extract is not None and strict else []
@@ -324,9 +327,9 @@ def loaded_tables(paths: list[Path], extract: IdentifyExtract | None = None, str
             tables += _extract(logs, Path(tmp), extract)
         loaded = []
         for path in tables:
-            if path.suffix != ".parquet":
+            if path.suffix != ".parquet" and not is_stdio(path):
                 raise BadInput(path, "a CSV needs generic mode: give --inputs and --outputs")
-            loaded.append((path, read_feature_table(path)))
+            loaded.append((path, read_feature_table_arg(path)))
         yield loaded
 
 

@@ -13,6 +13,8 @@ from vslearn.logs.readers import image_size, is_image_folder, is_ros2_bag, open_
 def describe(path: str | Path) -> dict[str, Any]:
     """A JSON-able description of one path; raises BadInput for anything unreadable."""
     path = Path(path)
+    if str(path) == "-":  # a table piped on stdin
+        return describe_table(path)
     if not path.exists():
         raise BadInput(path, "no such file or folder")
     if path.is_file() and path.suffix == ".parquet":
@@ -128,9 +130,16 @@ def _maybe_json(text: str) -> Any:
 def describe_table(path: Path) -> dict[str, Any]:
     import pyarrow.compute as pc
 
-    from vslearn.logs.tables import FEATURE_COLUMNS, read_parquet, table_inputs, table_targets
+    from vslearn.logs.tables import (
+        FEATURE_COLUMNS,
+        is_stdio,
+        read_parquet,
+        read_stdin_table,
+        table_inputs,
+        table_targets,
+    )
 
-    table = read_parquet(path)
+    table = read_stdin_table() if is_stdio(path) else read_parquet(path)
     out: dict[str, Any] = {
         "path": str(path),
         "kind": "parquet table",
