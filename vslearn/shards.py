@@ -17,7 +17,7 @@ from vslearn.errors import VslearnError
 
 #: the file a sharded collect or evaluate writes in its --out folder, read by vslearn merge
 MANIFEST = "shard.json"
-_SHARD = re.compile(r"\s*(\d+)\s*/\s*(\d+)\s*")
+_SHARD = re.compile(r"\s*(\d+)\s*/\s*(\d+)\s*", re.ASCII)
 
 
 class Shard(NamedTuple):
