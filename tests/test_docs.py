@@ -91,7 +91,12 @@ def vslearn_lines(text: str) -> list[list[str]]:
             continue
         line = re.sub(r"\$\{\w+:-([^}]*)\}", r"\1", line)  # ${VAR:-default}: the default
         line = re.sub(r"\$\{?(\w+)\}?", r"X_\1", line)
-        lines.append(shlex.split(line)[1:])
+        words = shlex.split(line)
+        while words:  # a pipe: each side that is a vslearn command is a line of its own
+            end = words.index("|") if "|" in words else len(words)
+            if words[0] == "vslearn":
+                lines.append(words[1:end])
+            words = words[end + 1 :]
     return lines
 
 
@@ -103,7 +108,8 @@ def test_shell_examples_and_readme_commands_use_existing_options():
     from vslearn.cli import app
 
     commands = typer.main.get_command(app).commands
-    sources = sorted((ROOT / "examples").glob("*.sh")) + [ROOT / "README.md"]
+    examples = ROOT / "examples"
+    sources = sorted(examples.glob("*.sh")) + [examples / "README.md", ROOT / "README.md"]
     checked = 0
     for source in sources:
         for argv in vslearn_lines(source.read_text()):
