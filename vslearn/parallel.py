@@ -4,16 +4,29 @@
 ``map(fn, items, description, unit=..., sizes=...)`` returns the results in input order,
 with progress on stderr (:func:`vslearn.progress.progress_bar`; ``sizes``: the units each
 item counts for, e.g. the trials of a chunk). ``fn`` must be a picklable top-level function; tasks must be independent.
+
+The local workers die with their parent (docs/formats.md "Interruptions"): on Linux the
+kernel kills them when it goes (``PR_SET_PDEATHSIG``), elsewhere a thread of theirs watches
+it. They ignore SIGINT: a Ctrl-C (sent to the whole process group) is the parent's to handle,
+which then stops them with SIGTERM; a worker's SIGTERM unwinds its task (removing its
+temporary files) without a traceback.
 """
 
 from __future__ import annotations
 
+import contextlib
+import multiprocessing
 import os
-from collections.abc import Callable, Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any
 
 from vslearn.errors import VslearnError
+from vslearn.interrupts import Interrupted
 from vslearn.progress import progress_bar
 
 EXECUTORS = ("local", "dask")
@@ -39,6 +52,101 @@ def _first_wave(sizes: list[int], workers: int) -> int | None:
     early rate and ETA (None when that is the whole run)."""
     first = sum(sizes[: max(1, workers)])
     return first if first < sum(sizes) else None
+
+
+#: seconds between two looks at the parent, where the kernel cannot kill a worker with it
+PARENT_POLL_SECONDS = 0.5
+
+#: seconds between two looks at the signals while the parent waits for its workers
+WAKE_SECONDS = 0.2
+
+#: seconds the workers get to unwind their tasks on an interrupt before they are killed
+STOP_GRACE_SECONDS = 2.0
+
+
+def _die_with_parent_signal() -> bool:
+    """Ask the kernel to SIGKILL this process when its parent goes (Linux); False elsewhere."""
+    if not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+
+    PR_SET_PDEATHSIG = 1
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        return libc.prctl(PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _watch_parent(parent: int) -> None:
+    """The portable fallback: exit as soon as the parent is gone (we are re-parented)."""
+    while os.getppid() == parent:
+        time.sleep(PARENT_POLL_SECONDS)
+    os._exit(1)
+
+
+#: in a worker: whether a task is running (a SIGTERM then unwinds it), and whether one came
+_worker = {"in_task": False, "stopping": False}
+
+
+def _on_stop_signal(signum: int, frame) -> None:
+    """A worker's SIGTERM: unwind the running task (its temporary files are removed on the
+    way) and take no other; an idle worker just exits."""
+    _worker["stopping"] = True
+    if _worker["in_task"]:
+        raise Interrupted(signum)
+    os._exit(128 + signum)
+
+
+def _run_task(fn: Callable[[Any], Any], item: Any) -> Any:
+    """What a worker runs for each item: ``fn(item)``, unless the run is being stopped."""
+    if _worker["stopping"]:
+        raise Interrupted(signal.SIGTERM)
+    _worker["in_task"] = True
+    try:
+        return fn(item)
+    finally:
+        _worker["in_task"] = False
+
+
+def _worker_init(parent: int | None) -> None:
+    """Initializer of every local worker: die with ``parent`` (the pid that forked us; None:
+    the one that did, e.g. a forkserver, which itself exits with the run) and leave the
+    interrupts to it: Ctrl-C reaches the whole process group, the parent alone acts on it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _on_stop_signal)
+    parent = os.getppid() if parent is None else parent
+    if not _die_with_parent_signal():
+        threading.Thread(target=_watch_parent, args=(parent,), daemon=True).start()
+    if os.getppid() != parent:  # it died before the kernel was told to kill us with it
+        os._exit(1)
+
+
+def _as_completed(futures: Iterable[Any]) -> Iterator[Any]:
+    """The futures as they complete, waking every :data:`WAKE_SECONDS`: a wait without a
+    timeout blocks the main thread in a lock that signals do not interrupt, so a Ctrl-C would
+    only be seen once the whole map is done."""
+    pending = set(futures)
+    while pending:
+        done, pending = wait(pending, timeout=WAKE_SECONDS, return_when=FIRST_COMPLETED)
+        yield from done
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Stop the pool's workers now (an interrupt or a failure: no more results are wanted, and
+    a long task must not hold the exit): SIGTERM unwinds their tasks, SIGKILL those that do
+    not go within :data:`STOP_GRACE_SECONDS`. The pool is broken afterwards."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())  # shutdown drops it
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        with contextlib.suppress(OSError, ValueError):
+            process.terminate()
+    deadline = time.monotonic() + STOP_GRACE_SECONDS
+    for process in processes:
+        with contextlib.suppress(OSError, ValueError, AssertionError):
+            process.join(max(0.0, deadline - time.monotonic()))
+            if process.is_alive():
+                process.kill()
 
 
 class LocalExecutor:
@@ -68,15 +176,21 @@ class LocalExecutor:
                     results[i] = fn(item)
                     advance(sizes[i])
                 return results
-            with ProcessPoolExecutor(max_workers=min(self.workers, len(items))) as pool:
-                futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
+            context = multiprocessing.get_context()
+            forked_by_us = context.get_start_method() != "forkserver"
+            with ProcessPoolExecutor(
+                max_workers=min(self.workers, len(items)),
+                mp_context=context,
+                initializer=_worker_init,
+                initargs=(os.getpid() if forked_by_us else None,),
+            ) as pool:
                 try:
-                    for future in as_completed(futures):
+                    futures = {pool.submit(_run_task, fn, item): i for i, item in enumerate(items)}
+                    for future in _as_completed(futures):
                         results[futures[future]] = future.result()
                         advance(sizes[futures[future]])
                 except BaseException:
-                    for f in futures:
-                        f.cancel()
+                    _stop_workers(pool)
                     raise
         return results
 

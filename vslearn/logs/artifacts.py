@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from vslearn.errors import BadInput
+from vslearn.logs.leftovers import temp_prefix
 
 
 def _read_umask() -> int:
@@ -33,11 +34,13 @@ _UMASK = _read_umask()
 def atomic_path(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; rename it onto ``path`` on success.
 
-    On any exception the temporary file is removed and ``path`` is left untouched.
+    On any exception the temporary file is removed and ``path`` is left untouched; the
+    temporary name holds this host and pid, so that a rerun removes what a killed run left
+    (:func:`vslearn.logs.leftovers.remove_leftovers`).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=temp_prefix(path.name), suffix=".part", dir=path.parent)
     os.close(fd)
     tmp_path = Path(tmp)
     os.chmod(tmp_path, 0o666 & ~_UMASK)  # mkstemp makes 0600; outputs get the usual permissions

@@ -436,6 +436,9 @@ def collect(
                 }
             )
     out.mkdir(parents=True, exist_ok=True)
+    from vslearn.logs.leftovers import remove_leftovers
+
+    remove_leftovers(out)  # the temporary files of a killed run
     if todo:
         steps = config.steps or profile.max_steps(config.scenario)
         with get_executor(executor, scheduler=scheduler, workers=workers) as ex:

@@ -254,6 +254,9 @@ def evaluate(
     )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    from vslearn.logs.leftovers import remove_leftovers
+
+    remove_leftovers(out)  # the temporary files of a killed run
     summary = summarise(rows, str(getattr(profile, "name", world)))
     summary["scenario"] = scenario
     summary["seed"] = seed

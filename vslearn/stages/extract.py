@@ -687,7 +687,10 @@ def extract(config: ExtractConfig, inputs: list[Path], out: Path, *, executor=No
                 {"path": str(raw), "error": str(exc), "bad_path": exc.path, "problem": exc.problem}
             )
     out.parent.mkdir(parents=True, exist_ok=True)
-    partdir = Path(tempfile.mkdtemp(prefix=f".{out.name}.parts-", dir=out.parent))
+    from vslearn.logs.leftovers import remove_leftovers, temp_prefix
+
+    remove_leftovers(out.parent, names=(out.name,))  # what a killed extract of out left
+    partdir = Path(tempfile.mkdtemp(prefix=temp_prefix(out.name, folder=True), dir=out.parent))
     try:
         tasks = [
             _Task(

@@ -112,6 +112,9 @@ def identify(
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise BadInput(out, "--out must be a folder")
+    from vslearn.logs.leftovers import remove_leftovers
+
+    remove_leftovers(out)  # the temporary files of a killed run
     paths = [Path(p) for p in inputs]
     if not paths:
         raise VslearnError("give at least one INPUT")

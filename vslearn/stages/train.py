@@ -58,6 +58,9 @@ def train(
             "--passer is for training the shooter (the passer learns with the shooter standing)"
         )
     out, role = Path(out), config.role
+    from vslearn.logs.leftovers import remove_leftovers
+
+    remove_leftovers(out)  # the temporary files of a killed run (its checkpoint stays)
     model_set = role_models(load_models(models), role, models)
     start = None
     if config.init_policy is not None:
