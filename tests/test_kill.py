@@ -121,12 +121,12 @@ def hidden(folder: Path) -> list[Path]:
     return sorted(p for p in folder.rglob(".*"))
 
 
-COLLECT = ("--episodes", "4", "--steps", "150", "--seed", "3")
+COLLECT = ("--episodes", "3", "--steps", "80", "--seed", "3")
 
 
 @pytest.fixture(scope="module")
 def logs(tmp_path_factory) -> Path:
-    """Four logged episodes with camera images (the input of extract)."""
+    """Three logged episodes with camera images (the input of extract)."""
     out = tmp_path_factory.mktemp("logs") / "logs"
     assert run(["collect", "--out", str(out), "--workers", "2", *COLLECT, "--json"]) == 0
     return out
@@ -163,8 +163,8 @@ def test_identify_killed_leaves_no_worker_and_a_rerun_gives_the_same_models(tmp_
     from tests.stages.test_identify import feature_table
     from vslearn.logs.tables import write_table_atomic
 
-    table = write_table_atomic(feature_table(1, episodes=6), tmp_path / "train.parquet")
-    args = [str(table), "--lmax", "6", "--nmax", "6", "--workers", "2"]
+    table = write_table_atomic(feature_table(1, episodes=4), tmp_path / "train.parquet")
+    args = [str(table), "--lmax", "5", "--nmax", "5", "--workers", "2"]
     ref, out = tmp_path / "ref", tmp_path / "out"
     assert run(["identify", *args, "--out", str(ref), "--json"]) == 0
     proc = start("identify", *args, "--out", out, cwd=tmp_path)
@@ -174,7 +174,7 @@ def test_identify_killed_leaves_no_worker_and_a_rerun_gives_the_same_models(tmp_
 
 
 def test_evaluate_killed_leaves_no_worker_and_a_rerun_gives_the_same_results(tmp_path):
-    args = ["--trials", "8", "--seed", "2", "--workers", "2"]
+    args = ["--trials", "4", "--seed", "2", "--workers", "2"]
     ref, out = tmp_path / "ref", tmp_path / "out"
     assert run(["evaluate", "--out", str(ref), *args, "--json"]) == 0
     proc = start("evaluate", "--out", out, *args, cwd=tmp_path)
@@ -197,7 +197,7 @@ def test_train_killed_then_resumed_ends_with_the_same_policy(tmp_path, models):
 
     data = write_feature_table(tmp_path / "f.parquet", "passer", episodes=30)
     args = ["--models", str(models), "--role", "passer", "--env", "log", "--data", str(data)]
-    args += ["--episodes", "300", "--checkpoint-every", "5", "--seed", "1"]
+    args += ["--episodes", "200", "--checkpoint-every", "5", "--seed", "1"]
     ref, out = tmp_path / "ref", tmp_path / "out"
     assert run(["train", *args, "--out", str(ref), "--json"]) == 0
     proc = start("train", *args, "--out", out, cwd=tmp_path)

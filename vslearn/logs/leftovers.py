@@ -21,7 +21,8 @@ from pathlib import Path
 #: a temporary name: the target's name, the host, the pid, mkstemp's random letters
 _TEMP = re.compile(
     r"^\.(?P<name>.+?)(?:\.(?P<file>)|\.parts-(?P<folder>))"
-    r"(?P<host>[A-Za-z0-9_]+)-(?P<pid>\d+)-[a-z0-9_]+(?(file)\.part|)$"
+    r"(?P<host>[A-Za-z0-9_]+)-(?P<pid>\d+)-[a-z0-9_]+(?(file)\.part|)\Z",
+    re.DOTALL,
 )
 
 

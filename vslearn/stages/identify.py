@@ -322,7 +322,11 @@ def loaded_tables(paths: list[Path], extract: IdentifyExtract | None = None, str
         raise VslearnError(
             f"{', '.join(given)}: options for logs, and the INPUTs are feature tables"
         )
-    with tempfile.TemporaryDirectory(prefix="vslearn-identify-") as tmp:
+    from vslearn.logs.leftovers import remove_leftovers, temp_prefix
+
+    scratch = "vslearn-identify"  # the logs' tables, in the system's temporary folder
+    remove_leftovers(tempfile.gettempdir(), names=(scratch,))
+    with tempfile.TemporaryDirectory(prefix=temp_prefix(scratch, folder=True)) as tmp:
         if logs:
             tables += _extract(logs, Path(tmp), extract)
         loaded = []
