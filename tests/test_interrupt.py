@@ -57,3 +57,22 @@ def test_an_interrupted_collect_says_one_line_and_cleans_up(tmp_path, signum, co
 )
 def test_the_line_says_what_a_rerun_does(argv, hint):
     assert interrupted_line(argv) == f"vslearn: interrupted; {hint}"
+
+
+def test_an_interrupt_inside_a_pipeline_step_is_reported_once_by_the_pipeline(
+    tmp_path, monkeypatch, capsys
+):
+    import vslearn.stages.collect as collect_stage
+    from vslearn.cli import run
+    from vslearn.interrupts import Interrupted
+
+    def interrupted(*args, **kwargs):
+        raise Interrupted(signal.SIGINT)
+
+    monkeypatch.setattr(collect_stage, "collect", interrupted)
+    out = tmp_path / "run"
+    assert run(["pipeline", "--out", str(out), "--budget", "smoke", "--workers", "1"]) == 130
+    err = capsys.readouterr().err
+    assert err.count("vslearn: interrupted") == 1 and "Traceback" not in err
+    assert err.rstrip("\n").splitlines()[-1] == "vslearn: interrupted; rerun to resume"
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # given back

@@ -21,9 +21,12 @@ import pytest
 
 from vslearn.cli import run
 
-pytestmark = pytest.mark.skipif(
-    not Path("/proc/self/task").is_dir(), reason="finds the processes of a run in /proc (Linux)"
-)
+pytestmark = [
+    pytest.mark.skipif(
+        not Path("/proc/self/task").is_dir(), reason="finds the processes of a run in /proc (Linux)"
+    ),
+    pytest.mark.slow,  # each case runs a stage three times, once in a new interpreter
+]
 
 ROOT = Path(__file__).resolve().parents[1]
 
