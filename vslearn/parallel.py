@@ -65,7 +65,9 @@ STOP_GRACE_SECONDS = 2.0
 
 
 def _die_with_parent_signal() -> bool:
-    """Ask the kernel to SIGKILL this process when its parent goes (Linux); False elsewhere."""
+    """Ask the kernel to SIGKILL this process when its parent goes (Linux); False elsewhere.
+    (Strictly: when the parent's thread that started us ends; the pool starts its workers
+    from the thread that calls ``map``, which outlives the pool.)"""
     if not sys.platform.startswith("linux"):
         return False
     import ctypes
