@@ -289,6 +289,9 @@ def write_outputs(
     c = config
     scenario, seed = c.scenario, c.seed
     out.mkdir(parents=True, exist_ok=True)
+    from vslearn.logs.leftovers import remove_leftovers
+
+    remove_leftovers(out)  # the temporary files of a killed run
     summary = summarise(rows, world_name)
     summary["scenario"] = scenario
     summary["seed"] = seed

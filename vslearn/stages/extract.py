@@ -704,7 +704,12 @@ def extract(config: ExtractConfig, inputs: list[Path], out: Path, *, executor=No
     stdout_dir = Path(tempfile.mkdtemp(prefix="vslearn-extract-")) if to_stdout else None
     table_path = stdout_dir / "stdout.parquet" if stdout_dir is not None else out
     table_path.parent.mkdir(parents=True, exist_ok=True)
-    partdir = Path(tempfile.mkdtemp(prefix=f".{out.name}.parts-", dir=table_path.parent))
+    from vslearn.logs.leftovers import remove_leftovers, temp_prefix
+
+    remove_leftovers(table_path.parent, names=(table_path.name,))  # what a killed extract left
+    partdir = Path(
+        tempfile.mkdtemp(prefix=temp_prefix(table_path.name, folder=True), dir=table_path.parent)
+    )
     try:
         tasks = [
             _Task(
