@@ -92,9 +92,17 @@ class LocalExecutor:
 
 
 class DaskExecutor:
-    """A dask.distributed client: a given scheduler address, or a LocalCluster of processes."""
+    """A dask.distributed client: a given scheduler address, or a LocalCluster of processes.
+
+    Every task is a pure function of its item (paths, settings and seeds), so running one
+    again gives the same result: a task whose worker dies is run again on another worker by
+    the scheduler (up to its ``distributed.scheduler.allowed-failures``), and a task that
+    raises (a flaky shared file system, a worker short of memory) is retried ``retries``
+    times before its error is the run's.
+    """
 
     name = "dask"
+    retries = 2
 
     def __init__(self, scheduler: str | None = None, workers: int | None = None):
         try:
@@ -132,19 +140,23 @@ class DaskExecutor:
 
         items = list(items)
         sizes = _sizes(items, sizes)
-        futures = self.client.map(fn, items, pure=False)
+        futures = self.client.map(fn, items, pure=False, retries=self.retries)
         index = {f.key: i for i, f in enumerate(futures)}
         results: list[Any] = [None] * len(items)
         try:
             workers = len(self.client.scheduler_info().get("workers", {})) or 1
         except Exception:  # noqa: BLE001 - only the timing of one progress line depends on it
             workers = 1
-        with progress_bar(
-            description, sum(sizes), unit, first_after=_first_wave(sizes, workers)
-        ) as advance:
-            for future in dask_completed(futures):
-                results[index[future.key]] = future.result()
-                advance(sizes[index[future.key]])
+        try:
+            with progress_bar(
+                description, sum(sizes), unit, first_after=_first_wave(sizes, workers)
+            ) as advance:
+                for future in dask_completed(futures):
+                    results[index[future.key]] = future.result()
+                    advance(sizes[index[future.key]])
+        except BaseException:
+            self.client.cancel(futures)  # a shared cluster: no work left running for nobody
+            raise
         return results
 
     def close(self) -> None:

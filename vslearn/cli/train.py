@@ -6,7 +6,7 @@ from pathlib import Path
 
 import typer
 
-from vslearn.cli.app import JsonOpt, app, emit_json
+from vslearn.cli.app import ExecutorOpt, JsonOpt, SchedulerOpt, WorkersOpt, app, emit_json
 from vslearn.config import ADVANCED, RUN_PANEL, with_config
 from vslearn.rl.config import TrainConfig
 
@@ -46,12 +46,44 @@ def train(
         help="episodes between checkpoints (default: a tenth of the run)",
         rich_help_panel=EXECUTION,
     ),
+    seeds: str = typer.Option(
+        None,
+        "--seeds",
+        help="a sweep: one training per seed (e.g. 0,1,2 or 0-3) into --out/seed-K, in "
+        "parallel on the executor, and --out/sweep.json",
+        rich_help_panel=EXECUTION,
+    ),
+    executor: str = ExecutorOpt,
+    scheduler: str | None = SchedulerOpt,
+    workers: int | None = WorkersOpt,
     json_out: bool = JsonOpt,
     config: TrainConfig = None,
 ) -> None:
     """Learn a robot's behaviour by modular Q-learning on the states of its CVA models."""
+    from vslearn.errors import VslearnError
     from vslearn.stages.train import train as run_train
 
+    if seeds is not None:
+        _sweep(
+            config,
+            models,
+            out,
+            seeds,
+            data,
+            passer,
+            resume,
+            checkpoint_every,
+            json_out,
+            executor,
+            scheduler,
+            workers,
+        )
+        return
+    if executor != "local" or scheduler or workers:
+        raise VslearnError(
+            "--executor, --scheduler and --workers go with --seeds (one seed trains in this "
+            "process)"
+        )
     summary = run_train(
         config,
         models,
@@ -88,3 +120,61 @@ def train(
             f"  split guard: {split['kept']} kept ({split['episodes']} {split['scenario']} "
             f"episodes: split {split['with_split']}, module alone {split['module_alone']})"
         )
+
+
+def _sweep(
+    config,
+    models,
+    out,
+    seeds,
+    data,
+    passer,
+    resume,
+    checkpoint_every,
+    json_out,
+    executor,
+    scheduler,
+    workers,
+) -> None:
+    from vslearn.errors import VslearnError
+    from vslearn.stages.train_sweep import SWEEP_FILE, parse_seeds, seed_folder, train_seeds
+
+    if config.seed != 0:
+        raise VslearnError("--seeds replaces --seed: give one of them")
+    seed_list = parse_seeds(seeds)
+    summary = train_seeds(
+        config,
+        models,
+        out,
+        seed_list,
+        data=data,
+        passer=passer,
+        resume=resume,
+        checkpoint_every=checkpoint_every,
+        executor=executor,
+        scheduler=scheduler,
+        workers=workers,
+    )
+    if json_out:
+        emit_json(summary)
+        return
+    typer.echo(f"sweep: {out / SWEEP_FILE}  role: {summary['role']}  env: {summary['env']}")
+    for seed in seed_list:
+        run = summary["runs"][str(seed)]
+        if not run.get("complete"):
+            typer.echo(f"  seed {seed:<4} stopped at episode {run['episodes_done']}")
+            continue
+        rates = "  ".join(
+            f"{name} {_rate(p['final_success_rate'])}" for name, p in run["phases"].items()
+        )
+        typer.echo(f"  seed {seed:<4} {seed_folder(out, seed)}  final success: {rates}")
+    for name, p in summary["phases"].items():
+        if p["final_success_mean"] is not None:
+            typer.echo(
+                f"  {name:<10} mean final success {p['final_success_mean']:.2f} "
+                f"(std {p['final_success_std']:.2f} over {len(seed_list)} seeds)"
+            )
+
+
+def _rate(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.2f}"

@@ -173,7 +173,10 @@ def transfer(
         "transfer: 2/4 extracting the features, then re-identifying the local predictive "
         f"models (l <= {lmax}, n <= {nmax})"
     )
-    extract(ExtractConfig(source="features"), logs, features, executor=executor)
+    from vslearn.parallel import get_executor
+
+    with get_executor(executor, scheduler, workers) as ex:  # extract takes the executor itself
+        extract(ExtractConfig(source="features"), logs, features, executor=ex)
     models_real = out / "models"
     identify(
         IdentifyConfig(
