@@ -42,3 +42,14 @@ def test_bad_executor_choices():
         get_executor("threads")
     with pytest.raises(VslearnError, match="--scheduler goes with --executor dask"):
         get_executor("local", scheduler="tcp://127.0.0.1:1")
+
+
+def test_bad_input_survives_the_trip_back_from_a_worker():
+    import pickle
+
+    from vslearn.errors import BadInput
+
+    err = pickle.loads(pickle.dumps(BadInput("logs/a.mcap", "corrupted: CRC mismatch")))
+    assert isinstance(err, BadInput)
+    assert (err.path, err.problem) == ("logs/a.mcap", "corrupted: CRC mismatch")
+    assert str(err) == "logs/a.mcap: corrupted: CRC mismatch"

@@ -16,3 +16,7 @@ class BadInput(VslearnError):
         self.path = str(path)
         self.problem = problem
         super().__init__(f"{self.path}: {problem}")
+
+    def __reduce__(self):
+        # raised in a worker process, it must come back whole (path and problem)
+        return (type(self), (self.path, self.problem))
