@@ -16,3 +16,8 @@ class BadInput(VslearnError):
         self.path = str(path)
         self.problem = problem
         super().__init__(f"{self.path}: {problem}")
+
+
+def one_line(text: str) -> str:
+    """A library's message (OpenCV, rosbags, YAML: often several lines) as one line."""
+    return " ".join(str(text).split())

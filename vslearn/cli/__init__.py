@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import errno
 import importlib
 import os
 import sys
+from pathlib import Path
 
 import typer
 
@@ -33,6 +35,31 @@ for _name in COMMANDS:
     importlib.import_module(f"vslearn.cli.{_name}")
 
 
+#: the errors of a file that cannot be written: permission denied, read-only, disk full
+_UNWRITABLE = {errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT}
+
+
+def _unwritable(exc: OSError) -> str:
+    reason = {errno.ENOSPC: "no space left on the device", errno.EDQUOT: "disk quota exceeded"}
+    reason[errno.EROFS] = "read-only file system"
+    why = reason.get(exc.errno, "permission denied")
+    name = Path(str(exc.filename or "output"))
+    if name.name.startswith(".") and not name.exists():  # a temporary name beside the output
+        name = name.parent
+    return f"{name}: cannot write ({why})"
+
+
+def _unexpected(exc: OSError) -> int:
+    """Another OSError is an unexpected failure, reported as every other one."""
+    if os.environ.get("VSLEARN_DEBUG"):
+        raise exc
+    print(
+        f"vslearn: unexpected error: {type(exc).__name__}: {exc} (set VSLEARN_DEBUG=1 for a traceback)",
+        file=sys.stderr,
+    )
+    return 1
+
+
 def run(argv: list[str] | None = None) -> int:
     """Run the CLI on ``argv`` and return the exit code (0 ok, 2 bad input/usage, 1 unexpected)."""
     try:
@@ -50,6 +77,11 @@ def run(argv: list[str] | None = None) -> int:
         return 2
     except VslearnError as exc:
         print(f"vslearn: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:  # a read-only or full --out: the user's to fix, one line
+        if exc.errno not in _UNWRITABLE or os.environ.get("VSLEARN_DEBUG"):
+            return _unexpected(exc)
+        print(f"vslearn: error: {_unwritable(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("vslearn: interrupted", file=sys.stderr)

@@ -48,6 +48,8 @@ def extract(
         return
     for item in summary["skipped_files"]:
         log(f"skipped {item['problem']}")
+    for item in summary["skipped_frame_files"]:
+        log(f"skipped {item['frames']} bad frame(s) of {item['path']} (first: {item['first']})")
     visible = ", ".join(f"{t} {v:.1%}" for t, v in summary["visible"].items())
     commands = summary.get("command_columns")
     typer.echo(

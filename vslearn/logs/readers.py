@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from vslearn.errors import BadInput
+from vslearn.errors import BadInput, one_line
 from vslearn.logs.images import IMAGE_SUFFIXES, decode_image_message, read_image_file
 from vslearn.logs.integrity import verify_mcap_sections
 from vslearn.logs.ros_msgs import IMAGE_TYPES, normalise_msgtype, register_extra_types
@@ -44,6 +44,25 @@ class Message:
         return self.msgtype in IMAGE_TYPES or self.msgtype == IMAGE_FILE_TYPE
 
 
+@dataclass(frozen=True)
+class BadFrame:
+    """The data of a camera frame that could not be decoded, yielded in its place when
+    ``messages(bad_frames="mark")`` asks for it (``extract --skip-bad`` skips and counts it)."""
+
+    problem: str
+
+
+def _bad_frame(path: Path, topic: str, t_ns: int, exc: BadInput, mark: bool) -> BadFrame:
+    """A frame that failed to decode: marked, or bad input naming the file and the time."""
+    t_ns = int(t_ns)
+    where = f"{topic} at t={t_ns // 10**9}.{t_ns % 10**9:09d} s" if topic else ""
+    if mark:
+        return BadFrame(f"{where}: {exc.problem}" if where else str(exc))
+    if where:
+        raise BadInput(path, f"{where}: {exc.problem}") from None
+    raise exc
+
+
 @dataclass
 class LogReader:
     """Base of every reader: a path, its kind, and the three questions users ask."""
@@ -62,8 +81,11 @@ class LogReader:
         return None
 
     def messages(
-        self, topics: Iterable[str] | None = None, decode: bool = True
+        self, topics: Iterable[str] | None = None, decode: bool = True, bad_frames: str = "raise"
     ) -> Iterator[Message]:
+        """The messages in time order. A camera frame that does not decode (empty, above the
+        pixel bound, damaged) is BadInput naming the file, topic and time; with
+        ``bad_frames="mark"`` a :class:`BadFrame` is yielded as its data instead."""
         raise NotImplementedError
 
 
@@ -95,7 +117,9 @@ class McapLog(LogReader):
         except BadInput:
             raise
         except Exception as exc:  # mcap raises many types for damaged files
-            raise BadInput(self.path, f"damaged MCAP file ({type(exc).__name__}: {exc})") from None
+            raise BadInput(
+                self.path, f"damaged MCAP file ({type(exc).__name__}: {one_line(exc)})"
+            ) from None
         if summary is None:
             raise BadInput(
                 self.path,
@@ -136,7 +160,7 @@ class McapLog(LogReader):
         return int(stats.message_start_time), int(stats.message_end_time)
 
     def messages(
-        self, topics: Iterable[str] | None = None, decode: bool = True
+        self, topics: Iterable[str] | None = None, decode: bool = True, bad_frames: str = "raise"
     ) -> Iterator[Message]:
         from mcap.stream_reader import CRCValidationError
         from mcap_ros2.decoder import DecoderFactory
@@ -156,13 +180,26 @@ class McapLog(LogReader):
                         data = self._decode(
                             factory, decoders, schema, channel, msgtype, message.data
                         )
+                        if msgtype in IMAGE_TYPES:
+                            try:
+                                data = decode_image_message(msgtype, data, str(self.path))
+                            except BadInput as exc:
+                                data = _bad_frame(
+                                    self.path,
+                                    channel.topic,
+                                    message.log_time,
+                                    exc,
+                                    bad_frames == "mark",
+                                )
                     yield Message(channel.topic, int(message.log_time), msgtype, data)
         except BadInput:
             raise
         except CRCValidationError as exc:
             raise BadInput(self.path, self._crc_problem(exc)) from None
         except Exception as exc:
-            raise BadInput(self.path, f"damaged MCAP data ({type(exc).__name__}: {exc})") from None
+            raise BadInput(
+                self.path, f"damaged MCAP data ({type(exc).__name__}: {one_line(exc)})"
+            ) from None
 
     def _crc_problem(self, exc) -> str:
         chunk = exc.record
@@ -177,19 +214,26 @@ class McapLog(LogReader):
         return f"corrupted: CRC mismatch in a chunk ({exc})"
 
     def _decode(self, factory, decoders, schema, channel, msgtype, payload):
+        """The message object (an image's still encoded: ``messages`` decodes it)."""
         if channel.message_encoding == "json":
             return json.loads(payload)
-        if (
+        cdr = (
             channel.message_encoding == "cdr"
             and schema is not None
             and schema.encoding == "ros2msg"
-        ):
+        )
+        if cdr:
             if schema.id not in decoders:
                 decoders[schema.id] = factory.decoder_for(channel.message_encoding, schema)
-            msg = decoders[schema.id](payload)
-            if msgtype in IMAGE_TYPES:
-                return decode_image_message(msgtype, msg, f"{self.path} {channel.topic}")
-            return msg
+            return decoders[schema.id](payload)
+        if msgtype in IMAGE_TYPES:
+            schema_encoding = schema.encoding if schema is not None else "none"
+            raise BadInput(
+                self.path,
+                f"{channel.topic}: {msgtype} in message encoding "
+                f"{channel.message_encoding!r} (schema {schema_encoding!r}); vslearn reads "
+                "image channels in cdr with a ros2msg schema",
+            )
         return payload
 
 
@@ -227,7 +271,9 @@ class RosbagLog(LogReader):
                 except BadInput:
                     raise
                 except Exception as exc:
-                    raise BadInput(storage, f"damaged MCAP file ({type(exc).__name__})") from None
+                    raise BadInput(
+                        storage, f"damaged MCAP file ({type(exc).__name__}: {one_line(exc)})"
+                    ) from None
 
         self._AnyReader = AnyReader
         try:
@@ -246,14 +292,14 @@ class RosbagLog(LogReader):
                 )
         except Exception as exc:
             raise BadInput(
-                self.path, f"not a readable ROS bag ({type(exc).__name__}: {exc})"
+                self.path, f"not a readable ROS bag ({type(exc).__name__}: {one_line(exc)})"
             ) from None
 
     def time_range_ns(self) -> tuple[int, int] | None:
         return self._range
 
     def messages(
-        self, topics: Iterable[str] | None = None, decode: bool = True
+        self, topics: Iterable[str] | None = None, decode: bool = True, bad_frames: str = "raise"
     ) -> Iterator[Message]:
         wanted = set(topics) if topics is not None else None
         try:
@@ -263,18 +309,19 @@ class RosbagLog(LogReader):
                     msgtype = normalise_msgtype(conn.msgtype)
                     data: Any = raw
                     if decode:
-                        msg = reader.deserialize(raw, conn.msgtype)
-                        data = (
-                            decode_image_message(msgtype, msg, f"{self.path} {conn.topic}")
-                            if msgtype in IMAGE_TYPES
-                            else msg
-                        )
+                        data = reader.deserialize(raw, conn.msgtype)
+                        if msgtype in IMAGE_TYPES:
+                            try:
+                                data = decode_image_message(msgtype, data, str(self.path))
+                            except BadInput as exc:
+                                mark = bad_frames == "mark"
+                                data = _bad_frame(self.path, conn.topic, t_ns, exc, mark)
                     yield Message(conn.topic, int(t_ns), msgtype, data)
         except BadInput:
             raise
         except Exception as exc:
             raise BadInput(
-                self.path, f"damaged ROS bag data ({type(exc).__name__}: {exc})"
+                self.path, f"damaged ROS bag data ({type(exc).__name__}: {one_line(exc)})"
             ) from None
 
 
@@ -296,12 +343,17 @@ class ImageFolderLog(LogReader):
         return 0, int(round((len(self.files) - 1) * self.dt * 1e9))
 
     def messages(
-        self, topics: Iterable[str] | None = None, decode: bool = True
+        self, topics: Iterable[str] | None = None, decode: bool = True, bad_frames: str = "raise"
     ) -> Iterator[Message]:
         if topics is not None and IMAGE_FOLDER_TOPIC not in set(topics):
             return
         for i, file in enumerate(self.files):
-            data = read_image_file(file) if decode else file
+            data: Any = file
+            if decode:
+                try:
+                    data = read_image_file(file)
+                except BadInput as exc:  # the file names the frame: no topic or time needed
+                    data = _bad_frame(file, "", 0, exc, bad_frames == "mark")
             yield Message(IMAGE_FOLDER_TOPIC, int(round(i * self.dt * 1e9)), IMAGE_FILE_TYPE, data)
 
 

@@ -176,6 +176,7 @@ def validate_feature_table(table: pa.Table, source: str | Path) -> pa.Table:
     ]
     if wrong:
         raise BadInput(source, "mistyped column(s): " + "; ".join(wrong))
+    check_feature_values(table, source)
     columns = []
     names = []
     for f in FEATURE_SCHEMA:
@@ -188,6 +189,52 @@ def validate_feature_table(table: pa.Table, source: str | Path) -> pa.Table:
             names.append(name)
     out = pa.table(columns, names=names)
     return out.replace_schema_metadata(table.schema.metadata) if table.schema.metadata else out
+
+
+#: the bound on ``episode`` and ``step``: |value| < 2**53, the integers a float64 holds exactly
+#: (train keys an episode by its log and number, and the states read steps as floats)
+INDEX_BOUND = 2**53
+#: the soccer world's action codes, the contract range of ``u_v`` and ``u_phi``
+COMMAND_CODES = (-1, 1)
+
+
+def check_feature_values(table: pa.Table, source: str | Path) -> None:
+    """The values the stages rely on, checked before any cast: ``episode`` and ``step``
+    integers without nulls within :data:`INDEX_BOUND`, ``u_v``/``u_phi`` the action codes
+    -1, 0, 1 without nulls, and the declared command columns (``vslearn.inputs``) finite or
+    NaN (a gap). One BadInput naming the file and the column otherwise."""
+    import pyarrow.compute as pc
+
+    def bounded(name: str, lo: int, hi: int, what: str) -> None:
+        col = table.column(name)
+        if col.null_count:
+            raise BadInput(
+                source, f"column {name}: {col.null_count} null value(s), expected {what}"
+            )
+        if len(col) == 0:
+            return
+        low, high = (v.as_py() for v in pc.min_max(col).values())
+        bad = low if low < lo else high if high > hi else None
+        if bad is not None:
+            raise BadInput(source, f"column {name}: value {bad} out of range, expected {what}")
+
+    for name in ("episode", "step"):
+        bounded(name, 1 - INDEX_BOUND, INDEX_BOUND - 1, "integers with |value| < 2**53")
+    lo, hi = COMMAND_CODES
+    for name in INPUT_COLUMNS:
+        bounded(name, lo, hi, "the action codes -1, 0, 1")
+    declared = table_inputs(table)
+    for name in declared if declared != INPUT_COLUMNS else ():
+        if name not in table.column_names or not pa.types.is_floating(table.column(name).type):
+            continue
+        values = table.column(name).to_numpy(zero_copy_only=False)
+        infinite = int(np.count_nonzero(np.isinf(values)))
+        if infinite:
+            raise BadInput(
+                source,
+                f"column {name}: {infinite} infinite value(s), expected finite numbers "
+                "(NaN where no command is known)",
+            )
 
 
 #: the problem of a Parquet page whose CRC does not match (vslearn writes page checksums).

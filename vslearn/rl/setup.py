@@ -133,8 +133,10 @@ def build_modules(
             shift = tile_shifts(config.tilings, t, d, first=pos * config.dims)
             try:
                 edges[key, t] = fit_edges(x, d, bins, config.bin_method, shift)
-            except VslearnError as exc:
-                raise VslearnError(f"cannot place the bins of {key}: {exc}") from None
+            except VslearnError as exc:  # named by the model file whose states they bin
+                where = getattr((models or {}).get(key), "path_", None)
+                problem = f"cannot place the bins of {key}: {exc}"
+                raise BadInput(where, problem) if where else VslearnError(problem) from None
     modules = []
     for spec in specs:
         tiles = [

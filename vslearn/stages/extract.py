@@ -23,7 +23,13 @@ from typing import Any
 import numpy as np
 
 from vslearn.errors import BadInput, VslearnError
-from vslearn.logs.readers import IMAGE_FILE_TYPE, IMAGE_FOLDER_TOPIC, find_inputs, open_log
+from vslearn.logs.readers import (
+    IMAGE_FILE_TYPE,
+    IMAGE_FOLDER_TOPIC,
+    BadFrame,
+    find_inputs,
+    open_log,
+)
 from vslearn.logs.ros_msgs import IMAGE_TYPES
 from vslearn.logs.tables import (
     BALL_FEATURES,
@@ -463,7 +469,8 @@ def _iter_frames(task: _Task, log, streams=None, plan: _Plan | None = None) -> I
     record: dict | None = None
     pending: list[tuple[str, int, Any]] = []
     emit = _Emitter(plan, streams) if plan is not None else None
-    for msg in log.messages(topics=sorted(wanted)):
+    skip_bad = task.config is not None and task.config.skip_bad
+    for msg in log.messages(topics=sorted(wanted), bad_frames="mark" if skip_bad else "raise"):
         if pending and msg.t_ns > pending[0][1]:
             for observer, t_ns, data in pending:
                 frame = _Frame(observer, t_ns, data, commands.get(observer, (0, 0)), record)
@@ -588,10 +595,14 @@ def _extract_log(task: _Task) -> dict:
     steps: dict[str, int] = {}
     episode_of: dict[str, int] = {}
     frames = 0
+    bad_frames: list[str] = []
     with FeatureTableWriter(task.part, schema) as writer:
         rows = _Rows(writer, task.path, task.batch_rows, inputs, targets)
         for f in _iter_frames(task, log, streams, plan):
             observer = f.observer
+            if isinstance(f.data, BadFrame):  # --skip-bad: no row, counted in the summary
+                bad_frames.append(f.data.problem)
+                continue
             if task.source == "images":
                 fx = extractors.get(observer)
                 if fx is None:
@@ -630,6 +641,7 @@ def _extract_log(task: _Task) -> dict:
         "rows": rows.total,
         "observers": sorted(steps),
         "frames": frames,
+        "bad_frames": bad_frames,
         "inputs": inputs,
         "sources": plan.sources if plan is not None else {},
     }
@@ -747,6 +759,12 @@ def extract(config: ExtractConfig, inputs: list[Path], out: Path, *, executor=No
         "logs": len(good),
         "skipped": len(bad),
         "skipped_files": [{"path": r["path"], "problem": r["error"]} for r in bad],
+        "skipped_frames": sum(len(r["bad_frames"]) for _, r in good),
+        "skipped_frame_files": [
+            {"path": r["path"], "frames": len(r["bad_frames"]), "first": r["bad_frames"][0]}
+            for _, r in good
+            if r["bad_frames"]
+        ],
         "rows": rows,
         "observers": sorted({o for _, r in good for o in r["observers"]}),
         "command_columns": inputs,

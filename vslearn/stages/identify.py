@@ -266,9 +266,12 @@ def _extract_only_flags() -> list[str]:
     return [o.cli.flag for o in config_options(ExtractConfig) if o.cli.flag not in own]
 
 
-def _extract(logs: list[Path], tmpdir: Path, settings: IdentifyExtract | None = None) -> list[Path]:
-    """The feature tables of ``logs``: one extraction per source (``--source auto`` decides
-    per log)."""
+def _extract(
+    logs: list[Path], tmpdir: Path, settings: IdentifyExtract | None = None
+) -> list[tuple[Path, str]]:
+    """The feature tables of ``logs``, each with the name its errors go by (the user's log,
+    not the temporary table): one extraction per source (``--source auto`` decides per
+    log)."""
     from vslearn.logs.readers import LOG_SUFFIXES, find_inputs
     from vslearn.stages import extract as extract_stage
 
@@ -303,8 +306,18 @@ def _extract(logs: list[Path], tmpdir: Path, settings: IdentifyExtract | None = 
                     exc.path, f"{exc.problem}; --source images reads the frames"
                 ) from None
             raise
-        out.append(table)
+        out.append((table, _logs_name(logs, group)))
     return out
+
+
+def _logs_name(given: list[Path], group: list[Path]) -> str:
+    """What a table extracted from ``group`` is called in messages: the log, the one folder
+    given, or the first log and a count."""
+    if len(group) == 1:
+        return str(group[0])
+    if len(given) == 1:
+        return str(given[0])
+    return f"{group[0]} (and {len(group) - 1} more logs)"
 
 
 @contextlib.contextmanager
@@ -320,13 +333,18 @@ def loaded_tables(paths: list[Path], extract: IdentifyExtract | None = None, str
             f"{', '.join(given)}: options for logs, and the INPUTs are feature tables"
         )
     with tempfile.TemporaryDirectory(prefix="vslearn-identify-") as tmp:
+        named = [(path, str(path)) for path in tables]
         if logs:
-            tables += _extract(logs, Path(tmp), extract)
+            named += _extract(logs, Path(tmp), extract)
         loaded = []
-        for path in tables:
+        for path, name in named:
             if path.suffix != ".parquet":
                 raise BadInput(path, "a CSV needs generic mode: give --inputs and --outputs")
-            loaded.append((path, read_feature_table(path)))
+            try:
+                table = read_feature_table(path)
+            except BadInput as exc:
+                raise BadInput(name, exc.problem) from None
+            loaded.append((Path(name), table))
         yield loaded
 
 
