@@ -21,8 +21,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 CAMERA = "/shooter/camera/image"
-#: the claimed size of the huge cases: 10 gigapixels, far above the 50 megapixel default bound
-HUGE = 100_000
+#: the claimed side of the huge cases: 289 megapixels, above the 50 megapixel default bound and
+#: below OpenCV's own limit (2**30), so OpenCV alone would allocate the 867 MB
+HUGE = 17_000
 
 
 def collected_log(folder: Path, steps: int = 6) -> Path:
@@ -88,7 +89,7 @@ def _bad_fields(case: str, rgb: np.ndarray) -> dict:
     if case == "huge_png":
         return {"format": "png", "data": png_claiming(rgb, HUGE, HUGE)}
     if case == "huge_jpeg":
-        return {"format": "jpeg", "data": jpeg_claiming(rgb, 60_000, 60_000)}
+        return {"format": "jpeg", "data": jpeg_claiming(rgb, 16_000, 16_000)}
     if case == "empty_png":
         return {"format": "png", "data": png_claiming(rgb, 0, 0)}
     if case == "truncated_png":
@@ -104,7 +105,7 @@ LOG_CASES = {
     c.name: c
     for c in (
         LogCase("huge_png", f"image of {HUGE}x{HUGE} pixels is above the bound", True),
-        LogCase("huge_jpeg", "image of 60000x60000 pixels is above the bound", True),
+        LogCase("huge_jpeg", "image of 16000x16000 pixels is above the bound", True),
         LogCase("empty_png", "empty image (0x0)", True),
         LogCase("truncated_png", "compressed image could not be decoded", True),
         LogCase("huge_raw", f"image of {HUGE}x{HUGE} pixels is above the bound"),
@@ -242,3 +243,16 @@ def bad_table(src: Path, dst: Path, case: str) -> Path:
         raise KeyError(case)
     pq.write_table(out, dst)
     return dst
+
+
+# --------------------------------------------------------------------------- bags
+def bag_with_broken_yaml(folder: Path) -> Path:
+    """A ROS2 bag (tests/helpers/foreign_bags.py) whose metadata.yaml is cut mid-way: the YAML
+    parser's message spans several lines."""
+    from tests.helpers.foreign_bags import write_foreign_bag
+
+    write_foreign_bag(folder, "ros2", seconds=0.5)
+    meta = folder / "metadata.yaml"
+    text = meta.read_text()
+    meta.write_text(text[: text.index("[") + 1] + "\n  x: 1\n" if "[" in text else "a: [\n")
+    return folder

@@ -6,6 +6,7 @@ import errno
 import importlib
 import os
 import sys
+import warnings
 from pathlib import Path
 
 import typer
@@ -34,6 +35,11 @@ COMMANDS = (
 for _name in COMMANDS:
     importlib.import_module(f"vslearn.cli.{_name}")
 
+# numpy's floating-point warnings (overflow, invalid value) on extreme data are several lines
+# of library text on stderr: the stages check the results and say what is wrong in one line
+if not os.environ.get("VSLEARN_DEBUG"):
+    warnings.filterwarnings("ignore", category=RuntimeWarning)
+
 
 #: the errors of a file that cannot be written: permission denied, read-only, disk full
 _UNWRITABLE = {errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT}
@@ -44,7 +50,7 @@ def _unwritable(exc: OSError) -> str:
     reason[errno.EROFS] = "read-only file system"
     why = reason.get(exc.errno, "permission denied")
     name = Path(str(exc.filename or "output"))
-    if name.name.startswith(".") and not name.exists():  # a temporary name beside the output
+    while name.name.startswith(".") and not name.exists():  # a temporary name by the output
         name = name.parent
     return f"{name}: cannot write ({why})"
 

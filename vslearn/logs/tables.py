@@ -201,8 +201,9 @@ COMMAND_CODES = (-1, 1)
 def check_feature_values(table: pa.Table, source: str | Path) -> None:
     """The values the stages rely on, checked before any cast: ``episode`` and ``step``
     integers without nulls within :data:`INDEX_BOUND`, ``u_v``/``u_phi`` the action codes
-    -1, 0, 1 without nulls, and the declared command columns (``vslearn.inputs``) finite or
-    NaN (a gap). One BadInput naming the file and the column otherwise."""
+    -1, 0, 1 without nulls, the image features and the declared command columns
+    (``vslearn.inputs``) finite or NaN (a gap). One BadInput naming the file and the column
+    otherwise."""
     import pyarrow.compute as pc
 
     def bounded(name: str, lo: int, hi: int, what: str) -> None:
@@ -224,7 +225,10 @@ def check_feature_values(table: pa.Table, source: str | Path) -> None:
     for name in INPUT_COLUMNS:
         bounded(name, lo, hi, "the action codes -1, 0, 1")
     declared = table_inputs(table)
-    for name in declared if declared != INPUT_COLUMNS else ():
+    commands = [c for c in declared if c not in INPUT_COLUMNS]
+    for name, gap in [(c, "no command is known") for c in commands] + [
+        (c, "not visible") for c in BALL_FEATURES + GOAL_FEATURES + ROBOT_FEATURES
+    ]:
         if name not in table.column_names or not pa.types.is_floating(table.column(name).type):
             continue
         values = table.column(name).to_numpy(zero_copy_only=False)
@@ -233,7 +237,7 @@ def check_feature_values(table: pa.Table, source: str | Path) -> None:
             raise BadInput(
                 source,
                 f"column {name}: {infinite} infinite value(s), expected finite numbers "
-                "(NaN where no command is known)",
+                f"(NaN where {gap})",
             )
 
 

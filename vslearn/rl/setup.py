@@ -134,7 +134,7 @@ def build_modules(
             try:
                 edges[key, t] = fit_edges(x, d, bins, config.bin_method, shift)
             except VslearnError as exc:  # named by the model file whose states they bin
-                where = getattr((models or {}).get(key), "path_", None)
+                where = getattr((models or {}).get(key), "path", None)
                 problem = f"cannot place the bins of {key}: {exc}"
                 raise BadInput(where, problem) if where else VslearnError(problem) from None
     modules = []
