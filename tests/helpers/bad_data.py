@@ -3,7 +3,7 @@
 Logs: a copy of a ``vslearn collect`` episode whose ``/shooter/camera/image`` frames are
 re-encoded (PNG for the compressed cases) and one frame replaced by a bad one: a header that
 claims a huge image, an empty (0x0) image, a truncated PNG; or the whole channel in a
-message encoding other than CDR. Tables: a copy of an extracted table with one column broken
+message encoding other than CDR; or /episode records numbering the episode 10**30. Tables: a copy of an extracted table with one column broken
 (nulls, out-of-range values, infinite commands). Every case names the column or the problem
 the one-line error must mention.
 """
@@ -111,6 +111,7 @@ LOG_CASES = {
         LogCase("huge_raw", f"image of {HUGE}x{HUGE} pixels is above the bound"),
         LogCase("empty_raw", "empty image (0x0)"),
         LogCase("non_cdr", "in message encoding 'ros1'", encoding="ros1", bad_frame=False),
+        LogCase("episode_huge", "/episode record out of range", bad_frame=False),
     )
 }
 
@@ -162,6 +163,8 @@ def bad_log(src: Path, dst: Path, case: str, index: int = 1) -> Path:
                     )
                 channels[channel.id] = writer.register_channel(channel.topic, encoding, sid)
             payload = message.data
+            if case == "episode_huge" and channel.topic == "/episode":  # 10**30: valid JSON
+                payload = json.dumps({**json.loads(payload), "episode": 10**30}).encode()
             if channel.topic == CAMERA:
                 rgb = frames[k]
                 fields = _frame_fields(rgb, spec.compressed)
@@ -256,3 +259,14 @@ def bag_with_broken_yaml(folder: Path) -> Path:
     text = meta.read_text()
     meta.write_text(text[: text.index("[") + 1] + "\n  x: 1\n" if "[" in text else "a: [\n")
     return folder
+
+
+def image_folder_with_bad_frame(src: Path, folder: Path, index: int = 1) -> Path:
+    """The camera frames of the log ``src`` as PNG files, file ``index`` claiming a huge image."""
+    from vslearn.logs.readers import open_log
+
+    folder.mkdir(parents=True)
+    for k, msg in enumerate(open_log(src).messages(topics=[CAMERA])):
+        data = png_claiming(msg.data, HUGE, HUGE) if k == index else png(msg.data)
+        (folder / f"frame_{k:04d}.png").write_bytes(data)
+    return folder / f"frame_{index:04d}.png"

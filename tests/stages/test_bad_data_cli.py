@@ -247,3 +247,20 @@ def test_a_bag_whose_yaml_is_broken_is_one_line(cli, tmp_path):
         assert code == 2
         one_line(err, f"{bag}: not a readable ROS bag", "Could not load YAML")
     nothing_in(tmp_path / "out")
+
+
+def test_an_image_folder_with_a_bad_file(corpus, cli, tmp_path):
+    from tests.helpers.bad_data import HUGE, image_folder_with_bad_frame
+
+    bad = image_folder_with_bad_frame(corpus["log"], tmp_path / "frames")
+    out = tmp_path / "out" / "t.parquet"
+    code, _, err = cli("extract", bad.parent, "--out", out)
+    assert code == 2
+    one_line(err, f"{bad}: image of {HUGE}x{HUGE} pixels is above the bound")
+    nothing_in(out.parent)
+    code, stdout, err = cli("extract", bad.parent, "--out", out, "--skip-bad", "--json")
+    assert code == 0, err
+    summary = json.loads(stdout)
+    frames = len(list(bad.parent.iterdir()))
+    assert summary["skipped_frames"] == 1 and summary["rows"] == frames - 1
+    assert str(bad) in summary["skipped_frame_files"][0]["first"]

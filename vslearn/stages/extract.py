@@ -559,25 +559,41 @@ def _episode_fields(
     """(episode, step, event, done) of a frame from its /episode record (or its position)."""
     if record is None:
         return default_episode, index, "", False
+    from vslearn.logs.tables import INDEX_BOUND
+
     try:
-        return (
-            int(record.get("episode", 0) or 0),
-            int(record.get("step", index)),
+        episode, step = int(record.get("episode", 0) or 0), int(record.get("step", index))
+        fields = (
+            episode,
+            step,
             str(record.get("event", "") or ""),
             bool(record.get("done", False)),
         )
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise BadInput(path, f"{EPISODE_TOPIC} record is malformed: {str(record)[:80]}") from None
+    if max(abs(episode), abs(step)) >= INDEX_BOUND:  # what a feature table may hold
+        raise BadInput(
+            path,
+            f"{EPISODE_TOPIC} record out of range (|episode|, |step| < 2**53): {str(record)[:80]}",
+        )
+    return fields
 
 
 def _metadata_episode(log) -> int:
     """The episode number of the ``vslearn`` metadata record (0 if absent): used for frames
     that come before any /episode record."""
+    from vslearn.logs.tables import INDEX_BOUND
+
     value = log.metadata().get("vslearn", {}).get("episode", "0")
     try:
-        return int(value)
+        episode = int(value)
     except (TypeError, ValueError):
         return 0
+    if abs(episode) >= INDEX_BOUND:
+        raise BadInput(
+            log.path, f"vslearn metadata: episode {value} out of range (|episode| < 2**53)"
+        )
+    return episode
 
 
 def _extract_log(task: _Task) -> dict:
