@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import contextlib
+import errno
 import importlib
 import os
 import sys
+import warnings
+from pathlib import Path
 
 import typer
 
@@ -34,6 +37,36 @@ COMMANDS = (
 )
 for _name in COMMANDS:
     importlib.import_module(f"vslearn.cli.{_name}")
+
+# numpy's floating-point warnings (overflow, invalid value) on extreme data are several lines
+# of library text on stderr: the stages check the results and say what is wrong in one line
+if not os.environ.get("VSLEARN_DEBUG"):
+    warnings.filterwarnings("ignore", category=RuntimeWarning)
+
+
+#: the errors of a file that cannot be written: permission denied, read-only, disk full
+_UNWRITABLE = {errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC, errno.EDQUOT}
+
+
+def _unwritable(exc: OSError) -> str:
+    reason = {errno.ENOSPC: "no space left on the device", errno.EDQUOT: "disk quota exceeded"}
+    reason[errno.EROFS] = "read-only file system"
+    why = reason.get(exc.errno, "permission denied")
+    name = Path(str(exc.filename or "output"))
+    while name.name.startswith(".") and not name.exists():  # a temporary name by the output
+        name = name.parent
+    return f"{name}: cannot write ({why})"
+
+
+def _unexpected(exc: Exception) -> int:
+    """A failure that is not the user's: what it was, and how to see the traceback."""
+    if os.environ.get("VSLEARN_DEBUG"):
+        raise exc
+    print(
+        f"vslearn: unexpected error: {type(exc).__name__}: {exc} (set VSLEARN_DEBUG=1 for a traceback)",
+        file=sys.stderr,
+    )
+    return 1
 
 
 #: what a rerun does after an interrupt, per command (the others start again)
@@ -83,20 +116,19 @@ def _run(argv: list[str] | None) -> int:
     except VslearnError as exc:
         print(f"vslearn: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:  # a read-only or full --out: the user's to fix, one line
+        if exc.errno not in _UNWRITABLE or os.environ.get("VSLEARN_DEBUG"):
+            return _unexpected(exc)
+        print(f"vslearn: error: {_unwritable(exc)}", file=sys.stderr)
+        return 2
     except (Interrupted, KeyboardInterrupt) as exc:
         if _depth > 1:
             raise
         ignore_signals()  # a second Ctrl-C must not cut this line short
         print(interrupted_line(argv), file=sys.stderr)
         return exc.exit_code if isinstance(exc, Interrupted) else 130
-    except Exception as exc:  # an unexpected failure: say what, keep the traceback for debugging
-        if os.environ.get("VSLEARN_DEBUG"):
-            raise
-        print(
-            f"vslearn: unexpected error: {type(exc).__name__}: {exc} (set VSLEARN_DEBUG=1 for a traceback)",
-            file=sys.stderr,
-        )
-        return 1
+    except Exception as exc:  # noqa: BLE001 - an unexpected failure: say what it was
+        return _unexpected(exc)
     return int(result) if isinstance(result, int) else 0
 
 

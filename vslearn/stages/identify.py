@@ -272,9 +272,12 @@ def _extract_only_flags() -> list[str]:
     return [o.cli.flag for o in config_options(ExtractConfig) if o.cli.flag not in own]
 
 
-def _extract(logs: list[Path], tmpdir: Path, settings: IdentifyExtract | None = None) -> list[Path]:
-    """The feature tables of ``logs``: one extraction per source (``--source auto`` decides
-    per log)."""
+def _extract(
+    logs: list[Path], tmpdir: Path, settings: IdentifyExtract | None = None
+) -> list[tuple[Path, str]]:
+    """The feature tables of ``logs``, each with the name its errors go by (the user's log,
+    not the temporary table): one extraction per source (``--source auto`` decides per
+    log)."""
     from vslearn.logs.readers import LOG_SUFFIXES, find_inputs
     from vslearn.stages import extract as extract_stage
 
@@ -309,8 +312,18 @@ def _extract(logs: list[Path], tmpdir: Path, settings: IdentifyExtract | None = 
                     exc.path, f"{exc.problem}; --source images reads the frames"
                 ) from None
             raise
-        out.append(table)
+        out.append((table, _logs_name(logs, group)))
     return out
+
+
+def _logs_name(given: list[Path], group: list[Path]) -> str:
+    """What a table extracted from ``group`` is called in messages: the log, the one folder
+    given, or the first log and a count."""
+    if len(group) == 1:
+        return str(group[0])
+    if len(given) == 1:
+        return str(given[0])
+    return f"{group[0]} (and {len(group) - 1} more logs)"
 
 
 @contextlib.contextmanager
@@ -330,13 +343,18 @@ def loaded_tables(paths: list[Path], extract: IdentifyExtract | None = None, str
     scratch = "vslearn-identify"  # the logs' tables, in the system's temporary folder
     remove_leftovers(tempfile.gettempdir(), names=(scratch,))
     with tempfile.TemporaryDirectory(prefix=temp_prefix(scratch, folder=True)) as tmp:
+        named = [(path, str(path)) for path in tables]
         if logs:
-            tables += _extract(logs, Path(tmp), extract)
+            named += _extract(logs, Path(tmp), extract)
         loaded = []
-        for path in tables:
+        for path, name in named:
             if path.suffix != ".parquet" and not is_stdio(path):
                 raise BadInput(path, "a CSV needs generic mode: give --inputs and --outputs")
-            loaded.append((path, read_feature_table_arg(path)))
+            try:
+                table = read_feature_table_arg(path)
+            except BadInput as exc:
+                raise BadInput(name, exc.problem) from None
+            loaded.append((Path(name), table))
         yield loaded
 
 
