@@ -21,6 +21,7 @@ class BadInput(VslearnError):
         # raised in a worker process, it must come back whole (path and problem)
         return (type(self), (self.path, self.problem))
 
+
 def one_line(text: str) -> str:
     """A library's message (OpenCV, rosbags, YAML: often several lines) as one line."""
     return " ".join(str(text).split())
