@@ -2,7 +2,7 @@
 
 The items of a stage (collect's episodes, extract's input files, evaluate's trials) are
 split into ``N`` contiguous blocks; shard ``I`` (counted from 0, as Slurm's
-``SLURM_ARRAY_TASK_ID`` is with ``#SBATCH --array=0-(N-1)``) does block ``I``. Every item
+``SLURM_ARRAY_TASK_ID`` is in an array of tasks 0 to N-1) does block ``I``. Every item
 keeps its index in the whole run, and its seed comes from that index, so a shard's items are
 the same bytes as in a whole run and ``vslearn merge`` of the N outputs gives the whole run.
 Blocks (not every N-th item) so that the merged order is the shards' order.
@@ -53,7 +53,7 @@ def parse_shard(text) -> Shard | None:
     if match is None:
         raise VslearnError(
             f"--shard {text!r}: expected I/N, shard I of N counted from 0 "
-            "(e.g. --shard $SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT with --array=0-(N-1))"
+            "(e.g. --shard $SLURM_ARRAY_TASK_ID/$SLURM_ARRAY_TASK_COUNT in a Slurm array 0-(N-1))"
         )
     index, count = int(match.group(1)), int(match.group(2))
     if count < 1:
@@ -61,7 +61,7 @@ def parse_shard(text) -> Shard | None:
     if index >= count:
         raise VslearnError(
             f"--shard {text!r}: I counts from 0, so it must be below N={count} "
-            f"(a Slurm array for {count} shards is --array=0-{count - 1})"
+            f"(a Slurm array of {count} shards is 0-{count - 1})"
         )
     return Shard(index, count)
 

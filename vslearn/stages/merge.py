@@ -38,7 +38,10 @@ def read_part(path: Path) -> dict[str, Any]:
 
     if path.is_dir():
         if not (path / MANIFEST).is_file():
-            raise BadInput(path, f"not a shard's output (no {MANIFEST}): run it with --shard I/N")
+            raise BadInput(
+                path,
+                f"not a shard's output (no {MANIFEST}): make the parts with `vslearn collect --shard I/N` (or extract, evaluate)",
+            )
         doc = read_json(path / MANIFEST)
     elif path.is_file() and path.suffix == ".parquet":
         import pyarrow.parquet as pq
@@ -48,12 +51,17 @@ def read_part(path: Path) -> dict[str, Any]:
         except (OSError, ValueError) as exc:
             raise BadInput(path, f"not a readable Parquet file ({exc})") from None
         if SHARD_KEY not in metadata:
-            raise BadInput(path, "not a shard's table (no vslearn.shard): run extract --shard I/N")
+            raise BadInput(
+                path,
+                "not a shard's table (no vslearn.shard): make it with `vslearn extract --shard I/N`",
+            )
         doc = json.loads(metadata[SHARD_KEY])
     elif not path.exists():
         raise BadInput(path, "no such file or folder")
     else:
-        raise BadInput(path, "not a shard's output (a folder, or a .parquet of extract --shard)")
+        raise BadInput(
+            path, "not a shard's output (a folder, or a .parquet of `vslearn extract --shard I/N`)"
+        )
     needed = ("stage", "shard", "items", "span", "key")
     if not isinstance(doc, dict) or any(k not in doc for k in needed):
         raise BadInput(path, "malformed shard manifest")
