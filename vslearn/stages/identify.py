@@ -34,6 +34,7 @@ from typing import Any
 from vslearn.errors import BadInput, VslearnError
 from vslearn.progress import log
 from vslearn.sysid.config import IdentifyConfig, IdentifyExtract
+from vslearn.sysid.moments import stream_generic
 from vslearn.sysid.search import CVASearch
 from vslearn.sysid.series import (
     Series,
@@ -63,6 +64,21 @@ def _fit_task(task: tuple[Series, CVASearch]) -> dict[str, Any]:
         search = fit_series(series, search)
     except VslearnError as exc:
         return {"error": str(exc)}
+    return _result(series, search)
+
+
+def _fit_streamed(series, search: CVASearch) -> dict[str, Any]:
+    """:func:`_fit_task` for a table read out of core (the chunks go to its executor)."""
+    try:
+        search = dataclasses.replace(search).fit_data(series)
+    except BadInput:
+        raise
+    except VslearnError as exc:
+        return {"error": str(exc)}
+    return _result(series, search)
+
+
+def _result(series, search: CVASearch) -> dict[str, Any]:
     model = search.best_
     model.info_.update({"dropped_columns": series.dropped, "stop_reason": search.stop_reason_})
     return {
@@ -116,7 +132,21 @@ def identify(
     if not paths:
         raise VslearnError("give at least one INPUT")
     generic = config.generic
-    if generic:
+    search = config.search
+    out_of_core = generic and all(p.suffix == ".parquet" for p in paths)
+    if out_of_core:
+        # out of core: chunks of rows on the executor, summed (vslearn.sysid.moments)
+        with get_executor(executor, scheduler, workers) as pool:
+            c = config
+            streamed = stream_generic(
+                paths, c.input_columns, c.output_columns, c.episode_column, c.name, executor=pool
+            )
+            log(
+                f"identify: 1 model to fit, the CVA search over l <= {search.lmax}, "
+                f"n <= {search.nmax}, {streamed.n_rows} rows in {len(streamed.chunks)} chunk(s)"
+            )
+            series_list, results = [streamed], [_fit_streamed(streamed, search)]
+    elif generic:
         series_list = [
             load_generic(
                 paths,
@@ -133,14 +163,14 @@ def identify(
                 loaded, config.targets, True, tuple(model_inputs), strict=True
             )
 
-    tasks = [(s, config.search) for s in series_list]
-    search = config.search
-    log(
-        f"identify: {len(tasks)} model(s) to fit, the CVA search over l <= {search.lmax}, "
-        f"n <= {search.nmax}"
-    )
-    with get_executor(executor, scheduler, workers if len(tasks) > 1 else 1) as pool:
-        results = pool.map(_fit_task, tasks, "identify", unit="models")
+    if not out_of_core:
+        tasks = [(s, search) for s in series_list]
+        log(
+            f"identify: {len(tasks)} model(s) to fit, the CVA search over l <= {search.lmax}, "
+            f"n <= {search.nmax}"
+        )
+        with get_executor(executor, scheduler, workers if len(tasks) > 1 else 1) as pool:
+            results = pool.map(_fit_task, tasks, "identify", unit="models")
     errors = [(s, r["error"]) for s, r in zip(series_list, results, strict=True) if "error" in r]
     if errors:
         s, msg = errors[0]

@@ -126,6 +126,10 @@ class Prepared:
     n_samples: int  # valid rows
     n_rows: int
 
+    def window_stats(self, l: int, k: int) -> windows.WindowStats:  # noqa: E741
+        """The windows of l past and k future rows (the data are in memory: one call)."""
+        return windows.window_stats(self.x, self.ids, self.breaks, l, k)
+
 
 def as_2d(a, n_rows: int | None, what: str) -> np.ndarray:
     if a is None:
@@ -223,24 +227,26 @@ class OrderPath:
 
     @classmethod
     def compute(cls, data: Prepared, l: int, k: int, future_inputs: str = "remove") -> OrderPath:  # noqa: E741
+        """``data``: a :class:`Prepared` (in memory) or anything with its fields and a
+        ``window_stats(l, k)`` (:class:`vslearn.sysid.moments.StreamedSeries`: summed over
+        the chunks of a table); nothing but those moments is read."""
         if l < 1 or k < 1:
             raise ValueError("l and k must be >= 1")
         if future_inputs not in FUTURE_INPUTS:
             raise ValueError(f"future_inputs must be one of {FUTURE_INPUTS}")
         m, q = data.m, data.q
         w = m + q
-        starts = windows.window_starts(data.ids, l, k)
-        count = windows.count_windows(data.ids, data.breaks, l, k, used=starts.size)
+        stats = data.window_stats(l, k)
+        count = stats.count
         need = min_windows(l, k, m, q)
-        if starts.size < need:
+        if stats.used < need:
             raise InsufficientData(
-                f"only {starts.size} complete windows of {l} past + {k} future samples "
+                f"only {stats.used} complete windows of {l} past + {k} future samples "
                 f"({count.dropped} dropped for missing values); l={l} needs at least {need}"
             )
-        total, gram = windows.window_moments(data.x, starts, l, k)
-        nw = starts.size
-        mean = total / nw
-        second = gram / nw
+        nw = stats.used
+        mean = stats.total / nw
+        second = stats.gram / nw
 
         P = past_index(l, m, q, lead=l)
         Pn = past_index(l, m, q, lead=l + 1)

@@ -119,10 +119,16 @@ class CVASearch:
 
     def fit(self, u, y, episodes=None, *, input_names=None, output_names=None) -> CVASearch:
         with single_threaded_blas():
-            return self._fit(u, y, episodes, input_names, output_names)
+            return self._fit(prepare(u, y, episodes, input_names, output_names))
 
-    def _fit(self, u, y, episodes, input_names, output_names) -> CVASearch:
-        data = prepare(u, y, episodes, input_names, output_names)
+    def fit_data(self, data) -> CVASearch:
+        """Search on prepared data: :func:`~vslearn.sysid.cva.prepare`'s (in memory) or a
+        :class:`~vslearn.sysid.moments.StreamedSeries` (a table read chunk by chunk, out of
+        core). The search reads nothing but their window moments, so both give one model."""
+        with single_threaded_blas():
+            return self._fit(data)
+
+    def _fit(self, data) -> CVASearch:
         ls = list(self.ls) if self.ls is not None else list(range(1, self.lmax + 1))
         crit = self.criterion
         table: list[dict] = []

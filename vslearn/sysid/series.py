@@ -331,21 +331,20 @@ def read_any_table(path: Path):
     raise BadInput(path, "generic mode reads .parquet or .csv files")
 
 
-def numeric_columns(table, path: Path, columns: list[str]) -> np.ndarray:
+def check_numeric(schema, path: Path, columns: list[str]) -> None:
+    """BadInput unless every one of ``columns`` is a numeric (or bool, or null) column."""
     import pyarrow as pa
 
-    from vslearn.logs.tables import table_to_numpy
-
-    missing = [c for c in columns if c not in table.column_names]
+    missing = [c for c in columns if c not in schema.names]
     if missing:
         raise BadInput(
             path,
             f"unknown column(s) {', '.join(missing)} (the file has: "
-            + ", ".join(table.column_names)
+            + ", ".join(schema.names)
             + ")",
         )
     for c in columns:
-        t = table.schema.field(c).type
+        t = schema.field(c).type
         if not (
             pa.types.is_integer(t)
             or pa.types.is_floating(t)
@@ -353,7 +352,45 @@ def numeric_columns(table, path: Path, columns: list[str]) -> np.ndarray:
             or pa.types.is_null(t)
         ):
             raise BadInput(path, f"column {c!r} is {t}, not numeric")
+
+
+def numeric_columns(table, path: Path, columns: list[str]) -> np.ndarray:
+    from vslearn.logs.tables import table_to_numpy
+
+    check_numeric(table.schema, path, columns)
     return table_to_numpy(table, columns)
+
+
+def check_generic_columns(inputs: list[str], outputs: list[str]) -> None:
+    dup = sorted({c for c in inputs + outputs if (inputs + outputs).count(c) > 1})
+    if dup:
+        raise VslearnError(f"column(s) {', '.join(dup)} named more than once in --inputs/--outputs")
+
+
+def value_changes(column) -> np.ndarray:
+    """True where a row's value differs from the row before (row 0: True): where a generic
+    episode column starts a new episode. Values compare as text for floats (a NaN label
+    equals itself), and two nulls are equal."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    arr = column.combine_chunks() if isinstance(column, pa.ChunkedArray) else column
+    if pa.types.is_dictionary(arr.type):
+        arr = arr.dictionary_decode()
+    if pa.types.is_floating(arr.type):
+        arr = pc.cast(arr, pa.string())
+    n = len(arr)
+    out = np.ones(n, dtype=bool)
+    if n > 1:
+        now, before = arr.slice(1), arr.slice(0, n - 1)
+        now_null, before_null = now.is_null(), before.is_null()
+        differ = pc.if_else(
+            pc.and_(now_null, before_null),
+            False,
+            pc.if_else(pc.or_(now_null, before_null), True, pc.not_equal(now, before)),
+        )
+        out[1:] = differ.to_numpy(zero_copy_only=False)
+    return out
 
 
 def load_generic(
@@ -362,9 +399,7 @@ def load_generic(
     """One series from Parquet/CSV files; each file (and each episode value) is its own run."""
     from vslearn.sysid.channels import screen
 
-    dup = sorted({c for c in inputs + outputs if (inputs + outputs).count(c) > 1})
-    if dup:
-        raise VslearnError(f"column(s) {', '.join(dup)} named more than once in --inputs/--outputs")
+    check_generic_columns(inputs, outputs)
     us, ys, eps = [], [], []
     offset = 0
     for path in paths:
@@ -374,9 +409,7 @@ def load_generic(
         if episode_column:
             if episode_column not in table.column_names:
                 raise BadInput(path, f"unknown episode column {episode_column!r}")
-            values = np.array(table.column(episode_column).to_pylist(), dtype=object).astype(str)
-            brk = np.ones(values.size, dtype=bool)
-            brk[1:] = values[1:] != values[:-1]
+            brk = value_changes(table.column(episode_column))
         else:
             brk = np.zeros(table.num_rows, dtype=bool)
             brk[:1] = True

@@ -72,6 +72,49 @@ def count_windows(
     return WindowCount(used, possible)
 
 
+@dataclass
+class WindowStats:
+    """What CVA needs of the data at one (before, after): the windows used, the windows the
+    episodes would give without gaps, and the sum and Gram matrix of the used windows.
+    Sums over disjoint sets of windows add up, so chunks of a table are summed."""
+
+    used: int
+    possible: int
+    total: np.ndarray
+    gram: np.ndarray
+
+    def __add__(self, other: WindowStats) -> WindowStats:
+        return WindowStats(
+            self.used + other.used,
+            self.possible + other.possible,
+            self.total + other.total,
+            self.gram + other.gram,
+        )
+
+    @property
+    def count(self) -> WindowCount:
+        return WindowCount(self.used, self.possible)
+
+
+def window_stats(
+    x: np.ndarray,
+    ids: np.ndarray,
+    breaks: np.ndarray,
+    before: int,
+    after: int,
+    last_from: int = 0,
+) -> WindowStats:
+    """:class:`WindowStats` of the windows of x whose last row is at index >= ``last_from``
+    (a chunk read with ``last_from`` rows carried over from the previous one counts each
+    window that straddles the boundary once, in the chunk that holds its last row)."""
+    starts = window_starts(ids, before, after)
+    starts = starts[starts + after - 1 >= last_from]
+    possible = window_starts(np.cumsum(breaks) - 1, before, after)
+    possible = possible[possible + after - 1 >= last_from]
+    total, gram = window_moments(x, starts, before, after)
+    return WindowStats(int(starts.size), int(possible.size), total, gram)
+
+
 def hankel_view(x: np.ndarray, length: int) -> np.ndarray:
     """Zero-copy (N-length+1, length*w) view: row j = rows j .. j+length-1 of x, flattened."""
     x = np.ascontiguousarray(x)

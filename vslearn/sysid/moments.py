@@ -1,0 +1,269 @@
+"""Out-of-core CVA statistics: a Parquet table read in chunks of rows, never whole.
+
+Everything the l/AIC search reads of the data is a sum over rows or over windows: the
+channels' count, mean and co-moments (screening and scaling, :class:`ChannelMoments`)
+and, per (l, k), the windows used and possible and their sum and Gram matrix
+(:class:`~vslearn.sysid.windows.WindowStats`). So a table is cut into chunks of
+``chunk_rows`` rows; each chunk is one task of the executor (a path and a row range, the
+worker reads the rows itself) and the results are summed in chunk order.
+
+A window must not be lost or counted twice where a chunk boundary falls inside a run:
+a chunk is read with the ``l + k - 1`` rows before it carried over and counts the windows
+whose last row is its own, so a window that straddles the boundary is counted once, by
+the chunk that holds its end. The first row read is an episode start for the chunk,
+which removes no counted window (none reaches back beyond the rows carried over).
+
+Two passes: the channel moments (one), then one pass per l the search tries. Memory is
+bounded by a chunk (and the Parquet row groups it overlaps), not by the table.
+"""
+
+from __future__ import annotations
+
+import functools
+import operator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vslearn.errors import BadInput
+from vslearn.sysid import windows
+from vslearn.sysid.channels import ChannelMoments
+
+#: rows per chunk: 2^20 rows of 6 channels are 50 MB of float64 (a few such per worker)
+CHUNK_ROWS = 1 << 20
+#: rows per Arrow batch while a chunk is read
+BATCH_ROWS = 1 << 16
+
+
+@dataclass(frozen=True)
+class Columns:
+    """What a worker reads of one file: the inputs, outputs and episode column."""
+
+    path: str
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    episode_column: str | None
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """Rows ``start .. stop-1`` of one file (the windows ending there are this chunk's)."""
+
+    columns: Columns
+    start: int
+    stop: int
+
+
+def _open(path: str):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from vslearn.logs.tables import CORRUPTED_PAGE
+
+    try:
+        return pq.ParquetFile(path, page_checksum_verification=True)
+    except (pa.ArrowInvalid, OSError) as exc:
+        if "CRC checksum" in str(exc):
+            raise BadInput(path, CORRUPTED_PAGE) from None
+        raise BadInput(path, f"not a readable Parquet file ({str(exc).splitlines()[0]})") from None
+
+
+def read_rows(path: str, names: list[str], start: int, stop: int):
+    """Rows ``start .. stop-1`` of columns ``names`` of a Parquet file as a pyarrow Table,
+    decoding only the row groups that hold them, one batch at a time."""
+    import pyarrow as pa
+
+    from vslearn.logs.tables import CORRUPTED_PAGE
+
+    pf = _open(path)
+    meta = pf.metadata
+    sizes = [meta.row_group(i).num_rows for i in range(meta.num_row_groups)]
+    offsets = np.concatenate([[0], np.cumsum(sizes, dtype=np.int64)])
+    groups = [i for i in range(len(sizes)) if offsets[i] < stop and offsets[i + 1] > start]
+    schema = pf.schema_arrow
+    schema = pa.schema([schema.field(c) for c in names])
+    parts = []
+    if groups:
+        pos = int(offsets[groups[0]])
+        try:
+            for batch in pf.iter_batches(BATCH_ROWS, row_groups=groups, columns=names):
+                lo, hi = max(start - pos, 0), min(stop - pos, batch.num_rows)
+                if hi > lo:
+                    parts.append(batch.slice(lo, hi - lo))
+                pos += batch.num_rows
+                if pos >= stop:
+                    break
+        except (pa.ArrowInvalid, OSError) as exc:
+            problem = str(exc).splitlines()[0]
+            if "CRC checksum" in problem:
+                raise BadInput(path, CORRUPTED_PAGE) from None
+            raise BadInput(path, f"not a readable Parquet file ({problem})") from None
+    return pa.Table.from_batches(parts, schema=schema)
+
+
+def _read(columns: Columns, start: int, stop: int) -> tuple[np.ndarray, np.ndarray]:
+    """Raw [u, y] (rows x (m+q)) and the episode starts of rows start..stop-1 (row 0 of the
+    chunk always starts one)."""
+    from vslearn.logs.tables import table_to_numpy
+    from vslearn.sysid.series import value_changes
+
+    channels = [*columns.inputs, *columns.outputs]
+    episode = [columns.episode_column] if columns.episode_column else []
+    names = list(dict.fromkeys([*channels, *episode]))
+    table = read_rows(columns.path, names, start, stop)
+    raw = table_to_numpy(table, channels)
+    if columns.episode_column:
+        breaks = value_changes(table.column(columns.episode_column))
+    else:
+        breaks = np.zeros(table.num_rows, dtype=bool)
+        breaks[:1] = True
+    return raw, breaks
+
+
+def _valid(raw: np.ndarray) -> np.ndarray:
+    return np.isfinite(raw).all(axis=1)
+
+
+def channel_task(chunk: Chunk) -> ChannelMoments:
+    """Executor task: the moments of the valid rows [u, y] of one chunk (raw units)."""
+    raw, _ = _read(chunk.columns, chunk.start, chunk.stop)
+    return ChannelMoments.of(raw[_valid(raw)])
+
+
+def window_task(task: tuple[Chunk, int, int, np.ndarray, np.ndarray]) -> windows.WindowStats:
+    """Executor task: the windows of l past and k future rows that end in one chunk, on the
+    data centred and scaled by (mean, scale)."""
+    chunk, l, k, mean, scale = task  # noqa: E741
+    first = max(0, chunk.start - (l + k - 1))  # the rows carried over from the chunk before
+    raw, breaks = _read(chunk.columns, first, chunk.stop)
+    valid = _valid(raw)
+    x = (raw - mean) / scale
+    x[~valid] = 0.0
+    # BLAS threads: the caller's limit (CVASearch.fit_data), which forked workers inherit
+    return windows.window_stats(
+        x, windows.run_ids(valid, breaks), breaks, l, k, last_from=chunk.start - first
+    )
+
+
+class _InProcess:
+    """The executor interface in the calling process (when none is given)."""
+
+    def map(self, fn, items, description="", unit="items", sizes=None):
+        return [fn(item) for item in items]
+
+
+@dataclass
+class StreamedSeries:
+    """A series in Parquet files, prepared for the search without being loaded: the fields
+    of :class:`~vslearn.sysid.cva.Prepared` that the search reads, and
+    :meth:`window_stats`, one pass over the chunks on the executor."""
+
+    source: str
+    observer: str | None
+    target: str
+    chunks: list[Chunk]
+    m: int
+    q: int
+    input_mean: np.ndarray
+    input_scale: np.ndarray
+    output_mean: np.ndarray
+    output_scale: np.ndarray
+    input_names: list[str]
+    output_names: list[str]
+    n_samples: int
+    n_rows: int
+    executor: Any = field(default_factory=_InProcess, repr=False)
+    dropped: list[str] = field(default_factory=list)
+
+    @property
+    def inputs(self) -> list[str]:
+        return self.input_names
+
+    @property
+    def outputs(self) -> list[str]:
+        return self.output_names
+
+    def window_stats(self, l: int, k: int) -> windows.WindowStats:  # noqa: E741
+        mean = np.concatenate([self.input_mean, self.output_mean])
+        scale = np.concatenate([self.input_scale, self.output_scale])
+        parts = self.executor.map(
+            window_task,
+            [(c, l, k, mean, scale) for c in self.chunks],
+            f"identify: windows of l={l}, k={k}",
+            unit="chunks",
+        )
+        return functools.reduce(operator.add, parts)
+
+
+def chunks_of(columns: Columns, n_rows: int, chunk_rows: int) -> list[Chunk]:
+    if chunk_rows < 1:
+        raise ValueError("chunk_rows must be >= 1")
+    return [Chunk(columns, a, min(a + chunk_rows, n_rows)) for a in range(0, n_rows, chunk_rows)]
+
+
+def stream_generic(
+    paths: list[Path],
+    inputs: list[str],
+    outputs: list[str],
+    episode_column: str | None,
+    name: str,
+    *,
+    executor=None,
+    chunk_rows: int = CHUNK_ROWS,
+) -> StreamedSeries:
+    """:func:`~vslearn.sysid.series.load_generic` for Parquet files, out of core: the same
+    checks (BadInput naming the file), the same screening and scaling, from one pass of
+    channel moments; each file is its own run, as there."""
+    from vslearn.sysid.series import check_generic_columns, check_numeric
+
+    check_generic_columns(inputs, outputs)
+    chunks: list[Chunk] = []
+    n_rows = 0
+    for path in paths:
+        path = Path(path)
+        if not path.exists():
+            raise BadInput(path, "no such file")
+        if path.is_dir() or path.suffix != ".parquet":
+            raise BadInput(path, "the out-of-core path reads .parquet files")
+        pf = _open(str(path))
+        schema = pf.schema_arrow
+        check_numeric(schema, path, inputs)
+        check_numeric(schema, path, outputs)
+        if episode_column and episode_column not in schema.names:
+            raise BadInput(path, f"unknown episode column {episode_column!r}")
+        columns = Columns(str(path), tuple(inputs), tuple(outputs), episode_column)
+        rows = pf.metadata.num_rows
+        chunks += chunks_of(columns, rows, chunk_rows)
+        n_rows += rows
+    executor = executor or _InProcess()
+    parts = executor.map(channel_task, chunks, "identify: channel moments", unit="chunks")
+    m = len(inputs)
+    moments = functools.reduce(
+        ChannelMoments.merge, parts, ChannelMoments.of(np.zeros((0, m + len(outputs))))
+    )
+    source = str(paths[0])
+    u_mom, y_mom = moments.select(range(m)), moments.select(range(m, m + len(outputs)))
+    problems = u_mom.screen(list(inputs), "input") + y_mom.screen(list(outputs), "output")
+    if problems:
+        raise BadInput(source, "; ".join(p.describe() for p in problems))
+    imean, iscale = u_mom.mean_scale()
+    omean, oscale = y_mom.mean_scale()
+    return StreamedSeries(
+        source=source,
+        observer=None,
+        target=name,
+        chunks=chunks,
+        m=m,
+        q=len(outputs),
+        input_mean=imean,
+        input_scale=iscale,
+        output_mean=omean,
+        output_scale=oscale,
+        input_names=list(inputs),
+        output_names=list(outputs),
+        n_samples=moments.n,
+        n_rows=n_rows,
+        executor=executor,
+    )
