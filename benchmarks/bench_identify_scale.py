@@ -36,7 +36,7 @@ import numpy as np
 INPUTS = ["u1", "u2"]
 OUTPUTS = ["y1", "y2", "y3", "y4"]
 EIG = [0.9, 0.6 + 0.3j, 0.6 - 0.3j, -0.5]
-ROW_GROUP = 1 << 20
+ROW_GROUP = 1 << 18  # = vslearn.sysid.moments.CHUNK_ROWS: one row group per chunk
 EPISODES = 4
 
 

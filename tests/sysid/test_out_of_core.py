@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from vslearn.parallel import get_executor
 from vslearn.sysid import CVASearch
 from vslearn.sysid.channels import ChannelMoments
-from vslearn.sysid.moments import stream_generic
+from vslearn.sysid.moments import chunks_of, stream_generic
 from vslearn.sysid.series import load_generic, value_changes
 from vslearn.sysid.synthetic import random_system, simulate_system
 from vslearn.sysid.windows import run_ids, window_stats
@@ -72,26 +72,46 @@ def assert_same_search(a: CVASearch, b: CVASearch):
     )
 
 
+def _small(path, row_group_size=17):
+    """150 rows, episodes of 50, a gap of 4 rows across row 60 and single missing rows."""
+    return _write(_table(150, 50, [58, 59, 60, 61, 99, 120]), path, row_group_size)
+
+
 @pytest.fixture(scope="module")
 def small(tmp_path_factory):
-    """150 rows, episodes of 50, a gap of 3 rows across row 60 and single missing rows."""
-    path = tmp_path_factory.mktemp("ooc") / "small.parquet"
-    return _write(_table(150, 50, [58, 59, 60, 61, 99, 120]), path)
+    return _small(tmp_path_factory.mktemp("ooc") / "small.parquet")
 
 
 SEARCH = CVASearch(lmax=2, nmax=3)
 
 
-@pytest.mark.parametrize("chunk_rows", [1, 2, 3, 5, 7, 50, 60, 1000])
-def test_every_chunk_size_gives_the_in_memory_model(small, chunk_rows):
-    # 50: boundaries exactly at the episode breaks; 60: inside the gap 58..61
-    assert_same_search(_in_memory([small], SEARCH), _streamed([small], SEARCH, chunk_rows))
+@pytest.mark.parametrize(
+    "chunk_rows, row_group",
+    # chunks of 1-7 rows; row groups of 50: chunk boundaries exactly at the episode
+    # breaks; of 60: inside the gap 58..61; 40 of 17: several row groups per chunk
+    [(1, 17), (2, 17), (3, 17), (5, 17), (7, 17), (50, 50), (60, 60), (40, 17), (1000, 17)],
+)
+def test_every_chunk_size_gives_the_in_memory_model(tmp_path, chunk_rows, row_group):
+    path = _small(tmp_path / "t.parquet", row_group)
+    assert_same_search(_in_memory([path], SEARCH), _streamed([path], SEARCH, chunk_rows))
 
 
 @settings(max_examples=6, deadline=None)
 @given(chunk_rows=st.integers(1, 160))
 def test_chunk_size_never_changes_the_model(small, chunk_rows):
     assert_same_search(_in_memory([small], SEARCH), _streamed([small], SEARCH, chunk_rows))
+
+
+@given(groups=st.lists(st.integers(0, 30), max_size=8), chunk_rows=st.integers(1, 25))
+def test_chunks_cover_every_row_once_along_the_row_groups(groups, chunk_rows):
+    chunks = chunks_of(None, groups, chunk_rows)
+    assert [c.start for c in chunks] == [0, *(c.stop for c in chunks[:-1])][: len(chunks)]
+    assert (chunks[-1].stop if chunks else 0) == sum(groups)
+    assert all(0 < c.stop - c.start <= chunk_rows for c in chunks)
+    for group_start, size in zip(np.cumsum([0, *groups]), groups, strict=False):
+        if size <= chunk_rows:  # a row group that fits is read by one chunk
+            inside = [c for c in chunks if c.start < group_start + size and c.stop > group_start]
+            assert len(inside) <= 1
 
 
 @settings(max_examples=25, deadline=None)

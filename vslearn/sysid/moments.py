@@ -3,9 +3,10 @@
 Everything the l/AIC search reads of the data is a sum over rows or over windows: the
 channels' count, mean and co-moments (screening and scaling, :class:`ChannelMoments`)
 and, per (l, k), the windows used and possible and their sum and Gram matrix
-(:class:`~vslearn.sysid.windows.WindowStats`). So a table is cut into chunks of
-``chunk_rows`` rows; each chunk is one task of the executor (a path and a row range, the
-worker reads the rows itself) and the results are summed in chunk order.
+(:class:`~vslearn.sysid.windows.WindowStats`). So a table is cut into chunks of at
+most ``chunk_rows`` rows (along its row groups); each chunk is one task of the executor
+(a path and a row range, the worker reads the rows itself) and the results are summed
+in chunk order.
 
 A window must not be lost or counted twice where a chunk boundary falls inside a run:
 a chunk is read with the ``l + k - 1`` rows before it carried over and counts the windows
@@ -31,8 +32,9 @@ from vslearn.errors import BadInput
 from vslearn.sysid import windows
 from vslearn.sysid.channels import ChannelMoments
 
-#: rows per chunk: 2^20 rows of 6 channels are 50 MB of float64 (a few such per worker)
-CHUNK_ROWS = 1 << 20
+#: the most rows of a chunk: 2^18 rows of 6 channels are 13 MB of float64 (a few such per
+#: worker); chunk boundaries follow the file's row groups where they can (:func:`chunks_of`)
+CHUNK_ROWS = 1 << 18
 #: rows per Arrow batch while a chunk is read
 BATCH_ROWS = 1 << 16
 
@@ -197,10 +199,28 @@ class StreamedSeries:
         return functools.reduce(operator.add, parts)
 
 
-def chunks_of(columns: Columns, n_rows: int, chunk_rows: int) -> list[Chunk]:
+def chunks_of(columns: Columns, row_groups: list[int], chunk_rows: int) -> list[Chunk]:
+    """Chunks of at most ``chunk_rows`` rows that start and end at row-group boundaries
+    where they can (consecutive small groups together; a larger group cut in equal
+    parts), so that no row group is decoded for two chunks when it need not be."""
     if chunk_rows < 1:
         raise ValueError("chunk_rows must be >= 1")
-    return [Chunk(columns, a, min(a + chunk_rows, n_rows)) for a in range(0, n_rows, chunk_rows)]
+    chunks: list[Chunk] = []
+    start = stop = 0
+    for size in row_groups:
+        if stop > start and stop - start + size > chunk_rows:
+            chunks.append(Chunk(columns, start, stop))
+            start = stop
+        if size > chunk_rows:
+            parts = -(-size // chunk_rows)
+            edges = [start + size * i // parts for i in range(parts + 1)]
+            chunks += [Chunk(columns, a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+            start = stop = start + size
+        else:
+            stop += size
+    if stop > start:
+        chunks.append(Chunk(columns, start, stop))
+    return chunks
 
 
 def stream_generic(
@@ -234,9 +254,10 @@ def stream_generic(
         if episode_column and episode_column not in schema.names:
             raise BadInput(path, f"unknown episode column {episode_column!r}")
         columns = Columns(str(path), tuple(inputs), tuple(outputs), episode_column)
-        rows = pf.metadata.num_rows
-        chunks += chunks_of(columns, rows, chunk_rows)
-        n_rows += rows
+        meta = pf.metadata
+        groups = [meta.row_group(i).num_rows for i in range(meta.num_row_groups)]
+        chunks += chunks_of(columns, groups, chunk_rows)
+        n_rows += meta.num_rows
     executor = executor or _InProcess()
     parts = executor.map(channel_task, chunks, "identify: channel moments", unit="chunks")
     m = len(inputs)
