@@ -13,7 +13,8 @@ Two modes:
   episode and observer boundaries, at step gaps, where the target is not visible and where
   an input is unknown (NaN).
 * **generic**: any Parquet or CSV time series with input/output column names and an
-  optional episode column; one model.
+  optional episode column; one model. Parquet files are read out of core, in chunks of
+  rows on the executor (:mod:`vslearn.sysid.moments`), with the in-memory path's model.
 
 The series come from :mod:`vslearn.sysid.series`, the search is
 :class:`~vslearn.sysid.search.CVASearch` with the config's settings.
