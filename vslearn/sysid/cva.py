@@ -126,6 +126,9 @@ class Prepared:
     n_samples: int  # valid rows
     n_rows: int
 
+    def plan(self, horizons: list[tuple[int, int]]) -> None:
+        """The (l, k) a search will ask for (the data are in memory: nothing to prepare)."""
+
     def window_stats(self, l: int, k: int) -> windows.WindowStats:  # noqa: E741
         """The windows of l past and k future rows (the data are in memory: one call)."""
         return windows.window_stats(self.x, self.ids, self.breaks, l, k)

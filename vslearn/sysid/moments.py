@@ -14,7 +14,8 @@ whose last row is its own, so a window that straddles the boundary is counted on
 the chunk that holds its end. The first row read is an episode start for the chunk,
 which removes no counted window (none reaches back beyond the rows carried over).
 
-Two passes: the channel moments (one), then one pass per l the search tries. Memory is
+The channel moments take one pass, then each pass gives the windows of the next
+:data:`HORIZONS_PER_PASS` values of l the search will try. Memory is
 bounded by a chunk (and the Parquet row groups it overlaps), not by the table.
 """
 
@@ -28,13 +29,16 @@ from typing import Any
 
 import numpy as np
 
-from vslearn.errors import BadInput
+from vslearn.errors import BadInput, VslearnError
 from vslearn.sysid import windows
 from vslearn.sysid.channels import ChannelMoments
 
 #: the most rows of a chunk: 2^18 rows of 6 channels are 13 MB of float64 (a few such per
 #: worker); chunk boundaries follow the file's row groups where they can (:func:`chunks_of`)
 CHUNK_ROWS = 1 << 18
+#: the (l, k) whose windows one pass over the chunks computes (the search asks for one l
+#: at a time and stops early; the moments of an l are computed at most once)
+HORIZONS_PER_PASS = 3
 #: rows per Arrow batch while a chunk is read
 BATCH_ROWS = 1 << 16
 
@@ -134,19 +138,24 @@ def channel_task(chunk: Chunk) -> ChannelMoments:
     return ChannelMoments.of(raw[_valid(raw)])
 
 
-def window_task(task: tuple[Chunk, int, int, np.ndarray, np.ndarray]) -> windows.WindowStats:
-    """Executor task: the windows of l past and k future rows that end in one chunk, on the
-    data centred and scaled by (mean, scale)."""
-    chunk, l, k, mean, scale = task  # noqa: E741
-    first = max(0, chunk.start - (l + k - 1))  # the rows carried over from the chunk before
+def window_task(
+    task: tuple[Chunk, list[tuple[int, int]], np.ndarray, np.ndarray],
+) -> list[windows.WindowStats]:
+    """Executor task: for each (l, k), the windows of l past and k future rows that end in
+    one chunk, on the data centred and scaled by (mean, scale); the chunk is read once."""
+    chunk, horizons, mean, scale = task
+    carry = max(l + k - 1 for l, k in horizons)  # noqa: E741
+    first = max(0, chunk.start - carry)  # the rows carried over from the chunk before
     raw, breaks = _read(chunk.columns, first, chunk.stop)
     valid = _valid(raw)
     x = (raw - mean) / scale
     x[~valid] = 0.0
+    ids = windows.run_ids(valid, breaks)
     # BLAS threads: the caller's limit (CVASearch.fit_data), which forked workers inherit
-    return windows.window_stats(
-        x, windows.run_ids(valid, breaks), breaks, l, k, last_from=chunk.start - first
-    )
+    return [
+        windows.window_stats(x, ids, breaks, l, k, last_from=chunk.start - first)
+        for l, k in horizons  # noqa: E741
+    ]
 
 
 class _InProcess:
@@ -178,6 +187,8 @@ class StreamedSeries:
     n_rows: int
     executor: Any = field(default_factory=_InProcess, repr=False)
     dropped: list[str] = field(default_factory=list)
+    _planned: list = field(default_factory=list, repr=False)  # the (l, k) to come
+    _ready: dict = field(default_factory=dict, repr=False)  # stats of this pass not yet asked
 
     @property
     def inputs(self) -> list[str]:
@@ -187,16 +198,29 @@ class StreamedSeries:
     def outputs(self) -> list[str]:
         return self.output_names
 
+    def plan(self, horizons: list[tuple[int, int]]) -> None:
+        """The (l, k) the search will ask for, in order: each pass reads the chunks once
+        for the next :data:`HORIZONS_PER_PASS` of them."""
+        self._planned = list(horizons)
+
     def window_stats(self, l: int, k: int) -> windows.WindowStats:  # noqa: E741
-        mean = np.concatenate([self.input_mean, self.output_mean])
-        scale = np.concatenate([self.input_scale, self.output_scale])
-        parts = self.executor.map(
-            window_task,
-            [(c, l, k, mean, scale) for c in self.chunks],
-            f"identify: windows of l={l}, k={k}",
-            unit="chunks",
-        )
-        return functools.reduce(operator.add, parts)
+        if (l, k) not in self._ready:
+            planned = self._planned
+            after = planned[planned.index((l, k)) + 1 :] if (l, k) in planned else []
+            horizons = [(l, k), *after[: HORIZONS_PER_PASS - 1]]
+            mean = np.concatenate([self.input_mean, self.output_mean])
+            scale = np.concatenate([self.input_scale, self.output_scale])
+            parts = self.executor.map(
+                window_task,
+                [(c, horizons, mean, scale) for c in self.chunks],
+                f"identify: windows of l={', '.join(str(h[0]) for h in horizons)}",
+                unit="chunks",
+            )
+            self._ready = {
+                h: functools.reduce(operator.add, [p[i] for p in parts])
+                for i, h in enumerate(horizons)
+            }
+        return self._ready.pop((l, k))
 
 
 def chunks_of(columns: Columns, row_groups: list[int], chunk_rows: int) -> list[Chunk]:
@@ -239,6 +263,8 @@ def stream_generic(
     from vslearn.sysid.series import check_generic_columns, check_numeric
 
     check_generic_columns(inputs, outputs)
+    if not outputs:
+        raise VslearnError("give at least one output column")
     chunks: list[Chunk] = []
     n_rows = 0
     for path in paths:

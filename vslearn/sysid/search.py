@@ -130,6 +130,7 @@ class CVASearch:
 
     def _fit(self, data) -> CVASearch:
         ls = list(self.ls) if self.ls is not None else list(range(1, self.lmax + 1))
+        data.plan([(l, self.k or l) for l in ls])  # noqa: E741
         crit = self.criterion
         table: list[dict] = []
         tried: list[tuple[OrderPath, object]] = []
