@@ -204,6 +204,12 @@ def test_constant_output_is_the_same_bad_input(tmp_path):
     assert "'y2' is constant" in str(streamed.value)
 
 
+def test_an_empty_file_among_others_is_no_chunk(small, tmp_path):
+    empty = _write(_table(150, 50, []).slice(0, 0), tmp_path / "empty.parquet")
+    ref = _in_memory([small, empty], SEARCH)
+    assert_same_search(ref, _streamed([empty, small, empty], SEARCH, 4))
+
+
 # ------------------------------------------------------------------------------ the CLI
 
 

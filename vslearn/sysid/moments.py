@@ -22,7 +22,6 @@ bounded by a chunk (and the Parquet row groups it overlaps), not by the table.
 from __future__ import annotations
 
 import functools
-import operator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -158,6 +157,21 @@ def window_task(
     ]
 
 
+#: tasks per call of the executor: their results wait in memory until summed, so a pass
+#: over a table of any size holds at most this many (each a Gram matrix of a few 100 kB)
+TASKS_PER_WAVE = 64
+
+
+def summed_map(executor, fn, items: list, add, start, description: str):
+    """``start`` + fn(item) for every item, in item order, mapped on the executor in waves
+    of :data:`TASKS_PER_WAVE` (memory bounded whatever the number of chunks)."""
+    total = start
+    for a in range(0, len(items), TASKS_PER_WAVE):
+        wave = items[a : a + TASKS_PER_WAVE]
+        total = functools.reduce(add, executor.map(fn, wave, description, unit="chunks"), total)
+    return total
+
+
 class _InProcess:
     """The executor interface in the calling process (when none is given)."""
 
@@ -210,16 +224,15 @@ class StreamedSeries:
             horizons = [(l, k), *after[: HORIZONS_PER_PASS - 1]]
             mean = np.concatenate([self.input_mean, self.output_mean])
             scale = np.concatenate([self.input_scale, self.output_scale])
-            parts = self.executor.map(
+            summed = summed_map(
+                self.executor,
                 window_task,
                 [(c, horizons, mean, scale) for c in self.chunks],
+                lambda a, b: [x + y for x, y in zip(a, b, strict=True)],
+                [windows.WindowStats.empty((h[0] + h[1]) * (self.m + self.q)) for h in horizons],
                 f"identify: windows of l={', '.join(str(h[0]) for h in horizons)}",
-                unit="chunks",
             )
-            self._ready = {
-                h: functools.reduce(operator.add, [p[i] for p in parts])
-                for i, h in enumerate(horizons)
-            }
+            self._ready = dict(zip(horizons, summed, strict=True))
         return self._ready.pop((l, k))
 
 
@@ -285,11 +298,16 @@ def stream_generic(
         chunks += chunks_of(columns, groups, chunk_rows)
         n_rows += meta.num_rows
     executor = executor or _InProcess()
-    parts = executor.map(channel_task, chunks, "identify: channel moments", unit="chunks")
-    m = len(inputs)
-    moments = functools.reduce(
-        ChannelMoments.merge, parts, ChannelMoments.of(np.zeros((0, m + len(outputs))))
+    width = len(inputs) + len(outputs)
+    moments = summed_map(
+        executor,
+        channel_task,
+        chunks,
+        ChannelMoments.merge,
+        ChannelMoments.of(np.zeros((0, width))),
+        "identify: channel moments",
     )
+    m = len(inputs)
     source = str(paths[0])
     u_mom, y_mom = moments.select(range(m)), moments.select(range(m, m + len(outputs)))
     problems = u_mom.screen(list(inputs), "input") + y_mom.screen(list(outputs), "output")

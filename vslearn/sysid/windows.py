@@ -95,6 +95,11 @@ class WindowStats:
     def count(self) -> WindowCount:
         return WindowCount(self.used, self.possible)
 
+    @classmethod
+    def empty(cls, d: int) -> WindowStats:
+        """No window of dimension d (what a sum starts from)."""
+        return cls(0, 0, np.zeros(d), np.zeros((d, d)))
+
 
 def window_stats(
     x: np.ndarray,
