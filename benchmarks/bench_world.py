@@ -1,14 +1,20 @@
 """World speed: steps per second without and with images, beside a bare pymunk loop with the
-same bodies, and MCAP bytes per episode. One core, one process, all in the same run.
-Rates are per CPU-second of this process (time.process_time), so that other jobs on a
-shared machine do not deflate them; "s/ep" of the MCAP rows is wall time.
+same bodies and a whole ``vslearn collect --no-images`` process, and MCAP bytes per episode.
+One core, all in the same run. Rates are per CPU-second (time.process_time; for collect,
+getrusage of the child process: its start, imports and files included), so that other jobs
+on a shared machine do not deflate them; "s/ep" of the MCAP rows is wall time.
 
-    python benchmarks/bench_world.py [--steps 3000]
+    python benchmarks/bench_world.py [--steps 3000] [--collect-episodes 100]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -51,6 +57,27 @@ def world_steps(profile: str, images: bool, steps: int) -> float:
     return steps / (time.process_time() - t0)
 
 
+def _children_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def collect_process(profile: str, episodes: int) -> float:
+    """Steps per CPU-second of a whole ``vslearn collect --no-images --workers 1`` process
+    (random behaviour, pass_shoot): the child's CPU time, and its children's, from getrusage."""
+    repo = str(Path(__file__).resolve().parents[1])
+    env = {**os.environ, "VSLEARN_QUIET": "1"}
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [repo, env.get("PYTHONPATH")]))
+    with tempfile.TemporaryDirectory() as tmp:
+        argv = [sys.executable, "-m", "vslearn", "collect", "--out", str(Path(tmp) / "logs")]
+        argv += ["--episodes", str(episodes), "--world", profile, "--no-images"]
+        argv += ["--workers", "1", "--seed", "0", "--json"]
+        before = _children_cpu()
+        done = subprocess.run(argv, env=env, capture_output=True, text=True, check=True)
+        cpu = _children_cpu() - before
+    return json.loads(done.stdout)["steps"] / cpu
+
+
 def mcap_bytes(profile: str, images: bool, episodes: int = 4) -> tuple[float, float, float]:
     """(bytes per episode, bytes per step, seconds per episode) for full 150-step episodes."""
     from vslearn.stages.collect import CollectConfig, collect
@@ -75,6 +102,7 @@ def mcap_bytes(profile: str, images: bool, episodes: int = 4) -> tuple[float, fl
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--steps", type=int, default=3000)
+    parser.add_argument("--collect-episodes", type=int, default=100)
     args = parser.parse_args()
     rows = [("bare pymunk loop (same bodies, 5 substeps)", bare_pymunk(args.steps))]
     for profile in ("sim", "real"):
@@ -85,6 +113,12 @@ def main() -> None:
             (
                 f"SoccerWorld {profile}, features + 2 images 160x120",
                 world_steps(profile, True, args.steps // 2),
+            )
+        )
+        rows.append(
+            (
+                f"collect {profile} --no-images, whole process ({args.collect_episodes} ep)",
+                collect_process(profile, args.collect_episodes),
             )
         )
     print(f"{'world steps per CPU-second (one core)':<56}{'steps/s':>10}")

@@ -1,6 +1,8 @@
 """Write vslearn episodes as MCAP: ROS 2 Image channels (CDR) and JSON channels.
 
-One writer per file; zstd chunks; the ``vslearn`` metadata record; atomic on close.
+One writer per file; zstd chunks; the ``vslearn`` metadata record; atomic on close. The
+records go through :class:`~vslearn.logs.mcap_file.McapFileWriter` (the bytes of
+``mcap.writer.Writer``, at a fraction of its cost per message).
 """
 
 from __future__ import annotations
@@ -10,10 +12,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from mcap.writer import CompressionType, Writer
 from mcap_ros2._dynamic import serialize_dynamic
 
 from vslearn.logs.artifacts import _jsonable, atomic_path
+from vslearn.logs.mcap_file import McapFileWriter
 from vslearn.logs.ros_msgs import IMAGE_MSGDEF, IMAGE_TYPE
 
 #: JSON schemas of our JSON topics (DESIGN.md "Log files"): loose but self-describing.
@@ -58,6 +60,22 @@ def schema_kind(topic: str) -> str:
     )
 
 
+_REFERENCE_JSON = json.JSONEncoder(separators=(",", ":"))
+_PLAIN_JSON = json.JSONEncoder(separators=(",", ":"), allow_nan=False, check_circular=False)
+
+
+def json_payload(obj: Any) -> bytes:
+    """A JSON message's bytes, as :meth:`McapLogWriter.write_json` writes them (numpy values
+    as plain numbers, non-finite floats as null), for an object whose dict keys are strings.
+
+    Messages made of plain Python values (all of collect's) go straight to the C encoder;
+    only one holding numpy values or a non-finite float pays for the conversion."""
+    try:
+        return _PLAIN_JSON.encode(obj).encode()
+    except (TypeError, ValueError):
+        return _REFERENCE_JSON.encode(_jsonable(obj)).encode()
+
+
 class McapLogWriter:
     """Write one MCAP log. Messages appear in the final file only after :meth:`close`.
 
@@ -73,19 +91,15 @@ class McapLogWriter:
         self._ctx = atomic_path(self.path)
         self._tmp = self._ctx.__enter__()
         self._fh = open(self._tmp, "wb")
-        # chunk and summary CRCs are on by default; the data section CRC (header, metadata,
-        # chunk headers, message indexes) is asked for so that every byte but the magic is covered
-        self._writer = Writer(
-            self._fh,
-            chunk_size=chunk_size,
-            compression=CompressionType.ZSTD,
-            enable_data_crcs=True,
+        # chunk and summary CRCs, and the data section CRC (header, metadata, chunk headers,
+        # message indexes), so that every byte but the magic is covered
+        self._file = McapFileWriter(
+            self._fh, chunk_size=chunk_size, profile="ros2", library="vslearn"
         )
-        self._writer.start(profile="ros2", library="vslearn")
         self._json_schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
-        self._sequence: dict[str, int] = {}
-        self._image_schema = self._writer.register_schema(
+        self._sequence: dict[int, int] = {}  # per channel id
+        self._image_schema = self._file.register_schema(
             name=IMAGE_TYPE, encoding="ros2msg", data=IMAGE_MSGDEF.encode()
         )
         self._encode_image = serialize_dynamic(IMAGE_TYPE, IMAGE_MSGDEF)[IMAGE_TYPE]
@@ -95,39 +109,42 @@ class McapLogWriter:
 
     def add_metadata(self, name: str, values: dict[str, Any]) -> None:
         """MCAP metadata maps str to str: non-strings are stored as JSON text."""
-        self._writer.add_metadata(
+        self._file.add_metadata(
             name,
             {k: v if isinstance(v, str) else json.dumps(_jsonable(v)) for k, v in values.items()},
         )
 
     def _channel(self, topic: str, encoding: str, schema_id: int) -> int:
-        if topic not in self._channels:
-            self._channels[topic] = self._writer.register_channel(
-                topic=topic, message_encoding=encoding, schema_id=schema_id
-            )
-            self._sequence[topic] = 0
-        return self._channels[topic]
+        channel = self._file.register_channel(topic, encoding, schema_id)
+        self._channels[topic] = channel
+        self._sequence[channel] = 0
+        return channel
 
-    def _add(self, topic: str, channel_id: int, t_ns: int, payload: bytes) -> None:
-        seq = self._sequence[topic]
-        self._sequence[topic] = seq + 1
-        self._writer.add_message(
-            channel_id=channel_id,
-            log_time=int(t_ns),
-            publish_time=int(t_ns),
-            sequence=seq,
-            data=payload,
-        )
-
-    def write_json(self, topic: str, t_ns: int, obj: Any) -> None:
+    def _json_channel(self, topic: str) -> int:
         kind = schema_kind(topic)
         if kind not in self._json_schemas:
             schema = JSON_SCHEMAS[kind]
-            self._json_schemas[kind] = self._writer.register_schema(
+            self._json_schemas[kind] = self._file.register_schema(
                 name=schema["title"], encoding="jsonschema", data=json.dumps(schema).encode()
             )
-        channel = self._channel(topic, "json", self._json_schemas[kind])
-        self._add(topic, channel, t_ns, json.dumps(_jsonable(obj), separators=(",", ":")).encode())
+        return self._channel(topic, "json", self._json_schemas[kind])
+
+    def _add(self, channel: int, t_ns: int, payload: bytes) -> None:
+        seq = self._sequence[channel]
+        self._sequence[channel] = seq + 1
+        self._file.add_message(channel, seq, int(t_ns), payload)
+
+    def write_json(self, topic: str, t_ns: int, obj: Any) -> None:
+        """Any JSON-able object (numpy values, non-finite floats as null, keys as str)."""
+        payload = _REFERENCE_JSON.encode(_jsonable(obj)).encode()
+        self.write_json_payload(topic, t_ns, payload)
+
+    def write_json_payload(self, topic: str, t_ns: int, payload: bytes) -> None:
+        """A JSON message already encoded (:func:`json_payload`): the per-step path."""
+        channel = self._channels.get(topic)
+        if channel is None:
+            channel = self._json_channel(topic)
+        self._add(channel, t_ns, payload)
 
     def write_image(self, topic: str, t_ns: int, rgb: np.ndarray, frame_id: str = "camera") -> None:
         """An rgb8 (H, W, 3) uint8 frame as sensor_msgs/msg/Image."""
@@ -147,12 +164,14 @@ class McapLogWriter:
             "step": width * 3,
             "data": rgb.tobytes(),
         }
-        channel = self._channel(topic, "cdr", self._image_schema)
-        self._add(topic, channel, t_ns, self._encode_image(msg))
+        channel = self._channels.get(topic)
+        if channel is None:
+            channel = self._channel(topic, "cdr", self._image_schema)
+        self._add(channel, t_ns, self._encode_image(msg))
 
     def close(self) -> Path:
         if not self._closed:
-            self._writer.finish()
+            self._file.finish()
             self._fh.close()
             self._ctx.__exit__(None, None, None)
             self._closed = True

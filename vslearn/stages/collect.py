@@ -249,7 +249,7 @@ def _episode_seeds(seed: int, index: int):
 def collect_episode(task: dict[str, Any]) -> dict[str, Any]:
     """Run and log one episode (a top-level function: picklable for the executors)."""
     import vslearn.rl.policy  # noqa: F401 - registers the "policy" behaviour (in a worker too)
-    from vslearn.logs.mcap_writer import McapLogWriter
+    from vslearn.logs.mcap_writer import McapLogWriter, json_payload
     from vslearn.world import SoccerWorld, make_behaviour
     from vslearn.world.profiles import profile_from_dict
 
@@ -298,33 +298,40 @@ def collect_episode(task: dict[str, Any]) -> dict[str, Any]:
         "dropped_frames": 0,
     }
     event, rewards, done = "", {"shooter": 0.0, "passer": 0.0}, False
+    # the per-step messages are encoded by json_payload (plain values straight to the C
+    # encoder) and the seven possible commands once: the same bytes as write_json, faster
+    commands = [json_payload(dict(zip(("v", "phi"), _command(a), strict=True))) for a in range(7)]
+    topics = {r: (f"/{r}/camera/image", f"/{r}/camera/features", f"/{r}/cmd") for r in ROLES}
+    frame_ids = {r: f"{r}_camera" for r in ROLES}
     with McapLogWriter(path, metadata=metadata) as writer:
+        write = writer.write_json_payload
         step = 0
         while True:
             t_ns = t0_ns + step * STEP_NS
             actions = {} if done else {r: int(behaviours[r].act(obs[r], rngs[r])) for r in ROLES}
             for role in ROLES:
                 o = obs[role]
-                counts["dropped_frames"] += int(o.dropped)
+                image_topic, features_topic, cmd_topic = topics[role]
+                if o.dropped:
+                    counts["dropped_frames"] += 1
                 if config.images:
-                    writer.write_image(
-                        f"/{role}/camera/image", t_ns, o.image, frame_id=f"{role}_camera"
-                    )
-                writer.write_json(f"/{role}/camera/features", t_ns, o.features)
-                v, phi = _command(actions.get(role, 0))
-                writer.write_json(f"/{role}/cmd", t_ns, {"v": v, "phi": phi})
-            writer.write_json("/world/truth", t_ns, world.truth)
-            writer.write_json(
+                    writer.write_image(image_topic, t_ns, o.image, frame_id=frame_ids[role])
+                write(features_topic, t_ns, json_payload(o.features))
+                write(cmd_topic, t_ns, commands[actions.get(role, 0)])
+            write("/world/truth", t_ns, json_payload(world.truth))
+            write(
                 "/episode",
                 t_ns,
-                {
-                    "episode": index,
-                    "step": step,
-                    "event": event,
-                    "reward_shooter": rewards["shooter"],
-                    "reward_passer": rewards["passer"],
-                    "done": done,
-                },
+                json_payload(
+                    {
+                        "episode": index,
+                        "step": step,
+                        "event": event,
+                        "reward_shooter": rewards["shooter"],
+                        "reward_passer": rewards["passer"],
+                        "done": done,
+                    }
+                ),
             )
             if done:
                 break
@@ -332,14 +339,7 @@ def collect_episode(task: dict[str, Any]) -> dict[str, Any]:
             obs, rewards, done = result.observations, result.rewards, result.done
             event = ",".join(result.events)
             for name in result.events:
-                key = {
-                    "pass": "passes",
-                    "goal": "goals",
-                    "collision": "collisions",
-                    "out": "outs",
-                    "timeout": "timeouts",
-                }[name]
-                counts[key] += 1
+                counts[_EVENT_COUNTS[name]] += 1
             step += 1
         counts["steps"] = step
         writer.add_metadata(
@@ -354,6 +354,15 @@ def collect_episode(task: dict[str, Any]) -> dict[str, Any]:
         "passed": world.passed,
         "scored": world.scored,
     }
+
+
+_EVENT_COUNTS = {
+    "pass": "passes",
+    "goal": "goals",
+    "collision": "collisions",
+    "out": "outs",
+    "timeout": "timeouts",
+}
 
 
 def _command(index: int) -> tuple[int, int]:
