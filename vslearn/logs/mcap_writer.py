@@ -64,6 +64,35 @@ _REFERENCE_JSON = json.JSONEncoder(separators=(",", ":"))
 _PLAIN_JSON = json.JSONEncoder(separators=(",", ":"), allow_nan=False, check_circular=False)
 
 
+def _plain_encoder():
+    """The C encoder that _PLAIN_JSON.encode builds on every call, built once (the Python
+    layer around it is much of the cost of a small message); _PLAIN_JSON.encode itself where
+    the C encoder is absent or its internal signature differs from Python 3.11's."""
+    from json import encoder
+
+    probe = {"a": [1.5, True, None, "\u00e9", -2]}
+    try:
+        c_encode = encoder.c_make_encoder(
+            None,
+            _PLAIN_JSON.default,
+            encoder.encode_basestring_ascii,
+            None,
+            ":",
+            ",",
+            False,
+            False,
+            False,
+        )  # markers, default, string encoder, indent, separators, sort_keys, skipkeys, allow_nan
+        if "".join(c_encode(probe, 0)) != _PLAIN_JSON.encode(probe):
+            return _PLAIN_JSON.encode
+    except TypeError:  # no C encoder (None), or other arguments
+        return _PLAIN_JSON.encode
+    return lambda obj: "".join(c_encode(obj, 0))
+
+
+_encode_plain = _plain_encoder()
+
+
 def json_payload(obj: Any) -> bytes:
     """A JSON message's bytes, as :meth:`McapLogWriter.write_json` writes them (numpy values
     as plain numbers, non-finite floats as null), for an object whose dict keys are strings.
@@ -71,7 +100,7 @@ def json_payload(obj: Any) -> bytes:
     Messages made of plain Python values (all of collect's) go straight to the C encoder;
     only one holding numpy values or a non-finite float pays for the conversion."""
     try:
-        return _PLAIN_JSON.encode(obj).encode()
+        return _encode_plain(obj).encode()
     except (TypeError, ValueError):
         return _REFERENCE_JSON.encode(_jsonable(obj)).encode()
 

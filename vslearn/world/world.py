@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import pymunk
 
 from vslearn.actions import ACTIONS, N_ACTIONS
 from vslearn.world.camera import Camera, view_features
@@ -25,6 +26,11 @@ DT = 0.1
 EVENTS = ("pass", "goal", "collision", "timeout", "out")
 PASS_REWARD, GOAL_REWARD, COLLISION_REWARD = 1.0, 1.0, -0.3
 _OTHER = {"shooter": "passer", "passer": "shooter"}
+#: (v, phi) per action index as Python ints (ACTIONS' rows, without indexing numpy each step)
+_COMMANDS = tuple((int(v), int(phi)) for v, phi in ACTIONS)
+# pymunk's body properties read without the property lookup (the world reads them every step)
+_POSITION, _VELOCITY = pymunk.Body.position.fget, pymunk.Body.velocity.fget
+_ANGLE, _ANGULAR_VELOCITY = pymunk.Body.angle.fget, pymunk.Body.angular_velocity.fget
 
 
 @dataclass
@@ -176,7 +182,7 @@ class SoccerWorld:
             if not 0 <= a < N_ACTIONS:
                 raise ValueError(f"action {a} of the {role} is not in 0..{N_ACTIONS - 1}")
             robot = self.field.robots[role]
-            robot.v_cmd, robot.phi_cmd = int(ACTIONS[a, 0]), int(ACTIONS[a, 1])
+            robot.v_cmd, robot.phi_cmd = _COMMANDS[a]
         fld = self.field
         fld.reset_flags()
         fld.advance(self.dt, self.profile.episode.substeps)
@@ -224,18 +230,18 @@ class SoccerWorld:
     def _truth(self) -> dict:
         fld = self.field
         b = fld.ball
-        (bx, by), (vx, vy) = b.position, b.velocity
+        (bx, by), (vx, vy) = _POSITION(b), _VELOCITY(b)
         out: dict = {"t": self.t, "ball": {"x": bx, "y": by, "vx": vx, "vy": vy}}
         for role, robot in fld.robots.items():
             body = robot.body
-            (x, y), (vx, vy) = body.position, body.velocity
+            (x, y), (vx, vy) = _POSITION(body), _VELOCITY(body)
             out[role] = {
                 "x": x,
                 "y": y,
-                "theta": body.angle,
+                "theta": _ANGLE(body),
                 "vx": vx,
                 "vy": vy,
-                "omega": body.angular_velocity,
+                "omega": _ANGULAR_VELOCITY(body),
                 "speed": robot.speed,
                 "steer": robot.steer,
             }
@@ -251,21 +257,23 @@ class SoccerWorld:
         poses = [(truth[r]["x"], truth[r]["y"], truth[r]["theta"]) for r in ROLES]
         # both robots' box corners at once; camera i sees the other robot:
         # x + cos * lx - sin * ly and y + sin * lx + cos * ly (in x, as + (-sin) * ly)
-        ths = np.array(poses).T[2]
+        (x0, y0, th0), (x1, y1, th1) = poses
+        ths = np.array([th0, th1])
         (c0, c1), (s0, s1) = np.cos(ths).tolist(), np.sin(ths).tolist()
-        (x0, y0, _), (x1, y1, _) = poses
-        corners = (
-            np.array([[[x0], [x1]], [[y0], [y1]]])
-            + np.array([[[c0], [c1]], [[s0], [s1]]]) * self._box_lx
-            + np.array([[[-s0], [-s1]], [[c0], [c1]]]) * self._box_ly
-        )
+        # offsets, x/y factors of lx and of ly: one array (the same operations per element)
+        terms = np.array([x0, x1, y0, y1, c0, c1, s0, s1, -s0, -s1, c0, c1]).reshape(3, 2, 2, 1)
+        corners = terms[0] + terms[1] * self._box_lx + terms[2] * self._box_ly
         buf[::-1, 5:, :2] = corners.transpose(1, 2, 0)
         frames = [self.cameras[r].pose_lists(*poses[i]) for i, r in enumerate(ROLES)]
         origins = np.array([f[0] for f in frames])
         rots = np.array([f[1] for f in frames])
         pc = np.matmul(buf - origins[:, None, :], rots.transpose(0, 2, 1))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            uv = pc[..., :2] / pc[..., 2:3] * self._focal + self._centre
+        depth = pc[..., 2:3]
+        if depth.all():  # the usual case: no division by zero to silence (errstate costs more)
+            uv = pc[..., :2] / depth * self._focal + self._centre
+        else:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                uv = pc[..., :2] / depth * self._focal + self._centre
         noise = self.profile.noise
         observations = {}
         for i, role in enumerate(ROLES):
