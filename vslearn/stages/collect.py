@@ -249,6 +249,7 @@ def _episode_seeds(seed: int, index: int):
 def collect_episode(task: dict[str, Any]) -> dict[str, Any]:
     """Run and log one episode (a top-level function: picklable for the executors)."""
     import vslearn.rl.policy  # noqa: F401 - registers the "policy" behaviour (in a worker too)
+    from vslearn.actions import N_ACTIONS
     from vslearn.logs.mcap_writer import McapLogWriter, json_payload
     from vslearn.world import SoccerWorld, make_behaviour
     from vslearn.world.profiles import profile_from_dict
@@ -300,7 +301,7 @@ def collect_episode(task: dict[str, Any]) -> dict[str, Any]:
     event, rewards, done = "", {"shooter": 0.0, "passer": 0.0}, False
     # the per-step messages are encoded by json_payload (plain values straight to the C
     # encoder) and the seven possible commands once: the same bytes as write_json, faster
-    commands = [json_payload(dict(zip(("v", "phi"), _command(a), strict=True))) for a in range(7)]
+    commands = [json_payload({"v": v, "phi": phi}) for v, phi in map(_command, range(N_ACTIONS))]
     topics = {r: (f"/{r}/camera/image", f"/{r}/camera/features", f"/{r}/cmd") for r in ROLES}
     frame_ids = {r: f"{r}_camera" for r in ROLES}
     with McapLogWriter(path, metadata=metadata) as writer:

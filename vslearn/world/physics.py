@@ -21,6 +21,7 @@ _GET_ANGLE = pymunk.Body.angle.fget
 _SET_VELOCITY = pymunk.Body.velocity.fset
 _SET_ANGULAR_VELOCITY = pymunk.Body.angular_velocity.fset
 _GET_VELOCITY = pymunk.Body.velocity.fget
+_GET_ANGULAR_VELOCITY = pymunk.Body.angular_velocity.fget
 
 BALL, SHOOTER, PASSER, WALL, GOAL_SENSOR, END_WALL = 1, 2, 3, 4, 5, 6
 ROLE_TYPE = {"shooter": SHOOTER, "passer": PASSER}
@@ -208,7 +209,7 @@ class Field:
             if speed > 0.0:
                 k = max(0.0, 1.0 - dv / speed)
                 _SET_VELOCITY(ball, (vx * k, vy * k))
-                _SET_ANGULAR_VELOCITY(ball, ball.angular_velocity * 0.9)
+                _SET_ANGULAR_VELOCITY(ball, _GET_ANGULAR_VELOCITY(ball) * 0.9)
             step(h)
 
     def ball_distance_to(self, role: str) -> float:
