@@ -7,6 +7,7 @@ records go through :class:`~vslearn.logs.mcap_file.McapFileWriter` (the bytes of
 
 from __future__ import annotations
 
+import functools
 import json
 from pathlib import Path
 from typing import Any
@@ -105,6 +106,13 @@ def json_payload(obj: Any) -> bytes:
         return _REFERENCE_JSON.encode(_jsonable(obj)).encode()
 
 
+@functools.cache
+def _image_encoder():
+    """The CDR encoder of sensor_msgs/msg/Image, parsed from its definition once a process
+    (not once a file: that was a part of a short episode's time)."""
+    return serialize_dynamic(IMAGE_TYPE, IMAGE_MSGDEF)[IMAGE_TYPE]
+
+
 class McapLogWriter:
     """Write one MCAP log. Messages appear in the final file only after :meth:`close`.
 
@@ -131,7 +139,6 @@ class McapLogWriter:
         self._image_schema = self._file.register_schema(
             name=IMAGE_TYPE, encoding="ros2msg", data=IMAGE_MSGDEF.encode()
         )
-        self._encode_image = serialize_dynamic(IMAGE_TYPE, IMAGE_MSGDEF)[IMAGE_TYPE]
         if metadata is not None:
             self.add_metadata("vslearn", metadata)
         self._closed = False
@@ -196,7 +203,7 @@ class McapLogWriter:
         channel = self._channels.get(topic)
         if channel is None:
             channel = self._channel(topic, "cdr", self._image_schema)
-        self._add(channel, t_ns, self._encode_image(msg))
+        self._add(channel, t_ns, _image_encoder()(msg))
 
     def close(self) -> Path:
         if not self._closed:
