@@ -135,7 +135,7 @@ class McapLogWriter:
         )
         self._json_schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
-        self._sequence: dict[int, int] = {}  # per channel id
+        self._sequence: dict[str, int] = {}  # per topic
         self._image_schema = self._file.register_schema(
             name=IMAGE_TYPE, encoding="ros2msg", data=IMAGE_MSGDEF.encode()
         )
@@ -151,10 +151,10 @@ class McapLogWriter:
         )
 
     def _channel(self, topic: str, encoding: str, schema_id: int) -> int:
-        channel = self._file.register_channel(topic, encoding, schema_id)
-        self._channels[topic] = channel
-        self._sequence[channel] = 0
-        return channel
+        if topic not in self._channels:
+            self._channels[topic] = self._file.register_channel(topic, encoding, schema_id)
+            self._sequence[topic] = 0
+        return self._channels[topic]
 
     def _json_channel(self, topic: str) -> int:
         kind = schema_kind(topic)
@@ -165,10 +165,10 @@ class McapLogWriter:
             )
         return self._channel(topic, "json", self._json_schemas[kind])
 
-    def _add(self, channel: int, t_ns: int, payload: bytes) -> None:
-        seq = self._sequence[channel]
-        self._sequence[channel] = seq + 1
-        self._file.add_message(channel, seq, int(t_ns), payload)
+    def _add(self, topic: str, channel_id: int, t_ns: int, payload: bytes) -> None:
+        seq = self._sequence[topic]
+        self._sequence[topic] = seq + 1
+        self._file.add_message(channel_id, seq, int(t_ns), payload)
 
     def write_json(self, topic: str, t_ns: int, obj: Any) -> None:
         """Any JSON-able object (numpy values, non-finite floats as null, keys as str)."""
@@ -180,7 +180,9 @@ class McapLogWriter:
         channel = self._channels.get(topic)
         if channel is None:
             channel = self._json_channel(topic)
-        self._add(channel, t_ns, payload)
+        seq = self._sequence[topic]  # as _add, inlined: this runs six times a step
+        self._sequence[topic] = seq + 1
+        self._file.add_message(channel, seq, int(t_ns), payload)
 
     def write_image(self, topic: str, t_ns: int, rgb: np.ndarray, frame_id: str = "camera") -> None:
         """An rgb8 (H, W, 3) uint8 frame as sensor_msgs/msg/Image."""
@@ -200,10 +202,8 @@ class McapLogWriter:
             "step": width * 3,
             "data": rgb.tobytes(),
         }
-        channel = self._channels.get(topic)
-        if channel is None:
-            channel = self._channel(topic, "cdr", self._image_schema)
-        self._add(channel, t_ns, _image_encoder()(msg))
+        channel = self._channel(topic, "cdr", self._image_schema)
+        self._add(topic, channel, t_ns, _image_encoder()(msg))
 
     def close(self) -> Path:
         if not self._closed:
