@@ -10,8 +10,12 @@ import contextlib
 import json
 import math
 import os
+import re
 import tempfile
+import zipfile
+import zlib
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -85,20 +89,83 @@ def write_json_atomic(path: str | Path, obj: Any) -> Path:
     return write_bytes_atomic(path, to_json_text(obj).encode())
 
 
+#: the resource limits of every JSON file vslearn reads (docs/formats.md, *Limits*): a
+#: file larger, nested deeper or holding a longer number is refused before it is parsed,
+#: so a hostile file costs neither memory nor a RecursionError
+MAX_JSON_BYTES = 64 * 1024 * 1024
+MAX_JSON_DEPTH = 32
+MAX_JSON_NUMBER_CHARS = 40
+_JSON_STRING = re.compile(r'"(?:[^"\\\x00-\x1f]|\\.)*"')
+
+
+def _json_depth(text: str) -> int:
+    """The deepest nesting of ``[`` and ``{`` outside strings (0 for a scalar)."""
+    if not any(c in text for c in "[{"):
+        return 0
+    bare = _JSON_STRING.sub('""', text).encode("utf-8", "surrogatepass")
+    codes = np.frombuffer(bare, dtype=np.uint8)
+    step = np.isin(codes, (ord("["), ord("{"))).astype(np.int64)
+    step -= np.isin(codes, (ord("]"), ord("}")))
+    return int(np.cumsum(step).max(initial=0))
+
+
+def _json_number(kind: type):
+    """A ``parse_int`` / ``parse_float`` hook: a number of at most MAX_JSON_NUMBER_CHARS
+    characters that a float holds finitely (an overflow such as 1e999 is refused, never
+    read as infinity)."""
+
+    def parse(token: str):
+        if len(token) > MAX_JSON_NUMBER_CHARS:
+            raise _JsonLimit(
+                f"a number of {len(token)} characters (at most {MAX_JSON_NUMBER_CHARS})"
+            )
+        value = kind(token)
+        if not math.isfinite(float(value)):
+            raise _JsonLimit(f"the number {token} is out of range")
+        return value
+
+    return parse
+
+
+def _json_constant(token: str):
+    raise _JsonLimit(f"{token} is not a JSON number (vslearn writes null)")
+
+
+class _JsonLimit(ValueError):
+    """A limit of :func:`read_json` hit while parsing."""
+
+
 def read_json(path: str | Path) -> Any:
+    """A JSON file within the limits above (BadInput naming ``path`` on anything else)."""
     path = Path(path)
     try:
-        text = path.read_text()
+        if path.stat().st_size > MAX_JSON_BYTES:
+            raise BadInput(path, f"JSON file larger than {MAX_JSON_BYTES // 2**20} MiB")
+        text = path.read_bytes().decode("utf-8")
     except FileNotFoundError:
         raise BadInput(path, "no such file") from None
     except IsADirectoryError:
         raise BadInput(path, "is a folder, expected a JSON file") from None
+    except PermissionError:
+        raise BadInput(path, "cannot be read (permission denied)") from None
     except UnicodeDecodeError:
         raise BadInput(path, "not a text file (expected JSON)") from None
+    except OSError as exc:
+        raise BadInput(path, f"cannot be read ({exc.strerror or exc})") from None
+    depth = _json_depth(text)
+    if depth > MAX_JSON_DEPTH:
+        raise BadInput(path, f"JSON nested {depth} deep (at most {MAX_JSON_DEPTH})")
     try:
-        return json.loads(text)
+        return json.loads(
+            text,
+            parse_int=_json_number(int),
+            parse_float=_json_number(float),
+            parse_constant=_json_constant,
+        )
     except json.JSONDecodeError as exc:
         raise BadInput(path, f"not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    except _JsonLimit as exc:
+        raise BadInput(path, f"not valid JSON ({exc})") from None
 
 
 def read_versioned_json(path: str | Path, family: str, supported: tuple[int, ...] = (1,)) -> dict:
@@ -110,11 +177,13 @@ def read_versioned_json(path: str | Path, family: str, supported: tuple[int, ...
     data = read_json(path)
     if not isinstance(data, dict) or "format" not in data:
         raise BadInput(path, f"not a vslearn file (no 'format' field; expected {family}/N)")
-    fmt = str(data["format"])
+    fmt = data["format"]
+    if not isinstance(fmt, str):
+        raise BadInput(path, f"format is {fmt!r}, expected the string {family}/N")
     name, _, version = fmt.partition("/")
     if name != family:
         raise BadInput(path, f"format is {fmt!r}, expected {family}/N")
-    if not version.isdigit() or int(version) not in supported:
+    if not (version.isascii() and version.isdigit()) or int(version) not in supported:
         raise BadInput(
             path,
             f"format version {fmt!r} is not supported (this vslearn reads {family}/"
@@ -135,12 +204,111 @@ def save_npz_atomic(path: str | Path, **arrays: np.ndarray) -> Path:
     return Path(path)
 
 
-def load_npz(path: str | Path) -> dict[str, np.ndarray]:
+#: .npz limits (docs/formats.md, *Limits*): the members' total uncompressed size, read from
+#: the zip directory and each member's .npy header before any array is loaded
+MAX_NPZ_BYTES = 1024 * 1024 * 1024
+_ZIP_METHODS = (zipfile.ZIP_STORED, zipfile.ZIP_DEFLATED)
+_NPY_VERSIONS = {
+    (1, 0): np.lib.format.read_array_header_1_0,
+    (2, 0): np.lib.format.read_array_header_2_0,
+}
+#: what a damaged zip or .npy raises inside zipfile, zlib and numpy
+_NPZ_ERRORS = (
+    zipfile.BadZipFile,
+    zlib.error,
+    EOFError,
+    ValueError,
+    OSError,
+    NotImplementedError,
+    RuntimeError,
+    OverflowError,
+)
+
+
+@dataclass(frozen=True)
+class ArraySpec:
+    """What a reader expects of one .npz member: its exact shape and dtype (e.g. ``"<f8"``)."""
+
+    shape: tuple[int, ...]
+    dtype: str
+
+    @property
+    def nbytes(self) -> int:
+        return math.prod(self.shape) * np.dtype(self.dtype).itemsize
+
+
+def _npz_directory(zf: zipfile.ZipFile, expected, max_bytes: int) -> dict[str, zipfile.ZipInfo]:
+    """The members by array name, checked against ``expected`` and the size bound."""
+    members: dict[str, zipfile.ZipInfo] = {}
+    for info in zf.infolist():
+        name = info.filename.removesuffix(".npy")
+        if name == info.filename or name in members:
+            raise ValueError(f"unexpected member {info.filename!r}")
+        if info.flag_bits & 0x1 or info.compress_type not in _ZIP_METHODS:
+            raise ValueError(
+                f"member {info.filename!r} is encrypted or compressed by another method"
+            )
+        members[name] = info
+    if expected is not None:
+        for name in sorted(set(members) - set(expected)):
+            raise ValueError(f"holds an array {name!r} that is not declared")
+        for name in sorted(set(expected) - set(members)):
+            raise ValueError(f"lacks the array {name!r}")
+    total = sum(info.file_size for info in members.values())
+    if total > max_bytes:
+        raise ValueError(
+            f"arrays of {total} bytes uncompressed (at most {max_bytes}, MAX_NPZ_BYTES)"
+        )
+    return members
+
+
+def _check_npy_header(zf: zipfile.ZipFile, name: str, info: zipfile.ZipInfo, spec) -> None:
+    """A member's .npy header against its spec and its size in the zip directory."""
+    with zf.open(info) as fh:
+        version = np.lib.format.read_magic(fh)
+        if version not in _NPY_VERSIONS:
+            raise ValueError(f"array {name!r} has .npy version {version}")
+        shape, _, dtype = _NPY_VERSIONS[version](fh)
+        header = fh.tell()
+    if dtype.hasobject:
+        raise ValueError(f"array {name!r} holds Python objects (no pickle in vslearn files)")
+    if spec is not None and (tuple(shape) != spec.shape or dtype != np.dtype(spec.dtype)):
+        raise ValueError(
+            f"array {name!r} is {dtype.str} {tuple(shape)}, expected {spec.dtype} {spec.shape}"
+        )
+    if header + math.prod(shape) * dtype.itemsize != info.file_size:
+        raise ValueError(f"array {name!r}: its size in the zip disagrees with its .npy header")
+
+
+def _read_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo) -> np.ndarray:
+    with zf.open(info) as fh:
+        array = np.lib.format.read_array(fh, allow_pickle=False)
+        if fh.read(1):  # reading to the end also checks the member's CRC
+            raise ValueError(f"member {info.filename!r} has bytes after its array")
+    return array
+
+
+def load_npz(
+    path: str | Path,
+    expected: dict[str, ArraySpec] | None = None,
+    max_bytes: int = MAX_NPZ_BYTES,
+) -> dict[str, np.ndarray]:
+    """The arrays of a .npz file, never pickled; ``expected`` (name -> ArraySpec): exactly
+    these members with these shapes and dtypes. The zip directory and every .npy header
+    are checked against ``expected`` and ``max_bytes`` before any array is loaded, so a
+    zip bomb or an unused huge member costs nothing; a damaged archive is BadInput."""
     path = Path(path)
     try:
-        with np.load(path, allow_pickle=False) as data:
-            return {k: data[k] for k in data.files}
+        with zipfile.ZipFile(path) as zf:
+            members = _npz_directory(zf, expected, max_bytes)
+            for name, info in members.items():
+                _check_npy_header(zf, name, info, None if expected is None else expected[name])
+            return {name: _read_member(zf, info) for name, info in members.items()}
     except FileNotFoundError:
         raise BadInput(path, "no such file") from None
-    except (ValueError, OSError) as exc:
+    except IsADirectoryError:
+        raise BadInput(path, "is a folder, expected a .npz file") from None
+    except PermissionError:
+        raise BadInput(path, "cannot be read (permission denied)") from None
+    except _NPZ_ERRORS as exc:
         raise BadInput(path, f"not a readable .npz archive ({exc})") from None

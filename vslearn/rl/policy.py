@@ -30,14 +30,13 @@ from vslearn.actions import ROBOT_ACTIONS, ActionSet, action_command
 from vslearn.errors import BadInput, VslearnError
 from vslearn.logs.artifacts import (
     atomic_path,
-    load_npz,
-    read_versioned_json,
     save_npz_atomic,
     write_json_atomic,
 )
 from vslearn.rl.discretise import Discretiser, TargetBins
 from vslearn.rl.estimator import CvaModel, StateEstimator, load_model, observe
 from vslearn.rl.modular import RELEARN, Kernel, ModularController, Module, ModuleSpec
+from vslearn.rl.policy_check import read_policy_folder
 from vslearn.rl.qlearning import QTable
 from vslearn.world.behaviours import Behaviour, register_behaviour
 
@@ -334,37 +333,41 @@ class Policy:
 
 
 def load_policy(folder: str | Path) -> Policy:
-    """Read a policy folder (checks the format, the arrays and the model files' sha256)."""
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise BadInput(folder, "no such policy folder")
-    meta = read_versioned_json(folder / "policy.json", "vslearn.policy", (1,))
-    arrays = load_npz(folder / str(meta.get("arrays", "policy.npz")))
-    role = meta.get("role")
-    if not isinstance(role, str) or not role:
-        raise BadInput(folder / "policy.json", f"role {role!r} is not a robot's name")
-    if role not in ("passer", "shooter") and not meta.get("actions"):
-        raise BadInput(
-            folder / "policy.json", f"role {role!r} is not passer or shooter and has no actions"
-        )
-    if meta.get("actions"):
-        try:
-            ActionSet.from_json(meta["actions"])
-        except (KeyError, TypeError, ValueError) as exc:
-            raise BadInput(folder / "policy.json", f"bad actions record: {exc}") from None
+    """Read a policy folder, checked whole by :func:`vslearn.rl.policy_check.read_policy_folder`
+    (policy.json, the files it names, the arrays), then its model files (sha256, and the key,
+    l and n policy.json records for each): BadInput naming the file at fault."""
+    files = read_policy_folder(folder)
+    meta, doc = files.meta, files.doc
     models = {}
-    for entry in meta.get("models", []):
-        path = folder / entry["file"]
-        if not path.is_file():
-            raise BadInput(path, "model file of the policy is missing")
+    for entry, path in files.models:
         if entry.get("sha256") and _sha256(path) != entry["sha256"]:
             raise BadInput(
                 path, "model file differs from the one the policy was trained with (sha256)"
             )
         model = load_model(path)
+        recorded = (entry["key"], entry.get("l", model.l), entry.get("n", model.n))
+        if recorded != (model.key, model.l, model.n):
+            raise BadInput(
+                path,
+                f"is the model {model.key} (l={model.l}, n={model.n}); policy.json "
+                f"records {recorded[0]} (l={recorded[1]}, n={recorded[2]})",
+            )
         models[model.key] = model
-    controller = build_controller(role, meta, arrays, folder / "policy.json")
-    return Policy(role, models, controller, meta, str(folder))
+    for name, targets in meta["discretisation"].items():
+        for b in targets:
+            if b["model"] not in models:
+                raise BadInput(doc, f"discretisation.{name} reads {b['model']!r}, not in models")
+            if b["dims"] > models[b["model"]].n:
+                raise BadInput(
+                    doc,
+                    f"discretisation.{name} bins {b['dims']} components of "
+                    f"{b['model']}, whose state has {models[b['model']].n}",
+                )
+    controller = build_controller(meta["role"], meta, files.arrays, doc)
+    try:
+        return Policy(meta["role"], models, controller, meta, str(folder))
+    except VslearnError as exc:  # e.g. models whose inputs are not the actions' commands
+        raise BadInput(doc, str(exc)) from None
 
 
 class PolicyBehaviour(Behaviour):
