@@ -212,6 +212,12 @@ _NPY_VERSIONS = {
     (1, 0): np.lib.format.read_array_header_1_0,
     (2, 0): np.lib.format.read_array_header_2_0,
 }
+
+
+class _NpzRefused(ValueError):
+    """An .npz whose directory or headers break the reader's expectations (its own message)."""
+
+
 #: what a damaged zip or .npy raises inside zipfile, zlib and numpy
 _NPZ_ERRORS = (
     zipfile.BadZipFile,
@@ -243,20 +249,22 @@ def _npz_directory(zf: zipfile.ZipFile, expected, max_bytes: int) -> dict[str, z
     for info in zf.infolist():
         name = info.filename.removesuffix(".npy")
         if name == info.filename or name in members:
-            raise ValueError(f"unexpected member {info.filename!r}")
+            raise _NpzRefused(f"unexpected member {info.filename!r}")
         if info.flag_bits & 0x1 or info.compress_type not in _ZIP_METHODS:
-            raise ValueError(
+            raise _NpzRefused(
                 f"member {info.filename!r} is encrypted or compressed by another method"
             )
         members[name] = info
-    if expected is not None:
-        for name in sorted(set(members) - set(expected)):
-            raise ValueError(f"holds an array {name!r} that is not declared")
-        for name in sorted(set(expected) - set(members)):
-            raise ValueError(f"lacks the array {name!r}")
+    declared = members if expected is None else expected
+    extra = sorted(set(members) - set(declared))
+    if extra:
+        raise _NpzRefused(f"holds an array {extra[0]!r} that is not declared")
+    missing = sorted(set(declared) - set(members))
+    if missing:
+        raise _NpzRefused(f"lacks the array {missing[0]!r}")
     total = sum(info.file_size for info in members.values())
     if total > max_bytes:
-        raise ValueError(
+        raise _NpzRefused(
             f"arrays of {total} bytes uncompressed (at most {max_bytes}, MAX_NPZ_BYTES)"
         )
     return members
@@ -267,24 +275,24 @@ def _check_npy_header(zf: zipfile.ZipFile, name: str, info: zipfile.ZipInfo, spe
     with zf.open(info) as fh:
         version = np.lib.format.read_magic(fh)
         if version not in _NPY_VERSIONS:
-            raise ValueError(f"array {name!r} has .npy version {version}")
+            raise _NpzRefused(f"array {name!r} has .npy version {version}")
         shape, _, dtype = _NPY_VERSIONS[version](fh)
         header = fh.tell()
     if dtype.hasobject:
-        raise ValueError(f"array {name!r} holds Python objects (no pickle in vslearn files)")
+        raise _NpzRefused(f"array {name!r} holds Python objects (no pickle in vslearn files)")
     if spec is not None and (tuple(shape) != spec.shape or dtype != np.dtype(spec.dtype)):
-        raise ValueError(
+        raise _NpzRefused(
             f"array {name!r} is {dtype.str} {tuple(shape)}, expected {spec.dtype} {spec.shape}"
         )
     if header + math.prod(shape) * dtype.itemsize != info.file_size:
-        raise ValueError(f"array {name!r}: its size in the zip disagrees with its .npy header")
+        raise _NpzRefused(f"array {name!r}: its size in the zip disagrees with its .npy header")
 
 
 def _read_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo) -> np.ndarray:
     with zf.open(info) as fh:
         array = np.lib.format.read_array(fh, allow_pickle=False)
         if fh.read(1):  # reading to the end also checks the member's CRC
-            raise ValueError(f"member {info.filename!r} has bytes after its array")
+            raise _NpzRefused(f"member {info.filename!r} has bytes after its array")
     return array
 
 
@@ -310,5 +318,7 @@ def load_npz(
         raise BadInput(path, "is a folder, expected a .npz file") from None
     except PermissionError:
         raise BadInput(path, "cannot be read (permission denied)") from None
+    except _NpzRefused as exc:
+        raise BadInput(path, str(exc)) from None
     except _NPZ_ERRORS as exc:
         raise BadInput(path, f"not a readable .npz archive ({exc})") from None

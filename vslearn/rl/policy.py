@@ -34,7 +34,7 @@ from vslearn.logs.artifacts import (
     write_json_atomic,
 )
 from vslearn.rl.discretise import Discretiser, TargetBins
-from vslearn.rl.estimator import CvaModel, StateEstimator, load_model, observe
+from vslearn.rl.estimator import CvaModel, StateEstimator, observe
 from vslearn.rl.modular import RELEARN, Kernel, ModularController, Module, ModuleSpec
 from vslearn.rl.policy_check import read_policy_folder
 from vslearn.rl.qlearning import QTable
@@ -334,40 +334,15 @@ class Policy:
 
 def load_policy(folder: str | Path) -> Policy:
     """Read a policy folder, checked whole by :func:`vslearn.rl.policy_check.read_policy_folder`
-    (policy.json, the files it names, the arrays), then its model files (sha256, and the key,
-    l and n policy.json records for each): BadInput naming the file at fault."""
+    (policy.json, the files it names, the model files, the arrays): BadInput naming the file
+    at fault."""
     files = read_policy_folder(folder)
-    meta, doc = files.meta, files.doc
-    models = {}
-    for entry, path in files.models:
-        if entry.get("sha256") and _sha256(path) != entry["sha256"]:
-            raise BadInput(
-                path, "model file differs from the one the policy was trained with (sha256)"
-            )
-        model = load_model(path)
-        recorded = (entry["key"], entry.get("l", model.l), entry.get("n", model.n))
-        if recorded != (model.key, model.l, model.n):
-            raise BadInput(
-                path,
-                f"is the model {model.key} (l={model.l}, n={model.n}); policy.json "
-                f"records {recorded[0]} (l={recorded[1]}, n={recorded[2]})",
-            )
-        models[model.key] = model
-    for name, targets in meta["discretisation"].items():
-        for b in targets:
-            if b["model"] not in models:
-                raise BadInput(doc, f"discretisation.{name} reads {b['model']!r}, not in models")
-            if b["dims"] > models[b["model"]].n:
-                raise BadInput(
-                    doc,
-                    f"discretisation.{name} bins {b['dims']} components of "
-                    f"{b['model']}, whose state has {models[b['model']].n}",
-                )
-    controller = build_controller(meta["role"], meta, files.arrays, doc)
+    role = files.meta["role"]
+    controller = build_controller(role, files.meta, files.arrays, files.doc)
     try:
-        return Policy(meta["role"], models, controller, meta, str(folder))
+        return Policy(role, files.models, controller, files.meta, str(folder))
     except VslearnError as exc:  # e.g. models whose inputs are not the actions' commands
-        raise BadInput(doc, str(exc)) from None
+        raise BadInput(files.doc, str(exc)) from None
 
 
 class PolicyBehaviour(Behaviour):

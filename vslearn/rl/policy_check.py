@@ -12,6 +12,7 @@ a :class:`~vslearn.errors.BadInput` naming the file at fault, so ``train --init-
 
 from __future__ import annotations
 
+import hashlib
 import math
 import re
 from dataclasses import dataclass
@@ -24,21 +25,29 @@ from vslearn.actions import ROBOT_ACTIONS, ActionSet
 from vslearn.errors import BadInput
 from vslearn.logs.artifacts import MAX_NPZ_BYTES, ArraySpec, load_npz, read_versioned_json
 from vslearn.rl.discretise import LOST_CODES, bins_list
+from vslearn.rl.estimator import CvaModel, load_model
 
 FAMILY = "vslearn.policy"
 _NAME = re.compile(r"[A-Za-z0-9_.-]+")
 _SHA256 = re.compile(r"[0-9a-f]{64}")
 FLOAT, INT = "<f8", "<i8"
+_KINDS = {
+    "int": "an integer",
+    "number": "a number",
+    "str": "a non-empty string",
+    "bool": "true or false",
+    "list": "a list",
+    "record": "a record (JSON object)",
+}
 
 
 @dataclass
 class PolicyFiles:
-    """A checked policy folder: its document, its arrays, and the model files it names
-    (each entry of ``models`` with its resolved path)."""
+    """A checked policy folder: its document, its arrays and its models (by key)."""
 
     meta: dict
     arrays: dict[str, np.ndarray]
-    models: list[tuple[dict, Path]]
+    models: dict[str, CvaModel]
     doc: Path
 
 
@@ -74,7 +83,7 @@ class _Fields:
             "record": isinstance(value, dict),
         }[kind]
         if not ok:
-            self.fail(f"{where}{key} must be a {kind}, not {value!r}")
+            self.fail(f"{where}{key} must be {_KINDS[kind]}, not {value!r}")
         return value
 
     def count(self, record: dict, key: str, where: str, low: int = 1, default=None) -> int:
@@ -118,6 +127,45 @@ def _model_entries(f: _Fields, meta: dict, folder: Path) -> list[tuple[dict, Pat
             raise BadInput(path, "model file of the policy is missing")
         out.append((entry, path))
     return out
+
+
+def _sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _load_models(f: _Fields, entries: list[tuple[dict, Path]]) -> dict[str, CvaModel]:
+    """The model files (each checked by :func:`vslearn.sysid.model_file.load_model`): the
+    ones the policy was trained with (sha256), and the key, l and n policy.json records."""
+    models = {}
+    for i, (entry, path) in enumerate(entries):
+        if entry.get("sha256") and _sha256(path) != entry["sha256"]:
+            raise BadInput(
+                path, "model file differs from the one the policy was trained with (sha256)"
+            )
+        model = load_model(path)
+        recorded = (entry["key"], entry.get("l", model.l), entry.get("n", model.n))
+        if recorded != (model.key, model.l, model.n):
+            f.fail(
+                f"models[{i}] records {recorded[0]} (l={recorded[1]}, n={recorded[2]}), but "
+                f"{entry['file']} is {model.key} (l={model.l}, n={model.n})"
+            )
+        models[model.key] = model
+    return models
+
+
+def _check_bins_read_models(f: _Fields, meta: dict, models: dict[str, CvaModel]) -> None:
+    """Every target's bins read a model of the policy, and no more components than its state
+    has."""
+    for name, targets in meta["discretisation"].items():
+        for j, b in enumerate(targets if isinstance(targets, list) else []):
+            key = b.get("model") if isinstance(b, dict) else None
+            if key not in models:
+                f.fail(f"discretisation.{name}[{j}] reads {key!r}, which is not in models")
+            if _is_int(b.get("dims")) and b["dims"] > models[key].n:
+                f.fail(
+                    f"discretisation.{name}[{j}] bins {b['dims']} components of {key}, "
+                    f"whose state has {models[key].n}"
+                )
 
 
 def _target_specs(f: _Fields, meta: dict, name: str, targets: int) -> list[tuple[str, list, int]]:
@@ -276,8 +324,9 @@ def read_policy_folder(folder: str | Path) -> PolicyFiles:
     f.get(meta, "seed", "", "int", need=False)
     estimator = f.get(meta, "estimator", "", "record", {}, need=False)
     f.get(estimator, "fill", "estimator.", "bool", need=False)
-    models = _model_entries(f, meta, folder)
+    models = _load_models(f, _model_entries(f, meta, folder))
     specs = expected_arrays(meta, doc)
+    _check_bins_read_models(f, meta, models)
     arrays_path = inside(folder, meta.get("arrays", "policy.npz"), doc, "arrays")
     arrays = load_npz(arrays_path, specs)
     check_arrays(arrays, meta, arrays_path)

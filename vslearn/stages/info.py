@@ -158,7 +158,9 @@ def describe_json(path: Path) -> dict[str, Any]:
     data = read_json(path)
     if not isinstance(data, dict) or "format" not in data:
         raise BadInput(path, "not a vslearn model or policy file (no 'format' field)")
-    fmt = str(data["format"])
+    fmt = data["format"]
+    if not isinstance(fmt, str):
+        raise BadInput(path, f"format is {fmt!r}, not a string such as vslearn.cva/1")
     _check_contents(path, fmt.split("/")[0])
     out: dict[str, Any] = {"path": str(path), "kind": fmt}
     keys = {
@@ -194,4 +196,6 @@ def _check_contents(path: Path, family: str) -> None:
     elif family == "vslearn.policy":
         from vslearn.rl.policy import load_policy
 
+        if path.name != "policy.json":
+            raise BadInput(path, "a policy document is its folder's policy.json")
         load_policy(path.parent)

@@ -9,13 +9,12 @@ other way round.
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
 
 from vslearn.errors import BadInput
-from vslearn.logs.artifacts import read_versioned_json
+from vslearn.logs.artifacts import read_json, read_versioned_json
 from vslearn.sysid.cva import CRITERIA, CVA, FORMAT, FUTURE_INPUTS, STABILISE
 
 FAMILY = FORMAT.partition("/")[0]
@@ -62,6 +61,9 @@ def load_model(path: str | Path) -> CVA:
     model = model_from_dict(read_versioned_json(path, FAMILY, VERSIONS), path)
     model.path_ = str(path)
     return model
+
+
+_KINDS = {"number": "a number", "bool": "true or false", "str": "a string", "record": "a record"}
 
 
 def _is_int(value: Any) -> bool:
@@ -130,7 +132,7 @@ def _check_optional(data: dict, key: str, path, kind: str, choices=()) -> None:
         "record": isinstance(value, dict),
     }[kind]
     if not ok:
-        want = f"one of {', '.join(choices)}" if choices else f"a {kind}"
+        want = f"one of {', '.join(choices)}" if choices else _KINDS[kind]
         raise BadInput(path, f"{key!r} must be {want}, not {value!r}")
 
 
@@ -203,16 +205,15 @@ def _check_search(search: Any, path) -> None:
 
 
 def is_model_file(path: str | Path) -> bool:
-    """Whether a file is a JSON document of the model family (any version)."""
-    try:
-        data = json.loads(Path(path).read_text())
-    except (OSError, ValueError):
-        return False
+    """Whether a JSON file is a document of the model family (any version). A file that is
+    not readable JSON is BadInput: a damaged model is refused, never passed over as a file
+    of another kind."""
+    data = read_json(path)
     return isinstance(data, dict) and str(data.get("format", "")).startswith(FAMILY + "/")
 
 
 def model_paths(folder: str | Path) -> list[Path]:
-    """The model files of a folder, sorted by name (other JSON files are passed over)."""
+    """The model files of a folder, sorted by name (other JSON documents are passed over)."""
     return [p for p in sorted(Path(folder).glob("*.json")) if is_model_file(p)]
 
 
