@@ -215,7 +215,7 @@ def _folder_digest(folder: str) -> str:
 
 def resolve_policies(folders: list[str | Path]) -> tuple[tuple[str, str], ...]:
     """Policy folders -> ((role, folder), ...), one per role, checked before any episode runs."""
-    from vslearn.logs.artifacts import read_json
+    from vslearn.rl.policy import load_policy
 
     out: dict[str, str] = {}
     for folder in folders:
@@ -223,7 +223,7 @@ def resolve_policies(folders: list[str | Path]) -> tuple[tuple[str, str], ...]:
         doc = folder / "policy.json"
         if not doc.is_file():
             raise BadInput(folder, "not a policy folder (no policy.json)")
-        role = read_json(doc).get("role") if isinstance(read_json(doc), dict) else None
+        role = load_policy(folder).role  # the one check of a policy folder, before any episode
         if role not in ROLES:
             raise BadInput(doc, f"role must be shooter or passer, not {role!r}")
         if role in out:

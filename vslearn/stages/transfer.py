@@ -49,6 +49,9 @@ def _check(cfg: TransferConfig) -> None:
     for role in ("passer", "shooter"):
         if not (Path(getattr(cfg, role)) / "policy.json").is_file():
             raise BadInput(getattr(cfg, role), "not a policy folder (no policy.json)")
+        from vslearn.rl.policy import load_policy
+
+        load_policy(getattr(cfg, role))  # the one check, before any trial is collected
     if cfg.relearn_env == "sim" and _is_log_folder(cfg.world):
         raise VslearnError("--relearn-env sim needs a world profile, not a folder of logs")
     if not _is_log_folder(cfg.world):
