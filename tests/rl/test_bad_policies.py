@@ -98,7 +98,7 @@ def test_the_zip_bomb_is_refused_without_inflating_it(made):
     case = made[3]["npz_zip_bomb_member"]
     assert case.blamed.stat().st_size < BOMB_BYTES // 100
     tracemalloc.start()
-    with pytest.raises(BadInput, match="'bomb' that is not declared"):
+    with pytest.raises(BadInput, match="'bomb' that policy.json does not declare"):
         load_policy(case.path)
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()

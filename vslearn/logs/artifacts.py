@@ -243,7 +243,9 @@ class ArraySpec:
         return math.prod(self.shape) * np.dtype(self.dtype).itemsize
 
 
-def _npz_directory(zf: zipfile.ZipFile, expected, max_bytes: int) -> dict[str, zipfile.ZipInfo]:
+def _npz_directory(
+    zf: zipfile.ZipFile, expected, max_bytes: int, declared_by: str
+) -> dict[str, zipfile.ZipInfo]:
     """The members by array name, checked against ``expected`` and the size bound."""
     members: dict[str, zipfile.ZipInfo] = {}
     for info in zf.infolist():
@@ -258,10 +260,10 @@ def _npz_directory(zf: zipfile.ZipFile, expected, max_bytes: int) -> dict[str, z
     declared = members if expected is None else expected
     extra = sorted(set(members) - set(declared))
     if extra:
-        raise _NpzRefused(f"holds an array {extra[0]!r} that is not declared")
+        raise _NpzRefused(f"holds an array {extra[0]!r} that {declared_by} does not declare")
     missing = sorted(set(declared) - set(members))
     if missing:
-        raise _NpzRefused(f"lacks the array {missing[0]!r}")
+        raise _NpzRefused(f"lacks the array {missing[0]!r} that {declared_by} declares")
     total = sum(info.file_size for info in members.values())
     if total > max_bytes:
         raise _NpzRefused(
@@ -270,7 +272,9 @@ def _npz_directory(zf: zipfile.ZipFile, expected, max_bytes: int) -> dict[str, z
     return members
 
 
-def _check_npy_header(zf: zipfile.ZipFile, name: str, info: zipfile.ZipInfo, spec) -> None:
+def _check_npy_header(
+    zf: zipfile.ZipFile, name: str, info: zipfile.ZipInfo, spec, declared_by: str
+) -> None:
     """A member's .npy header against its spec and its size in the zip directory."""
     with zf.open(info) as fh:
         version = np.lib.format.read_magic(fh)
@@ -282,7 +286,8 @@ def _check_npy_header(zf: zipfile.ZipFile, name: str, info: zipfile.ZipInfo, spe
         raise _NpzRefused(f"array {name!r} holds Python objects (no pickle in vslearn files)")
     if spec is not None and (tuple(shape) != spec.shape or dtype != np.dtype(spec.dtype)):
         raise _NpzRefused(
-            f"array {name!r} is {dtype.str} {tuple(shape)}, expected {spec.dtype} {spec.shape}"
+            f"array {name!r} is {dtype.str} {tuple(shape)}; {declared_by} declares "
+            f"{spec.dtype} {spec.shape}"
         )
     if header + math.prod(shape) * dtype.itemsize != info.file_size:
         raise _NpzRefused(f"array {name!r}: its size in the zip disagrees with its .npy header")
@@ -300,17 +305,20 @@ def load_npz(
     path: str | Path,
     expected: dict[str, ArraySpec] | None = None,
     max_bytes: int = MAX_NPZ_BYTES,
+    declared_by: str = "the reader",
 ) -> dict[str, np.ndarray]:
     """The arrays of a .npz file, never pickled; ``expected`` (name -> ArraySpec): exactly
-    these members with these shapes and dtypes. The zip directory and every .npy header
+    these members with these shapes and dtypes (``declared_by``: who declares them, for the
+    messages). The zip directory and every .npy header
     are checked against ``expected`` and ``max_bytes`` before any array is loaded, so a
     zip bomb or an unused huge member costs nothing; a damaged archive is BadInput."""
     path = Path(path)
     try:
         with zipfile.ZipFile(path) as zf:
-            members = _npz_directory(zf, expected, max_bytes)
+            members = _npz_directory(zf, expected, max_bytes, declared_by)
             for name, info in members.items():
-                _check_npy_header(zf, name, info, None if expected is None else expected[name])
+                spec = None if expected is None else expected[name]
+                _check_npy_header(zf, name, info, spec, declared_by)
             return {name: _read_member(zf, info) for name, info in members.items()}
     except FileNotFoundError:
         raise BadInput(path, "no such file") from None

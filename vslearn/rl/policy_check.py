@@ -328,6 +328,6 @@ def read_policy_folder(folder: str | Path) -> PolicyFiles:
     specs = expected_arrays(meta, doc)
     _check_bins_read_models(f, meta, models)
     arrays_path = inside(folder, meta.get("arrays", "policy.npz"), doc, "arrays")
-    arrays = load_npz(arrays_path, specs)
+    arrays = load_npz(arrays_path, specs, declared_by=doc.name)
     check_arrays(arrays, meta, arrays_path)
     return PolicyFiles(meta, arrays, models, doc)

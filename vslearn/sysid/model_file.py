@@ -9,12 +9,13 @@ other way round.
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 from typing import Any
 
 from vslearn.errors import BadInput
-from vslearn.logs.artifacts import read_json, read_versioned_json
+from vslearn.logs.artifacts import read_json, read_versioned_json, to_json_text
 from vslearn.sysid.cva import CRITERIA, CVA, FORMAT, FUTURE_INPUTS, STABILISE
 
 FAMILY = FORMAT.partition("/")[0]
@@ -49,8 +50,9 @@ def save_model(
 
 def model_from_dict(data: dict, path: str | Path = "<model>") -> CVA:
     """Rebuild a fitted :class:`~vslearn.sysid.cva.CVA` from a model dict, checked by
-    :func:`check_model_document` first."""
-    check_model_document(data, path)
+    :func:`check_model_document` first, in its file form (numpy arrays and scalars as the
+    JSON that :meth:`CVA.to_dict` would be written as)."""
+    check_model_document(json.loads(to_json_text(data)) if isinstance(data, dict) else data, path)
     return CVA.from_dict(data, path)
 
 
@@ -187,6 +189,12 @@ def check_model_document(data: dict, path: str | Path = "<model>") -> None:
     _check_optional(data, "observer", path, "str")
     _check_optional(data, "target", path, "str")
     _check_optional(data, "basis", path, "record")
+    _check_optional(data, "stop_reason", path, "str")
+    dropped = data.get("dropped_columns")
+    if dropped is not None and not (
+        isinstance(dropped, list) and all(isinstance(c, str) for c in dropped)
+    ):
+        raise BadInput(path, f"'dropped_columns' must be a list of column names, not {dropped!r}")
     _check_search(data.get("search", []), path)
 
 
