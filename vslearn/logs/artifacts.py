@@ -10,7 +10,6 @@ import contextlib
 import json
 import math
 import os
-import re
 import tempfile
 import zipfile
 import zlib
@@ -89,42 +88,14 @@ def write_json_atomic(path: str | Path, obj: Any) -> Path:
     return write_bytes_atomic(path, to_json_text(obj).encode())
 
 
-#: the resource limits of every JSON file vslearn reads (docs/formats.md, *Limits*): a
-#: file larger, nested deeper or holding a longer number is refused before it is parsed,
-#: so a hostile file costs neither memory nor a RecursionError
+#: the resource limits of every JSON file vslearn reads (docs/formats.md, *Limits*): a file
+#: larger is refused before it is read; one nested deeper, or holding an integer of more
+#: digits or a number that overflows a float (1e999 would read as infinity), is refused
+#: before anything of it is used. json's own parser stays the fast C one: the limits are
+#: checked on its result (a nesting too deep for the parser is a RecursionError, caught).
 MAX_JSON_BYTES = 64 * 1024 * 1024
 MAX_JSON_DEPTH = 32
-MAX_JSON_NUMBER_CHARS = 40
-_JSON_STRING = re.compile(r'"(?:[^"\\\x00-\x1f]|\\.)*"')
-
-
-def _json_depth(text: str) -> int:
-    """The deepest nesting of ``[`` and ``{`` outside strings (0 for a scalar)."""
-    if not any(c in text for c in "[{"):
-        return 0
-    bare = _JSON_STRING.sub('""', text).encode("utf-8", "surrogatepass")
-    codes = np.frombuffer(bare, dtype=np.uint8)
-    step = np.isin(codes, (ord("["), ord("{"))).astype(np.int64)
-    step -= np.isin(codes, (ord("]"), ord("}")))
-    return int(np.cumsum(step).max(initial=0))
-
-
-def _json_number(kind: type):
-    """A ``parse_int`` / ``parse_float`` hook: a number of at most MAX_JSON_NUMBER_CHARS
-    characters that a float holds finitely (an overflow such as 1e999 is refused, never
-    read as infinity)."""
-
-    def parse(token: str):
-        if len(token) > MAX_JSON_NUMBER_CHARS:
-            raise _JsonLimit(
-                f"a number of {len(token)} characters (at most {MAX_JSON_NUMBER_CHARS})"
-            )
-        value = kind(token)
-        if not math.isfinite(float(value)):
-            raise _JsonLimit(f"the number {token} is out of range")
-        return value
-
-    return parse
+MAX_JSON_INT_DIGITS = 40
 
 
 def _json_constant(token: str):
@@ -132,7 +103,34 @@ def _json_constant(token: str):
 
 
 class _JsonLimit(ValueError):
-    """A limit of :func:`read_json` hit while parsing."""
+    """A limit of :func:`read_json` hit."""
+
+
+def _check_json_tree(data: Any) -> None:
+    """Depth, integer and float limits over a parsed document (one pass, no recursion)."""
+    big = 10**MAX_JSON_INT_DIGITS
+    stack = [(data, 0)]
+    while stack:
+        node, depth = stack.pop()
+        if type(node) is dict:
+            values = node.values()
+        elif type(node) is list:
+            values = node
+        else:
+            values = (node,)
+            depth -= 1
+        if depth >= MAX_JSON_DEPTH:
+            raise _JsonLimit(f"nested more than {MAX_JSON_DEPTH} deep")
+        for value in values:
+            kind = type(value)
+            if kind is float:
+                if value - value != 0.0:  # inf (NaN never gets here: _json_constant)
+                    raise _JsonLimit("a number out of range (it overflows a float)")
+            elif kind is int:
+                if not -big < value < big:
+                    raise _JsonLimit(f"an integer of more than {MAX_JSON_INT_DIGITS} digits")
+            elif kind is dict or kind is list:
+                stack.append((value, depth + 1))
 
 
 def read_json(path: str | Path) -> Any:
@@ -152,20 +150,20 @@ def read_json(path: str | Path) -> Any:
         raise BadInput(path, "not a text file (expected JSON)") from None
     except OSError as exc:
         raise BadInput(path, f"cannot be read ({exc.strerror or exc})") from None
-    depth = _json_depth(text)
-    if depth > MAX_JSON_DEPTH:
-        raise BadInput(path, f"JSON nested {depth} deep (at most {MAX_JSON_DEPTH})")
     try:
-        return json.loads(
-            text,
-            parse_int=_json_number(int),
-            parse_float=_json_number(float),
-            parse_constant=_json_constant,
-        )
+        data = json.loads(text, parse_constant=_json_constant)
+        _check_json_tree(data)
     except json.JSONDecodeError as exc:
         raise BadInput(path, f"not valid JSON ({exc.msg} at line {exc.lineno})") from None
+    except RecursionError:
+        raise BadInput(path, f"not valid JSON (nested more than {MAX_JSON_DEPTH} deep)") from None
     except _JsonLimit as exc:
         raise BadInput(path, f"not valid JSON ({exc})") from None
+    except ValueError:  # an integer past Python's own digit limit
+        raise BadInput(
+            path, f"not valid JSON (an integer of more than {MAX_JSON_INT_DIGITS} digits)"
+        ) from None
+    return data
 
 
 def read_versioned_json(path: str | Path, family: str, supported: tuple[int, ...] = (1,)) -> dict:
