@@ -43,7 +43,8 @@ def checked_npz():
     from vslearn.logs.artifacts import load_npz
     from vslearn.rl.policy_check import expected_arrays
     doc = Path(folder) / "policy.json"
-    return load_npz(Path(folder) / "policy.npz", expected_arrays(json.loads(doc.read_text()), doc))
+    specs = expected_arrays(json.loads(doc.read_text()), doc)[0]
+    return load_npz(Path(folder) / "policy.npz", specs)
 read = {
     "checked": load_policy,
     "checked-npz": lambda f: checked_npz(),

@@ -371,6 +371,7 @@ POLICY_CASES: dict[str, Callable[[Path], str]] = {
     "modules_empty": _json_edit(lambda d: d.update(modules=[])),
     "module_name_number": _json_edit(_module(0, name=5)),
     "module_name_path": _json_edit(_module(0, name="../x")),
+    "module_name_separator": _json_edit(_module(0, name="shoot__0")),
     "module_n_states_string": _json_edit(_module(0, n_states="169")),
     "module_n_states_wrong": _json_edit(_module(0, n_states=168)),
     "module_tilings_zero": _json_edit(_module(0, tilings=0)),

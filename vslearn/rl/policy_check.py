@@ -156,12 +156,13 @@ def _load_models(f: _Fields, entries: list[tuple[dict, Path]]) -> dict[str, CvaM
 def _check_bins_read_models(f: _Fields, meta: dict, models: dict[str, CvaModel]) -> None:
     """Every target's bins read a model of the policy, and no more components than its state
     has."""
-    for name, targets in meta["discretisation"].items():
-        for j, b in enumerate(targets if isinstance(targets, list) else []):
-            key = b.get("model") if isinstance(b, dict) else None
+    for entry in meta["modules"]:  # checked by expected_arrays
+        name = entry["name"]
+        for j, b in enumerate(meta["discretisation"][name]):
+            key = b["model"]
             if key not in models:
                 f.fail(f"discretisation.{name}[{j}] reads {key!r}, which is not in models")
-            if _is_int(b.get("dims")) and b["dims"] > models[key].n:
+            if b["dims"] > models[key].n:
                 f.fail(
                     f"discretisation.{name}[{j}] bins {b['dims']} components of {key}, "
                     f"whose state has {models[key].n}"
@@ -213,9 +214,10 @@ def _kernel(f: _Fields, entry: dict, where: str) -> int | None:
     return sum(blocks)
 
 
-def expected_arrays(meta: dict, doc: Path) -> dict[str, ArraySpec]:
+def expected_arrays(meta: dict, doc: Path) -> tuple[dict[str, ArraySpec], dict[str, list[int]]]:
     """The arrays policy.json declares: name -> shape and dtype (the layout of
-    :func:`vslearn.rl.policy.controller_arrays`). Also checks the modules' structure."""
+    :func:`vslearn.rl.policy.controller_arrays`), and the bins per component of each edges
+    array. Also checks the modules' structure."""
     f = _Fields(doc)
     n_actions = len(ActionSet.from_json(meta["actions"])) if meta.get("actions") else None
     n_actions = n_actions or len(ROBOT_ACTIONS)
@@ -223,13 +225,14 @@ def expected_arrays(meta: dict, doc: Path) -> dict[str, ArraySpec]:
     if not modules:
         f.fail("modules is empty")
     specs: dict[str, ArraySpec] = {}
+    edge_bins: dict[str, list[int]] = {}
     names, radix, tilings, kernels = set(), [], set(), []
     for i, entry in enumerate(modules):
         where = f"modules[{i}]."
         if not isinstance(entry, dict):
             f.fail(f"modules[{i}] must be a record, not {entry!r}")
         name = f.get(entry, "name", where, "str")
-        if not _NAME.fullmatch(name) or name in names or name == "composite":
+        if not _NAME.fullmatch(name) or "__" in name or name in names or name == "composite":
             f.fail(f"{where}name {name!r} is not a unique module name")
         names.add(name)
         targets = f.get(entry, "targets", where, "list")
@@ -247,9 +250,9 @@ def expected_arrays(meta: dict, doc: Path) -> dict[str, ArraySpec]:
         for j, (_, per, lost) in enumerate(_target_specs(f, meta, name, len(targets))):
             codes *= math.prod(per) + lost
             for k in range(tiles):
-                specs[f"edges__{name}__{j}" + (f"__{k}" if k else "")] = ArraySpec(
-                    (len(per), max(per) - 1), FLOAT
-                )
+                edges = f"edges__{name}__{j}" + (f"__{k}" if k else "")
+                specs[edges] = ArraySpec((len(per), max(per) - 1), FLOAT)
+                edge_bins[edges] = per
         if codes != n_states:
             f.fail(f"{where}n_states = {n_states}, but its bins give {codes} states")
         radix.append(n_states)
@@ -275,26 +278,21 @@ def expected_arrays(meta: dict, doc: Path) -> dict[str, ArraySpec]:
     total = sum(s.nbytes for s in specs.values())
     if total > MAX_NPZ_BYTES:
         f.fail(f"declares arrays of {total} bytes (at most {MAX_NPZ_BYTES}, MAX_NPZ_BYTES)")
-    return specs
+    return specs, edge_bins
 
 
-def check_arrays(arrays: dict[str, np.ndarray], meta: dict, path: Path) -> None:
+def check_arrays(
+    arrays: dict[str, np.ndarray], edge_bins: dict[str, list[int]], path: Path
+) -> None:
     """The loaded arrays' values: Q finite, visits >= 0, kernels finite, edges sorted with
     as many finite inner edges per component as its bins declare (+inf pads after)."""
-    bins = {
-        f"edges__{name}__{j}": bins_list(b["bins"], b["dims"])
-        for name, targets in meta["discretisation"].items()
-        if isinstance(targets, list)
-        for j, b in enumerate(targets)
-    }
     for name, array in arrays.items():
         if name.startswith(("q__", "kernel_")) and not np.isfinite(array).all():
             raise BadInput(path, f"array {name!r} holds non-finite values")
         if name.startswith("visits__") and (array < 0).any():
             raise BadInput(path, f"array {name!r} holds negative visit counts")
         if name.startswith("edges__"):
-            per = bins["__".join(name.split("__")[:3])]
-            for d, (row, b) in enumerate(zip(array, per, strict=True)):
+            for d, (row, b) in enumerate(zip(array, edge_bins[name], strict=True)):
                 inner, pad = row[: b - 1], row[b - 1 :]
                 if not (np.isfinite(inner).all() and np.all(pad == np.inf)):
                     raise BadInput(path, f"array {name!r}: component {d} is not {b - 1} edges")
@@ -325,9 +323,9 @@ def read_policy_folder(folder: str | Path) -> PolicyFiles:
     estimator = f.get(meta, "estimator", "", "record", {}, need=False)
     f.get(estimator, "fill", "estimator.", "bool", need=False)
     models = _load_models(f, _model_entries(f, meta, folder))
-    specs = expected_arrays(meta, doc)
+    specs, edge_bins = expected_arrays(meta, doc)
     _check_bins_read_models(f, meta, models)
     arrays_path = inside(folder, meta.get("arrays", "policy.npz"), doc, "arrays")
     arrays = load_npz(arrays_path, specs, declared_by=doc.name)
-    check_arrays(arrays, meta, arrays_path)
+    check_arrays(arrays, edge_bins, arrays_path)
     return PolicyFiles(meta, arrays, models, doc)
