@@ -44,7 +44,7 @@ def checked_npz():
     from vslearn.rl.policy_check import expected_arrays
     doc = Path(folder) / "policy.json"
     specs = expected_arrays(json.loads(doc.read_text()), doc)[0]
-    return load_npz(Path(folder) / "policy.npz", specs)
+    return load_npz(Path(folder) / "policy.npz", specs, declared_by="policy.json")
 read = {
     "checked": load_policy,
     "checked-npz": lambda f: checked_npz(),
