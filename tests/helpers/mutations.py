@@ -115,9 +115,14 @@ def _read_table(path: Path):
 
 
 def _model(folder: Path) -> Path:
-    from tests.helpers.rl import write_model
+    """A model file as vslearn writes it (with its digest)."""
+    import json
 
-    return write_model(folder, "shooter", "ball", l=2, n=2)
+    from tests.helpers.rl import write_model
+    from vslearn.logs.artifacts import write_json_atomic
+
+    path = write_model(folder, "shooter", "ball", l=2, n=2)
+    return write_json_atomic(path, json.loads(path.read_text()))
 
 
 def _read_model(path: Path):

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from vslearn.errors import BadInput
+from vslearn.logs.digest import check_digest, with_digest
 from vslearn.logs.leftovers import temp_prefix
 
 
@@ -87,8 +88,14 @@ def to_json_text(obj: Any) -> str:
 
 
 def write_json_atomic(path: str | Path, obj: Any) -> Path:
-    """Write ``obj`` (dicts, lists, numpy arrays, numbers) as JSON, atomically."""
-    return write_bytes_atomic(path, to_json_text(obj).encode())
+    """Write ``obj`` (dicts, lists, numpy arrays, numbers) as JSON, atomically.
+
+    A versioned artifact (a dict with a ``"format": "vslearn.…"`` field) gets its content
+    digest (:mod:`vslearn.logs.digest`), which :func:`read_versioned_json` checks."""
+    doc = _jsonable(obj)
+    if isinstance(doc, dict) and str(doc.get("format", "")).startswith("vslearn."):
+        doc = with_digest(doc)
+    return write_bytes_atomic(path, to_json_text(doc).encode())
 
 
 #: the resource limits of every JSON file vslearn reads (docs/formats.md, *Limits*): a file
@@ -191,6 +198,7 @@ def read_versioned_json(path: str | Path, family: str, supported: tuple[int, ...
             + ",".join(map(str, supported))
             + ")",
         )
+    check_digest(data, path)
     return data
 
 
