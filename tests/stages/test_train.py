@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -120,7 +121,10 @@ def test_resumed_run_ends_with_the_same_policy(tmp_path, models, role, stop):
     )
     train_role(models, role, tmp_path / "full", **kw)
     part = train_role(models, role, tmp_path / "cut", stop_after=stop, **kw)
-    assert not part["complete"] and (tmp_path / "cut" / "checkpoint" / "state.json").is_file()
+    # the checkpoint is in the run's staging folder beside --out, which stays as it was
+    checkpoint = Path(part["checkpoint"])
+    assert not part["complete"] and (checkpoint / "state.json").is_file()
+    assert checkpoint.parent.parent == tmp_path and checkpoint.parent.name.startswith(".cut.")
     assert not (tmp_path / "cut" / "policy.json").exists()
     done = train_role(models, role, tmp_path / "cut", resume=True, **kw)
     assert done["complete"]

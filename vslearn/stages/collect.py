@@ -27,6 +27,7 @@ from typing import Any
 
 from vslearn.config import ADVANCED, scenario_setting, seed_setting, setting
 from vslearn.errors import BadInput, VslearnError
+from vslearn.logs.outputs import locks_output
 from vslearn.progress import log
 
 FORMAT = "vslearn.episode/1"
@@ -390,6 +391,65 @@ def _existing(path: Path, fingerprint: str) -> dict[str, Any] | None:
     }
 
 
+def _refuse_other_settings(out: Path, fingerprint: str, config, profile, start_ns: int) -> None:
+    """Episodes of one folder are one data set: any episode file there (whatever its index)
+    written with other settings stops the run, naming what differs (no option replaces
+    them: the user removes them or picks another --out)."""
+    from vslearn.logs.readers import open_log
+
+    for path in sorted(out.glob("episode_*.mcap")):
+        try:
+            meta = open_log(path).metadata().get("vslearn", {})
+        except VslearnError:
+            continue  # unreadable: rewritten if in this run's range, else not ours
+        if meta.get("fingerprint") in (None, fingerprint):
+            continue
+        differs = ", ".join(_differences(meta, config, profile, start_ns)) or (
+            "the policies' contents or vslearn's episode format"
+        )
+        raise BadInput(
+            out,
+            f"holds episodes of other settings ({path.name}: {differs}); remove them or use "
+            "another --out folder",
+        )
+
+
+def _differences(meta: dict, config, profile, start_ns: int) -> list[str]:
+    """What an episode's ``vslearn`` metadata record says was set otherwise."""
+
+    def value(key: str):
+        text = meta.get(key)
+        try:
+            return json.loads(text)
+        except (TypeError, ValueError):
+            return text
+
+    behaviours = value("behaviours") or {}
+    ours = {
+        "seed": config.seed,
+        "scenario": config.scenario,
+        "world": profile.name,
+        "images": config.images,
+        "steps": config.steps or profile.max_steps(config.scenario),
+        "behaviours": {r: n for r, n in sorted(config.behaviours().items())},
+    }
+    theirs = {
+        "seed": value("seed"),
+        "scenario": value("scenario"),
+        "world": value("profile_name"),
+        "images": value("images"),
+        "steps": value("max_steps"),
+        "behaviours": {r: (b or {}).get("name") for r, b in sorted(behaviours.items())},
+    }
+    found = [f"{k} {theirs[k]!r} here, {ours[k]!r} now" for k in ours if theirs[k] != ours[k]]
+    if value("profile") not in (None, profile.to_dict()) and theirs["world"] == ours["world"]:
+        found.append(f"world profile {profile.name!r} with other parameters")
+    if config.start_time.strip().lower() != "now" and value("run_start_time") != iso_time(start_ns):
+        found.append(f"start time {value('run_start_time')!r} here, {iso_time(start_ns)!r} now")
+    return found
+
+
+@locks_output("collect", lambda args: args["config"].out)
 def collect(
     config: CollectConfig,
     executor: str = "local",
@@ -419,6 +479,7 @@ def collect(
         make_behaviour("policy", role, path=folder, epsilon=config.epsilon)
     fingerprint = config.fingerprint(profile.to_dict() | {"source": ""})
     start_ns = start_time_ns(config.start_time)  # "now": once, for every episode of the run
+    _refuse_other_settings(out, fingerprint, config, profile, start_ns)
     results: dict[int, dict] = {}
     todo = []
     for index in range(config.episodes):

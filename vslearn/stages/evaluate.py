@@ -17,6 +17,7 @@ import numpy as np
 import pyarrow as pa
 
 from vslearn.errors import BadInput, VslearnError
+from vslearn.logs import outputs
 from vslearn.logs.artifacts import write_json_atomic
 from vslearn.logs.tables import write_table_atomic
 from vslearn.parallel import get_executor
@@ -216,6 +217,7 @@ def rows_table(rows: list[dict]) -> pa.Table:
     return pa.table({k: [r[k] for r in rows] for k in keys})
 
 
+@outputs.locks_output("evaluate", "out")
 def evaluate(
     config: EvaluateConfig,
     out: str | Path,
@@ -253,7 +255,6 @@ def evaluate(
         workers=workers,
     )
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     summary = summarise(rows, str(getattr(profile, "name", world)))
     summary["scenario"] = scenario
     summary["seed"] = seed
@@ -267,16 +268,17 @@ def evaluate(
         ]
     from vslearn.report.evaluate import write_report
 
-    write_report(out, rows, summary, training or [])
-    write_table_atomic(rows_table(rows), out / "results.parquet")
-    if others:
-        labelled = [
-            {"run": label, **r}
-            for (label, _, _), played in zip(others, other_rows, strict=True)
-            for r in played
-        ]
-        write_table_atomic(rows_table(labelled), out / "comparison.parquet")
-    write_json_atomic(out / "summary.json", summary)
+    with outputs.staged_folder(out) as stage:  # the evaluation folder replaced as a whole
+        write_report(stage, rows, summary, training or [])
+        write_table_atomic(rows_table(rows), stage / "results.parquet")
+        if others:
+            labelled = [
+                {"run": label, **r}
+                for (label, _, _), played in zip(others, other_rows, strict=True)
+                for r in played
+            ]
+            write_table_atomic(rows_table(labelled), stage / "comparison.parquet")
+        write_json_atomic(stage / "summary.json", summary)
     log(
         f"{out}: {summary['trials']} trials, pass {summary['pass_success']}, shoot {summary['shoot_success']}"
     )

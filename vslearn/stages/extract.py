@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from vslearn.errors import BadInput, VslearnError
+from vslearn.logs.outputs import locks_output
 from vslearn.logs.readers import IMAGE_FILE_TYPE, IMAGE_FOLDER_TOPIC, find_inputs, open_log
 from vslearn.logs.ros_msgs import IMAGE_TYPES
 from vslearn.logs.tables import (
@@ -651,6 +652,7 @@ def _run_task(task: _Task) -> dict:
 
 
 # --------------------------------------------------------------------------- entry point
+@locks_output("extract", "out")
 def extract(config: ExtractConfig, inputs: list[Path], out: Path, *, executor=None) -> dict:
     """Extract the feature table of ``inputs`` (logs, bags, image folders, or folders of them).
 

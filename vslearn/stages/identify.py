@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from vslearn.errors import BadInput, VslearnError
+from vslearn.logs import outputs
 from vslearn.progress import log
 from vslearn.sysid.config import IdentifyConfig, IdentifyExtract
 from vslearn.sysid.search import CVASearch
@@ -92,6 +93,7 @@ def summary_row(model: dict) -> dict[str, Any]:
 # --------------------------------------------------------------------------- entry point
 
 
+@outputs.locks_output("identify", "out")
 def identify(
     config: IdentifyConfig,
     inputs: list[str | Path],
@@ -155,13 +157,14 @@ def identify(
     if validate:
         validation = run_validation(models, [Path(p) for p in validate], config)
 
-    files = []
-    for model in models:
-        files.append(
-            str(write_json_atomic(out / model_file_name(model["observer"], model["target"]), model))
-        )
-    if validation:
-        files += write_validation(out, models, validation)
+    with outputs.staged_folder(out) as stage:  # the model set replaced as a whole
+        files = [
+            str(write_json_atomic(stage / model_file_name(m["observer"], m["target"]), m))
+            for m in models
+        ]
+        if validation:
+            files += write_validation(stage, models, validation)
+    files = [outputs.final_name(f, stage, out) for f in files]
     rows = [summary_row(m) for m in models]
     for m, r in zip(models, results, strict=True):
         log(

@@ -25,6 +25,7 @@ from pathlib import Path
 
 from vslearn.config import check_choice, seed_setting, setting
 from vslearn.errors import VslearnError
+from vslearn.logs.outputs import locks_output
 from vslearn.progress import log
 
 STATE_FILE = "pipeline.json"
@@ -297,6 +298,7 @@ def _train_settings(out: Path, budget: Budget) -> None:
     write_bytes_atomic(out / TRAIN_SETTINGS, text.encode())
 
 
+@locks_output("pipeline", lambda args: args["config"].out)
 def run_pipeline(
     config: PipelineConfig,
     runner: Callable[[list[str]], int],

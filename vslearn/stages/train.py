@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from vslearn.errors import BadInput, VslearnError
+from vslearn.logs import outputs
 from vslearn.progress import format_duration, log, progress_bar
 from vslearn.rl.checkpoint import load_checkpoint, save_checkpoint
 from vslearn.rl.config import TrainConfig
@@ -22,8 +23,10 @@ from vslearn.rl.policy import POLICY_FORMAT, own_robot_record, save_policy
 from vslearn.rl.setup import build_modules, make_env, role_models, sample_states, scenarios
 
 CHECKPOINT_DIR = "checkpoint"
+CHECKPOINT_MARK = f"{CHECKPOINT_DIR}/state.json"
 
 
+@outputs.locks_output("train", "out")
 def train(
     config: TrainConfig,
     models: str | Path,
@@ -45,6 +48,10 @@ def train(
     checkpoint is kept); ``env_factory(role, models, config)`` replaces the sim world (tests,
     other simulators): one without ``outputs()`` (the camera features per model) learns
     without shaping.
+
+    The run writes in a staging folder beside ``out`` (its checkpoint too) that replaces
+    ``out`` once the policy is complete; an interrupted run leaves ``out`` as it was and its
+    staging folder for ``resume`` to continue (:mod:`vslearn.logs.outputs`).
     """
     if config.env in ("log", "model") and data is None:
         raise VslearnError(f"--env {config.env} needs --data FILE.parquet (logged transitions)")
@@ -68,7 +75,10 @@ def train(
     partner = _partner(passer, config)
     env, dataset, config = _environment(config, model_set, data, partner, env_factory)
 
-    ckpt = out / CHECKPOINT_DIR
+    # kept (for --resume) when the run stops or fails after its first checkpoint, else
+    # removed when the lock is released
+    stage = outputs.new_staging(out, keep_if=CHECKPOINT_MARK, resume=resume)
+    ckpt = stage / CHECKPOINT_DIR
     if start is not None:
         start.use_rows(data, dataset, role, config.init_policy)
     warmup = None
@@ -77,16 +87,11 @@ def train(
         log(f"train: resuming from {ckpt} at episode {len(progress.rows)}")
     else:
         if resume:
-            log(f"train: nothing to resume in {ckpt}; starting")
+            log(f"train: nothing to resume for {out}; starting")
         samples, warmup = _samples(config, model_set, env, dataset)
         build = lambda: build_modules(role, samples, config, model_set)  # noqa: E731
         controller = build() if start is None else start.controller(build, model_set, log)
         progress = Progress()
-        if ckpt.exists():
-            shutil.rmtree(ckpt)
-        # a fresh run replaces any policy in --out: drop its marker first, so an interrupted
-        # run never leaves an old policy.json over new arrays
-        (out / "policy.json").unlink(missing_ok=True)
 
     split_guard = controller.composite is None or controller.kernels is not None
     for line in config.plan_lines(split_guard):
@@ -130,6 +135,7 @@ def train(
             train_online(env, controller, samples, config, progress, advance=advance, **hooks)
     if len(progress.rows) < learning:
         save_checkpoint(ckpt, config, controller, samples, progress)
+        log(f"train: stopped; {out} is unchanged, `--resume` continues from {ckpt}")
         return {
             "role": role,
             "env": config.env,
@@ -155,12 +161,12 @@ def train(
     if dataset is not None and not dataset.action_set.robot:  # your own robot
         extra.update(own_robot_record(dataset, data, dataset.extra.get("reward", "reward")))
     title = f"{role}: {config.env}, seed {config.seed}"
-    write_curves(progress.rows, out, title=title, evals=progress.evals)
+    write_curves(progress.rows, stage, title=title, evals=progress.evals)
     if start is not None:
-        model_set = start.save_models(model_set, out / "models")
-    save_policy(out, role, model_set, controller, extra)
-    if ckpt.exists():
-        shutil.rmtree(ckpt)
+        model_set = start.save_models(model_set, stage / "models")
+    save_policy(stage, role, model_set, controller, extra)
+    shutil.rmtree(ckpt, ignore_errors=True)
+    outputs.commit(stage, out)
     return {
         "role": role,
         "env": config.env,

@@ -30,6 +30,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from vslearn.errors import BadInput, VslearnError
+from vslearn.logs import outputs
 from vslearn.logs.artifacts import write_json_atomic
 from vslearn.progress import log
 from vslearn.report.transfer import OWN_TASKS, after_label, model_swap, table1, write_tables
@@ -130,13 +131,17 @@ def collect_data(cfg: TransferConfig, out: Path, executor: str, scheduler, worke
     return collect(config, executor=executor, scheduler=scheduler, workers=workers)
 
 
+@outputs.locks_output("transfer", lambda args: args["cfg"].out, in_place=True)
 def transfer(
     cfg: TransferConfig,
     executor: str = "local",
     scheduler: str | None = None,
     workers: int | None = None,
 ) -> dict:
-    """Run the whole schedule into ``cfg.out``; returns the summary (also summary.json)."""
+    """Run the whole schedule into ``cfg.out``; returns the summary (also summary.json).
+
+    The folder is written in place (its files name each other by path); a run that fails
+    leaves the folder as it was before (what it wrote removed, the previous one put back)."""
     from vslearn.stages.evaluate import SUMMARY_KEYS
     from vslearn.stages.extract import ExtractConfig, extract
     from vslearn.stages.identify import identify
