@@ -17,6 +17,7 @@ import contextlib
 import ctypes
 import errno
 import fcntl
+import fnmatch
 import functools
 import inspect
 import json
@@ -140,12 +141,16 @@ def locked_output(path: str | Path, command: str) -> Iterator[Path]:
 
 
 def locks_output(
-    command: str, where: str | Callable[[dict], str | Path | None], *, in_place: bool = False
+    command: str,
+    where: str | Callable[[dict], str | Path | None],
+    *,
+    in_place: tuple[tuple[str, ...], str] | None = None,
 ):
     """Decorate a stage so that it runs holding the lock of its output: ``where`` names the
     parameter that holds the output path, or maps the bound arguments to it (None: no lock,
-    the stage reports the missing option itself). ``in_place``: the folder is written where
-    it stays, the previous version put back if the stage fails (:func:`replaced_in_place`)."""
+    the stage reports the missing option itself). ``in_place`` (the output's top-level name
+    patterns and what it is): the folder is written where it stays, the previous version put
+    back if the stage fails (:func:`replaced_in_place`)."""
 
     def decorate(fn):
         signature = inspect.signature(fn)
@@ -159,9 +164,9 @@ def locks_output(
             if path is None:
                 return fn(*args, **kwargs)
             with locked_output(path, command) as final:
-                if not in_place:
+                if in_place is None:
                     return fn(*args, **kwargs)
-                with replaced_in_place(final):
+                with replaced_in_place(final, *in_place):
                     return fn(*args, **kwargs)
 
         return run
@@ -184,6 +189,25 @@ def _temporaries(final: Path, kind: str) -> list[Path]:
         if stat.S_ISDIR(st.st_mode) and st.st_uid == os.getuid():
             found.append((st.st_mtime_ns, entry))
     return [p for _, p in sorted(found, reverse=True)]
+
+
+#: names vslearn's own temporaries have (they may be found in any output folder)
+TEMPORARIES = (".*.lock", ".*.staging-*", ".*.old-*", ".*.previous-*", ".*.part", ".*.parts-*")
+
+
+def _check_replaceable(final: Path, replaces: tuple[str, ...], what: str) -> None:
+    """Replacing a folder deletes its previous version: only one that holds nothing but what
+    this kind of output has (``replaces``: patterns of its top-level names) is replaced, so
+    ``--out .`` or a folder of other files is refused, never emptied."""
+    if not final.is_dir():
+        return
+    for entry in sorted(os.listdir(final)):
+        if not any(fnmatch.fnmatchcase(entry, p) for p in (*replaces, *TEMPORARIES)):
+            raise BadInput(
+                final,
+                f"holds {entry!r}, which is not part of {what}; the folder is replaced as a "
+                "whole: give a new or empty folder, or move that out",
+            )
 
 
 def _held(path: str | Path) -> Path:
@@ -219,13 +243,22 @@ def recover(path: str | Path) -> None:
         shutil.rmtree(folder, ignore_errors=True)
 
 
-def new_staging(path: str | Path, *, keep_if: str | None = None, resume: bool = False) -> Path:
-    """Under the lock: the staging folder to write ``path``'s new version in. Not swapped in
-    when the lock is released, it is removed, unless it holds the file ``keep_if`` (e.g. a
-    checkpoint). With ``resume``, the newest leftover staging folder that holds ``keep_if``
-    is continued (the run that made it was interrupted); every other leftover is removed."""
+def new_staging(
+    path: str | Path,
+    replaces: tuple[str, ...],
+    what: str,
+    *,
+    keep_if: str | None = None,
+    resume: bool = False,
+) -> Path:
+    """Under the lock: the staging folder to write ``path``'s new version (``what``, whose
+    top-level names match ``replaces``) in. Not swapped in when the lock is released, it is
+    removed, unless it holds the file ``keep_if`` (e.g. a checkpoint). With ``resume``, the
+    newest leftover staging folder that holds ``keep_if`` is continued (the run that made it
+    was interrupted); every other leftover is removed."""
     final = _held(path)
     recover(final)
+    _check_replaceable(final, replaces, what)
     chosen = None
     leftovers = _temporaries(final, STAGING)
     if resume and keep_if is not None:
@@ -277,10 +310,10 @@ def discard(staging: Path) -> None:
 
 
 @contextlib.contextmanager
-def staged_folder(path: str | Path) -> Iterator[Path]:
+def staged_folder(path: str | Path, replaces: tuple[str, ...], what: str) -> Iterator[Path]:
     """Under the lock: yield a fresh staging folder for ``path``; swap it in when the block
-    ends, remove it if the block fails."""
-    staging = new_staging(path)
+    ends, remove it if the block fails (see :func:`new_staging`)."""
+    staging = new_staging(path, replaces, what)
     try:
         yield staging
     except BaseException:
@@ -298,7 +331,7 @@ def final_name(file: str | Path, staging: Path, path: str | Path) -> str:
 
 
 @contextlib.contextmanager
-def replaced_in_place(path: str | Path) -> Iterator[Path]:
+def replaced_in_place(path: str | Path, replaces: tuple[str, ...], what: str) -> Iterator[Path]:
     """Under the lock: for an output whose files name each other by path (transfer), so it
     must be written where it stays. A folder ``.NAME.previous-XXXXXXXX`` beside it receives
     the previous version (renamed, byte for byte; none: it stays empty) and marks the run as
@@ -306,6 +339,7 @@ def replaced_in_place(path: str | Path) -> Iterator[Path]:
     killed run's, by the next writer (:func:`recover_in_place`)."""
     final = _held(path)
     recover_in_place(final)
+    _check_replaceable(final, replaces, what)
     aside = _make_temporary(final, PREVIOUS)
     if os.path.lexists(final):
         os.rename(final, aside / final.name)

@@ -268,7 +268,8 @@ def evaluate(
         ]
     from vslearn.report.evaluate import write_report
 
-    with outputs.staged_folder(out) as stage:  # the evaluation folder replaced as a whole
+    folder = ("summary.json", "results.parquet", "comparison.parquet", "report.md", "img")
+    with outputs.staged_folder(out, folder, "an evaluation folder") as stage:
         write_report(stage, rows, summary, training or [])
         write_table_atomic(rows_table(rows), stage / "results.parquet")
         if others:

@@ -157,7 +157,8 @@ def identify(
     if validate:
         validation = run_validation(models, [Path(p) for p in validate], config)
 
-    with outputs.staged_folder(out) as stage:  # the model set replaced as a whole
+    model_set = ("*.json", "*_validation.png", "*_search.png")  # replaced as a whole
+    with outputs.staged_folder(out, model_set, "a model set") as stage:
         files = [
             str(write_json_atomic(stage / model_file_name(m["observer"], m["target"]), m))
             for m in models

@@ -24,6 +24,8 @@ from vslearn.rl.setup import build_modules, make_env, role_models, sample_states
 
 CHECKPOINT_DIR = "checkpoint"
 CHECKPOINT_MARK = f"{CHECKPOINT_DIR}/state.json"
+#: what a policy folder holds (a previous one is replaced as a whole; nothing else is)
+POLICY_FOLDER = ("policy.json", "policy.npz", "curves.*", "models", CHECKPOINT_DIR)
 
 
 @outputs.locks_output("train", "out")
@@ -77,7 +79,9 @@ def train(
 
     # kept (for --resume) when the run stops or fails after its first checkpoint, else
     # removed when the lock is released
-    stage = outputs.new_staging(out, keep_if=CHECKPOINT_MARK, resume=resume)
+    stage = outputs.new_staging(
+        out, POLICY_FOLDER, "a policy folder", keep_if=CHECKPOINT_MARK, resume=resume
+    )
     ckpt = stage / CHECKPOINT_DIR
     if start is not None:
         start.use_rows(data, dataset, role, config.init_policy)

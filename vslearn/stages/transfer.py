@@ -131,7 +131,15 @@ def collect_data(cfg: TransferConfig, out: Path, executor: str, scheduler, worke
     return collect(config, executor=executor, scheduler=scheduler, workers=workers)
 
 
-@outputs.locks_output("transfer", lambda args: args["cfg"].out, in_place=True)
+#: what a transfer folder holds (a previous one is replaced; a folder of other files is not)
+TRANSFER_FOLDER = (
+    ("logs", "features.parquet", "models", "passer", "shooter", "select", "evaluate", "tasks")
+    + ("table1.*", "table2.*", "model_swap.parquet", "summary.json", "report.md"),
+    "a transfer folder",
+)
+
+
+@outputs.locks_output("transfer", lambda args: args["cfg"].out, in_place=TRANSFER_FOLDER)
 def transfer(
     cfg: TransferConfig,
     executor: str = "local",
