@@ -149,7 +149,7 @@ def test_a_second_writer_gets_one_line_and_exit_2(cli, tmp_path, command):
         code, _, err = cli(*COMMANDS[command](out))
         assert code == 2
         assert one_error_line(err) == (
-            f"vslearn: error: {outputs.canonical(out)}: in use by pid {os.getpid()} "
+            f"vslearn: error: {out}: in use by pid {os.getpid()} "
             "(vslearn collect); wait for it or stop it, or write to another folder"
         )
         assert not out.exists()

@@ -38,7 +38,10 @@ def train(
         rich_help_panel=RUN_PANEL,
     ),
     resume: bool = typer.Option(
-        False, "--resume", help="continue the interrupted run of --out from its checkpoint", rich_help_panel=EXECUTION
+        False,
+        "--resume",
+        help="continue the interrupted run of --out from its checkpoint",
+        rich_help_panel=EXECUTION,
     ),
     checkpoint_every: int = typer.Option(
         None,

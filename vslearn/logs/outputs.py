@@ -70,20 +70,20 @@ def _holder(fd: int) -> dict:
     return holder if isinstance(holder, dict) else {}
 
 
-def _open_lock(lock: Path, final: Path) -> int:
+def _open_lock(lock: Path, shown: Path) -> int:
     try:
         return os.open(lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
     except OSError as exc:
         if exc.errno == errno.ELOOP:
-            raise BadInput(final, f"its lock file {lock.name} is a symlink; remove it") from None
-        raise BadInput(final, f"cannot create the lock file {lock.name}: {exc.strerror}") from None
+            raise BadInput(shown, f"its lock file {lock.name} is a symlink; remove it") from None
+        raise BadInput(shown, f"cannot create the lock file {lock.name}: {exc.strerror}") from None
 
 
-def _acquire(lock: Path, final: Path) -> int:
+def _acquire(lock: Path, shown: Path) -> int:
     """The lock file's descriptor, locked; retried when the file was removed by the holder
     that released it between our open and our flock (then ours is not the one on disk)."""
     while True:
-        fd = _open_lock(lock, final)
+        fd = _open_lock(lock, shown)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -91,7 +91,7 @@ def _acquire(lock: Path, final: Path) -> int:
             os.close(fd)
             who = f"pid {holder.get('pid', '?')} ({holder.get('command', 'unknown command')})"
             raise VslearnError(
-                f"{final}: in use by {who}; wait for it or stop it, or write to another folder"
+                f"{shown}: in use by {who}; wait for it or stop it, or write to another folder"
             ) from None
         try:
             same = os.stat(lock, follow_symlinks=False).st_ino == os.fstat(fd).st_ino
@@ -113,12 +113,12 @@ def locked_output(path: str | Path, command: str) -> Iterator[Path]:
             made.append(parent)
     final.parent.mkdir(parents=True, exist_ok=True)
     lock = lock_path(final)
-    fd = _acquire(lock, final)
+    fd = _acquire(lock, Path(path))  # messages name the output as the user gave it
     try:
         stale = _holder(fd)
         if stale.get("pid"):
             log(
-                f"vslearn: {final}: taking over the lock of pid {stale['pid']} "
+                f"vslearn: {path}: taking over the lock of pid {stale['pid']} "
                 f"({stale.get('command', '?')}), which is no longer running"
             )
         record = {"pid": os.getpid(), "command": command_line(command)}
@@ -195,16 +195,16 @@ def _temporaries(final: Path, kind: str) -> list[Path]:
 TEMPORARIES = (".*.lock", ".*.staging-*", ".*.old-*", ".*.previous-*", ".*.part", ".*.parts-*")
 
 
-def _check_replaceable(final: Path, replaces: tuple[str, ...], what: str) -> None:
+def _check_replaceable(path: str | Path, replaces: tuple[str, ...], what: str) -> None:
     """Replacing a folder deletes its previous version: only one that holds nothing but what
     this kind of output has (``replaces``: patterns of its top-level names) is replaced, so
     ``--out .`` or a folder of other files is refused, never emptied."""
-    if not final.is_dir():
+    if not Path(path).is_dir():
         return
-    for entry in sorted(os.listdir(final)):
+    for entry in sorted(os.listdir(path)):
         if not any(fnmatch.fnmatchcase(entry, p) for p in (*replaces, *TEMPORARIES)):
             raise BadInput(
-                final,
+                path,
                 f"holds {entry!r}, which is not part of {what}; the folder is replaced as a "
                 "whole: give a new or empty folder, or move that out",
             )
@@ -258,7 +258,7 @@ def new_staging(
     was interrupted); every other leftover is removed."""
     final = _held(path)
     recover(final)
-    _check_replaceable(final, replaces, what)
+    _check_replaceable(path, replaces, what)
     chosen = None
     leftovers = _temporaries(final, STAGING)
     if resume and keep_if is not None:
@@ -339,7 +339,7 @@ def replaced_in_place(path: str | Path, replaces: tuple[str, ...], what: str) ->
     killed run's, by the next writer (:func:`recover_in_place`)."""
     final = _held(path)
     recover_in_place(final)
-    _check_replaceable(final, replaces, what)
+    _check_replaceable(path, replaces, what)
     aside = _make_temporary(final, PREVIOUS)
     if os.path.lexists(final):
         os.rename(final, aside / final.name)
