@@ -148,7 +148,7 @@ def locks_output(
 ):
     """Decorate a stage so that it runs holding the lock of its output: ``where`` names the
     parameter that holds the output path, or maps the bound arguments to it (None: no lock,
-    the stage reports the missing option itself). ``in_place`` (the output's top-level name
+    the stage reports the missing option itself; "-": stdout). ``in_place`` (the output's top-level name
     patterns and what it is): the folder is written where it stays, the previous version put
     back if the stage fails (:func:`replaced_in_place`)."""
 
@@ -161,7 +161,7 @@ def locks_output(
             bound.apply_defaults()
             arguments = bound.arguments
             path = where(arguments) if callable(where) else arguments[where]
-            if path is None:
+            if path is None or str(path) == "-":  # "-": stdout, nothing to lock
                 return fn(*args, **kwargs)
             with locked_output(path, command) as final:
                 if in_place is None:
