@@ -82,16 +82,35 @@ def test_a_killed_train_leaves_the_previous_policy_and_resume_finds_its_checkpoi
 
 
 def test_a_train_that_fails_before_its_first_checkpoint_leaves_no_trace(models, tmp_path):
+    from tests.helpers.rl import ChaseEnv
+
     data = write_feature_table(tmp_path / "f.parquet", "passer", episodes=30)
     policy = tmp_path / "policy"
     train_role(models, "passer", policy, env="log", data=data, episodes=3, seed=1)
     before = snapshot(policy)
 
-    def broken_world(role, models, config):
-        raise OSError(28, "No space left on device")
+    class FullDisk(ChaseEnv):
+        """Fails mid-learning, after the warm-up."""
+
+        calls = 0
+
+        def step(self, action):
+            FullDisk.calls += 1
+            if FullDisk.calls > 150:
+                raise OSError(28, "No space left on device")
+            return super().step(action)
 
     with pytest.raises(OSError, match="No space left"):
-        train_role(models, "passer", policy, env_factory=broken_world, episodes=3)
+        train_role(
+            models,
+            "passer",
+            policy,
+            env_factory=lambda role, m, config: FullDisk(role, m, config),
+            warmup_episodes=2,
+            episodes=200,
+            checkpoint_every=1000,
+        )
+    assert FullDisk.calls > 150  # it got as far as learning
     assert snapshot(policy) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f.parquet", "models", "policy"]
 
