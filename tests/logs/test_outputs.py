@@ -248,3 +248,31 @@ def test_a_folder_holding_other_files_is_refused_never_emptied(tmp_path, where):
                     pass  # pragma: no cover
     assert snapshot(out) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+
+
+def test_a_checkpoint_is_replaced_as_a_pair_never_half(tmp_path):
+    """A kill between a checkpoint's two files left them apart (the rerun could not resume):
+    the pair is written in a folder of its own and swapped in whole."""
+    ckpt = tmp_path / "checkpoint"
+    ckpt.mkdir()
+    (ckpt / "state.npz").write_text("token 1")
+    (ckpt / "state.json").write_text("token 1")
+
+    def interrupted(folder: Path) -> None:
+        (folder / "state.npz").write_text("token 2")
+        raise KeyboardInterrupt  # before state.json
+
+    with pytest.raises(KeyboardInterrupt):
+        outputs.replace_folder(ckpt, interrupted)
+    assert snapshot(ckpt) == {"state.json": b"token 1", "state.npz": b"token 1"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["checkpoint"]
+
+    def complete(folder: Path) -> None:
+        for name in ("state.npz", "state.json"):
+            (folder / name).write_text("token 2")
+
+    outputs.replace_folder(ckpt, complete)
+    assert snapshot(ckpt) == {"state.json": b"token 2", "state.npz": b"token 2"}
+    (tmp_path / ".checkpoint.staging-k1lled").mkdir()  # what a SIGKILL mid-save leaves
+    outputs.remove_with_temporaries(ckpt)
+    assert list(tmp_path.iterdir()) == []

@@ -286,23 +286,47 @@ def _exchange(a: Path, b: Path) -> bool:
     raise OSError(err, os.strerror(err), str(a))
 
 
-def commit(staging: Path, path: str | Path) -> Path:
-    """Swap the complete ``staging`` folder in for ``path`` and remove the previous version.
-
-    One atomic exchange where the system has it; else the previous version is renamed aside
+def swap_in(new: Path, final: Path) -> None:
+    """Put the complete folder ``new`` at ``final`` and remove the previous version: one
+    atomic exchange where the system has it; else the previous version is renamed aside
     first (a kill between the two renames is undone by :func:`recover`)."""
-    final = _held(path)
-    _HELD[final] = [(s, k) for s, k in _HELD[final] if s != staging]
     if not os.path.lexists(final):
-        os.rename(staging, final)
-    elif _exchange(staging, final):
-        shutil.rmtree(staging)  # now the previous version
+        os.rename(new, final)
+    elif _exchange(new, final):
+        shutil.rmtree(new)  # now the previous version
     else:
         aside = _make_temporary(final, OLD)
         os.rename(final, aside)  # onto the empty folder just made: replaces it
-        os.rename(staging, final)
+        os.rename(new, final)
         shutil.rmtree(aside)
+
+
+def commit(staging: Path, path: str | Path) -> Path:
+    """Swap the complete ``staging`` folder in for ``path`` (held) and remove the previous
+    version."""
+    final = _held(path)
+    _HELD[final] = [(s, k) for s, k in _HELD[final] if s != staging]
+    swap_in(staging, final)
     return final
+
+
+def replace_folder(folder: Path, write: Callable[[Path], object]) -> None:
+    """Rewrite ``folder`` (inside an output being staged, e.g. a checkpoint of several files
+    that must match) whole: ``write`` fills a fresh folder beside it, swapped in when
+    complete, so a kill leaves the previous version or the new one, never a mix."""
+    new = _make_temporary(folder, STAGING)
+    try:
+        write(new)
+    except BaseException:
+        discard(new)
+        raise
+    swap_in(new, folder)
+
+
+def remove_with_temporaries(folder: Path) -> None:
+    """Remove ``folder`` and what killed :func:`replace_folder` calls left beside it."""
+    for leftover in [folder, *_temporaries(folder, STAGING), *_temporaries(folder, OLD)]:
+        shutil.rmtree(leftover, ignore_errors=True)
 
 
 def discard(staging: Path) -> None:

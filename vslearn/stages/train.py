@@ -8,7 +8,6 @@ The work is in :mod:`vslearn.rl`; this function loads, builds, runs and writes.
 from __future__ import annotations
 
 import dataclasses
-import shutil
 import time
 from pathlib import Path
 
@@ -119,8 +118,12 @@ def train(
             "and the time left)"
         )
     every = max(1, learning // 10) if checkpoint_every is None else checkpoint_every
+
+    def checkpoint(p: Progress) -> None:  # the pair of files replaced together: kill-safe
+        outputs.replace_folder(ckpt, lambda f: save_checkpoint(f, config, controller, samples, p))
+
     hooks = dict(
-        checkpoint=lambda p: save_checkpoint(ckpt, config, controller, samples, p),
+        checkpoint=checkpoint,
         every=every,
         stop_after=stop_after,
         on_composite=None if start is None else start.composite_hook(model_set, log),
@@ -138,7 +141,7 @@ def train(
         else:
             train_online(env, controller, samples, config, progress, advance=advance, **hooks)
     if len(progress.rows) < learning:
-        save_checkpoint(ckpt, config, controller, samples, progress)
+        checkpoint(progress)
         log(f"train: stopped; {out} is unchanged, `--resume` continues from {ckpt}")
         return {
             "role": role,
@@ -169,7 +172,7 @@ def train(
     if start is not None:
         model_set = start.save_models(model_set, stage / "models")
     save_policy(stage, role, model_set, controller, extra)
-    shutil.rmtree(ckpt, ignore_errors=True)
+    outputs.remove_with_temporaries(ckpt)
     outputs.commit(stage, out)
     return {
         "role": role,
