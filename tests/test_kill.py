@@ -204,8 +204,9 @@ def test_train_killed_then_resumed_ends_with_the_same_policy(tmp_path, models):
     ref, out = tmp_path / "ref", tmp_path / "out"
     assert run(["train", *args, "--out", str(ref), "--json"]) == 0
     proc = start("train", *args, "--out", out, cwd=tmp_path)
-    state = out / "checkpoint" / "state.json"
-    kill_parent_when(proc, lambda _: state.is_file(), "a checkpoint")
+    # the run's checkpoint is in its staging folder beside --out (docs/formats.md)
+    state = lambda: list(tmp_path.glob(".out.staging-*/checkpoint/state.json"))  # noqa: E731
+    kill_parent_when(proc, lambda _: state(), "a checkpoint")
     assert not (out / "policy.json").exists()
     assert run(["train", *args, "--out", str(out), "--resume", "--json"]) == 0
     assert hidden(out) == []
