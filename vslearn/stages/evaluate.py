@@ -17,6 +17,7 @@ import numpy as np
 import pyarrow as pa
 
 from vslearn.errors import BadInput, VslearnError
+from vslearn.logs import outputs
 from vslearn.logs.artifacts import write_json_atomic
 from vslearn.logs.tables import write_table_atomic
 from vslearn.parallel import get_executor
@@ -220,6 +221,7 @@ def rows_table(rows: list[dict]) -> pa.Table:
     return pa.table({k: [r[k] for r in rows] for k in keys})
 
 
+@outputs.locks_output("evaluate", "out")
 def evaluate(
     config: EvaluateConfig,
     out: str | Path,
@@ -288,10 +290,6 @@ def write_outputs(
     whole run's, or the merged shards')."""
     c = config
     scenario, seed = c.scenario, c.seed
-    out.mkdir(parents=True, exist_ok=True)
-    from vslearn.logs.leftovers import remove_leftovers
-
-    remove_leftovers(out)  # the temporary files of a killed run
     summary = summarise(rows, world_name)
     summary["scenario"] = scenario
     summary["seed"] = seed
@@ -305,11 +303,14 @@ def write_outputs(
         ]
     from vslearn.report.evaluate import write_report
 
-    write_report(out, rows, summary, training or [])
-    write_table_atomic(rows_table(rows), out / "results.parquet")
-    if others:
-        write_table_atomic(rows_table(labelled(others, other_rows)), out / "comparison.parquet")
-    write_json_atomic(out / "summary.json", summary)
+    folder = ("summary.json", "results.parquet", "comparison.parquet", "report.md", "img")
+    with outputs.staged_folder(out, folder, "an evaluation folder") as stage:
+        write_report(stage, rows, summary, training or [])
+        write_table_atomic(rows_table(rows), stage / "results.parquet")
+        if others:
+            comparison = rows_table(labelled(others, other_rows))
+            write_table_atomic(comparison, stage / "comparison.parquet")
+        write_json_atomic(stage / "summary.json", summary)
     log(
         f"{out}: {summary['trials']} trials, pass {summary['pass_success']}, shoot {summary['shoot_success']}"
     )
@@ -348,26 +349,28 @@ def write_shard(
 
     from vslearn.shards import MANIFEST
 
-    out.mkdir(parents=True, exist_ok=True)
-    write_table_atomic(rows_table(rows), out / "results.parquet")
-    if others:
-        write_table_atomic(rows_table(labelled(others, other_rows)), out / "comparison.parquet")
     span = config.shard.span(config.trials)
-    write_json_atomic(
-        out / MANIFEST,
-        {
-            "stage": "evaluate",
-            "shard": list(config.shard),
-            "items": config.trials,
-            "span": [span.start, span.stop],
-            "key": run_key(config, agents),
-            "world": world_name,
-            "config": {**asdict(config), "shard": None},
-            "agents": agents,
-            "others": [list(o) for o in others],
-            "training": [str(t) for t in training or []],
-        },
-    )
+    folder = ("results.parquet", "comparison.parquet", MANIFEST)
+    with outputs.staged_folder(out, folder, "an evaluation shard") as stage:
+        write_table_atomic(rows_table(rows), stage / "results.parquet")
+        if others:
+            comparison = rows_table(labelled(others, other_rows))
+            write_table_atomic(comparison, stage / "comparison.parquet")
+        write_json_atomic(
+            stage / MANIFEST,
+            {
+                "stage": "evaluate",
+                "shard": list(config.shard),
+                "items": config.trials,
+                "span": [span.start, span.stop],
+                "key": run_key(config, agents),
+                "world": world_name,
+                "config": {**asdict(config), "shard": None},
+                "agents": agents,
+                "others": [list(o) for o in others],
+                "training": [str(t) for t in training or []],
+            },
+        )
     summary = summarise(rows, world_name) | {"shard": str(config.shard)}
     log(f"{out}: shard {config.shard}, trials {span.start}-{span.stop - 1}")
     return summary

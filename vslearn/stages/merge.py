@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from vslearn.errors import BadInput, VslearnError
+from vslearn.logs.outputs import locks_output
 from vslearn.progress import log
 from vslearn.shards import MANIFEST
 
@@ -99,6 +100,7 @@ def check_complete(parts: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return sorted(parts, key=lambda p: p["shard"][0])
 
 
+@locks_output("merge", "out")
 def merge(parts: list[str | Path], out: str | Path) -> dict[str, Any]:
     """Join the shards ``parts`` into ``out``; returns the whole run's summary."""
     if not parts:

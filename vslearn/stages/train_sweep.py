@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from vslearn.errors import BadInput, VslearnError
+from vslearn.logs.outputs import locks_output
 from vslearn.progress import log
 from vslearn.rl.config import TrainConfig
 
@@ -81,6 +82,7 @@ def train_seed(run: SeedRun) -> dict:
         return {"error": str(exc)}
 
 
+@locks_output("train", "out")
 def train_seeds(
     config: TrainConfig,
     models: str | Path,
