@@ -147,11 +147,19 @@ def model_cases(models: Path, root: Path, name: str = "shooter_ball.json") -> li
         if case in MODEL_DOC_CASES:
             broken = json.loads(text)
             breaker(broken)
-            path.write_text(json.dumps(broken))
+            path.write_text(_signed(broken))
         else:
             path.write_bytes(breaker(text).encode("utf-8", "surrogateescape"))
         cases.append(Case(case, path, path))
     return cases
+
+
+def _signed(doc: dict) -> str:
+    """The text of a broken document as a writer that made it would sign it (its digest
+    recomputed), so that the check of its content, not the digest, is what must refuse it."""
+    from vslearn.logs.digest import FIELD, with_digest
+
+    return json.dumps(with_digest(doc) if FIELD in doc else doc)
 
 
 # --- policies -----------------------------------------------------------------------------
@@ -162,7 +170,7 @@ def _doc(folder: Path) -> dict:
 
 
 def _write_doc(folder: Path, doc: dict) -> None:
-    (folder / "policy.json").write_text(json.dumps(doc))
+    (folder / "policy.json").write_text(_signed(doc))
 
 
 def _json_edit(fn: Callable[[dict], None]) -> Callable[[Path], str]:
@@ -299,7 +307,7 @@ def _model_changed(fn: Callable[[dict], None], resign: bool) -> Callable[[Path],
         path = folder / entry["file"]
         model = json.loads(path.read_text())
         fn(model)
-        path.write_text(json.dumps(model))
+        path.write_text(_signed(model))
         if resign:
             import hashlib
 

@@ -129,6 +129,7 @@ def test_the_search_stabilises_its_chosen_model_and_the_file_records_it(tmp_path
     for key in ("stabilise", "stabilised", "spectral_radius_fitted", "spectral_radius"):
         doc.pop(key)
     doc.pop("state_residual_increase")
+    doc.pop("digest")  # nor a digest (vslearn writes one since)
     (tmp_path / "old.json").write_text(json.dumps(doc))
     old = load_model(tmp_path / "old.json")
     np.testing.assert_allclose(old.predict(u, y)[8:], search.predict(u, y)[8:])

@@ -11,6 +11,7 @@ import json
 import math
 import os
 import tempfile
+import tokenize
 import zipfile
 import zlib
 from collections.abc import Iterator
@@ -229,6 +230,8 @@ class _NpzRefused(ValueError):
 
 #: what a damaged zip or .npy raises inside zipfile, zlib and numpy
 _NPZ_ERRORS = (
+    tokenize.TokenError,  # a damaged .npy header (numpy parses it as a Python literal)
+    SyntaxError,
     zipfile.BadZipFile,
     zlib.error,
     EOFError,
