@@ -19,7 +19,7 @@ pytest.importorskip("distributed")
 
 ROOT = Path(__file__).resolve().parents[1]
 DASK = Path(sys.executable).parent / "dask"
-TIMING = {"wall_time_s", "seconds"}
+TIMING = {"wall_time_s", "seconds", "digest"}  # a document's digest covers its times
 
 pytestmark = [
     pytest.mark.slow,
@@ -146,7 +146,9 @@ def test_identify_train_and_evaluate_on_a_cluster_equal_the_local_run(cli, clust
     assert code == 0, err
     sweep = json.loads(out)
     assert sweep["seeds"] == [0, 1] and sweep["complete"]
-    assert sweep == json.loads((tmp_path / "sweep" / "sweep.json").read_text())
+    written = json.loads((tmp_path / "sweep" / "sweep.json").read_text())
+    assert written.pop("digest").startswith("sha256:")  # the file's own (docs/formats.md)
+    assert sweep == written
     for seed in (0, 1):
         code, _, err = cli(*train, "--seed", seed, "--out", tmp_path / f"single-{seed}")
         assert code == 0, err

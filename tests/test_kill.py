@@ -192,6 +192,7 @@ def _policy(folder: Path) -> tuple[dict, dict]:
         arrays = {k: data[k].tolist() for k in data.files}
     doc = json.loads((folder / "policy.json").read_text())
     doc.get("training", {}).pop("wall_time_s", None)
+    doc.pop("digest", None)  # a digest of the document, the times included
     return arrays, doc
 
 

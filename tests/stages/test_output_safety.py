@@ -136,7 +136,7 @@ def test_identify_failing_part_way_leaves_the_old_model_set_whole(cli, tmp_path,
     monkeypatch.setattr(artifacts, "write_json_atomic", full_disk_after_one)
     args = ("identify", table, "--out", models, "--lmax", "2", "--nmax", "2", "--workers", "1")
     code, _, err = cli(*args)
-    assert code == 1 and "No space left on device" in one_error_line(err)
+    assert code == 2 and "cannot write (no space left on the device)" in one_error_line(err)
     assert len(written) == 1  # one new model was written before the disk filled up
     assert snapshot(models) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["f.parquet", "models"]
