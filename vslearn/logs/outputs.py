@@ -76,6 +76,9 @@ def _open_lock(lock: Path, shown: Path) -> int:
     except OSError as exc:
         if exc.errno == errno.ELOOP:
             raise BadInput(shown, f"its lock file {lock.name} is a symlink; remove it") from None
+        if exc.errno in (errno.EACCES, errno.EPERM, errno.EROFS, errno.ENOSPC):
+            # the output's folder is not writable: the CLI's one line for that, naming OUT
+            raise OSError(exc.errno, exc.strerror, str(shown)) from None
         raise BadInput(shown, f"cannot create the lock file {lock.name}: {exc.strerror}") from None
 
 
