@@ -123,6 +123,19 @@ def test_a_failed_step_stops_the_chain_and_a_rerun_goes_on_from_it(tmp_path, mon
     assert [c[0] for c in rerun.calls] == ["train", "train", "evaluate", "transfer"]
 
 
+def test_a_redone_step_that_fails_keeps_its_last_good_output(tmp_path, monkeypatch):
+    """The stages replace their folder whole only once they succeed: the pipeline must not
+    delete it before a rerun of the step (collect's folder, which it adds to, excepted)."""
+    _no_report(monkeypatch)
+    out = tmp_path / "run"
+    run_pipeline(PipelineConfig(out=str(out), budget="smoke"), FakeRunner(out))
+    made = {p: p.read_text() for p in out.glob("*/made")}
+    failing = FakeRunner(out, fail="transfer")
+    result = run_pipeline(PipelineConfig(out=str(out), budget="smoke", target_world="sim"), failing)
+    assert result["failed"]["step"] == "transfer"
+    assert {p: p.read_text() for p in out.glob("*/made")} == made  # nothing lost
+
+
 def test_a_changed_upstream_step_redoes_what_reads_it(tmp_path, monkeypatch):
     """The keys chain: a step whose input changed is redone although its own line is the
     same (the world profile feeds collect; identify's line does not name it)."""

@@ -329,8 +329,12 @@ def run_pipeline(
             state[step.name] = done
             log(f"pipeline: {i}/{len(steps)} {step.name}: unchanged, kept")
             continue
-        for o in step.outputs:  # the step's own folders, from an older or failed run
-            shutil.rmtree(out / o, ignore_errors=True)
+        if step.argv[0] == "collect":
+            # collect adds to its folder (and refuses episodes of other settings): its old
+            # episodes go; every other stage replaces its output whole only once it succeeds,
+            # so a failed step keeps its last good output
+            for o in step.outputs:
+                shutil.rmtree(out / o, ignore_errors=True)
         log(f"pipeline: {i}/{len(steps)} {step.name}: {step.command}")
         result["ran"].append(step.name)
         t0 = time.perf_counter()
