@@ -158,12 +158,13 @@ COMMANDS = {
         ["transfer", "--models", "m", "--passer", "p", "--shooter", "s"] + ["--out", out]
     ),
     "pipeline": lambda out: ["pipeline", "--out", out, "--budget", "smoke"],
+    "act": lambda out: ["act", out.parent / "f.parquet", "--policy", "p", "--out", out],
 }
 
 
 @pytest.mark.parametrize("command", sorted(COMMANDS))
 def test_a_second_writer_gets_one_line_and_exit_2(cli, tmp_path, command):
-    out = tmp_path / ("out.parquet" if command == "extract" else "out")
+    out = tmp_path / ("out.parquet" if command in ("extract", "act") else "out")
     with outputs.locked_output(out, "collect"):
         code, _, err = cli(*COMMANDS[command](out))
         assert code == 2

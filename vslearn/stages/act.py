@@ -22,6 +22,7 @@ import numpy as np
 
 from vslearn.errors import BadInput
 from vslearn.logs.artifacts import atomic_path
+from vslearn.logs.outputs import locks_output
 from vslearn.logs.tables import write_table_atomic
 
 #: the per-frame table's columns before the command columns
@@ -45,6 +46,7 @@ def default_out(table: Path) -> Path:
     return table.with_name(f"{table.stem}.act.parquet")
 
 
+@locks_output("act", lambda a: default_out(Path(a["table"])) if a["out"] is None else a["out"])
 def act(policy_dir, table, out=None, plot=None) -> dict:
     """Run the policy in folder ``policy_dir`` on every frame of the feature table ``table``;
     write the per-frame Parquet ``out`` (default :func:`default_out`) and the plot ``plot``
