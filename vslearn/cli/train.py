@@ -66,36 +66,17 @@ def train(
     from vslearn.errors import VslearnError
     from vslearn.stages.train import train as run_train
 
+    inputs = dict(data=data, passer=passer, resume=resume, checkpoint_every=checkpoint_every)
     if seeds is not None:
-        _sweep(
-            config,
-            models,
-            out,
-            seeds,
-            data,
-            passer,
-            resume,
-            checkpoint_every,
-            json_out,
-            executor,
-            scheduler,
-            workers,
-        )
+        execution = dict(executor=executor, scheduler=scheduler, workers=workers)
+        _sweep(config, models, out, seeds, json_out, **inputs, **execution)
         return
     if executor != "local" or scheduler or workers:
         raise VslearnError(
             "--executor, --scheduler and --workers go with --seeds (one seed trains in this "
             "process)"
         )
-    summary = run_train(
-        config,
-        models,
-        out,
-        data=data,
-        passer=passer,
-        resume=resume,
-        checkpoint_every=checkpoint_every,
-    )
+    summary = run_train(config, models, out, **inputs)
     if json_out:
         emit_json(summary)
         return
@@ -125,39 +106,16 @@ def train(
         )
 
 
-def _sweep(
-    config,
-    models,
-    out,
-    seeds,
-    data,
-    passer,
-    resume,
-    checkpoint_every,
-    json_out,
-    executor,
-    scheduler,
-    workers,
-) -> None:
+def _sweep(config, models, out, seeds, json_out: bool, **run) -> None:
+    """``train --seeds``: one training per seed on the executor (``run``: the stage's inputs
+    and execution options)."""
     from vslearn.errors import VslearnError
     from vslearn.stages.train_sweep import SWEEP_FILE, parse_seeds, seed_folder, train_seeds
 
     if config.seed != 0:
         raise VslearnError("--seeds replaces --seed: give one of them")
     seed_list = parse_seeds(seeds)
-    summary = train_seeds(
-        config,
-        models,
-        out,
-        seed_list,
-        data=data,
-        passer=passer,
-        resume=resume,
-        checkpoint_every=checkpoint_every,
-        executor=executor,
-        scheduler=scheduler,
-        workers=workers,
-    )
+    summary = train_seeds(config, models, out, seed_list, **run)
     if json_out:
         emit_json(summary)
         return
