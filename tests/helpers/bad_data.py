@@ -20,6 +20,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from vslearn.logs.tables import signed_schema
+
 CAMERA = "/shooter/camera/image"
 #: the claimed side of the huge cases: 289 megapixels, above the 50 megapixel default bound and
 #: below OpenCV's own limit (2**30), so OpenCV alone would allocate the 867 MB
@@ -244,7 +246,8 @@ def bad_table(src: Path, dst: Path, case: str) -> Path:
         out = out.replace_schema_metadata(meta)
     else:
         raise KeyError(case)
-    pq.write_table(out, dst)
+    # signed as a writer that made it would sign it: the value checks must refuse it
+    pq.write_table(out.replace_schema_metadata(signed_schema(out.schema).metadata), dst)
     return dst
 
 

@@ -114,6 +114,14 @@ def _read_table(path: Path):
     return table.schema.to_string(show_schema_metadata=True), table.to_pydict()
 
 
+def _extracted(path: Path):
+    """extract's table, its ``log`` column by file name (the damaged copy lies elsewhere)."""
+    schema, columns = _read_table(path)
+    if "log" in columns:
+        columns["log"] = [Path(p).name for p in columns["log"]]
+    return schema, columns
+
+
 def _model(folder: Path) -> Path:
     """A model file as vslearn writes it (with its digest)."""
     import json
@@ -229,7 +237,7 @@ class Fuzzer:
         if code != 0:
             raise RuntimeError(f"the valid {self.target.name} fails its command: {err}")
         table = out / "t.parquet"
-        return canonical(_read_table(table)) if table.exists() else None
+        return canonical(_extracted(table)) if table.exists() else None
 
     def case(self, index: int) -> Case:
         kind, data = mutate(self.original_bytes, self.rng)
@@ -272,7 +280,7 @@ class Fuzzer:
         lines = err.strip().splitlines()
         if code == 0:
             table = out / "t.parquet"
-            got = canonical(_read_table(table)) if table.exists() else None
+            got = canonical(_extracted(table)) if table.exists() else None
             if library == "refused" and self.target.reads_all:
                 return "changed", f"cli exit 0 where the library refused: {err.strip()[:200]}"
             if got != self.reference_cli:

@@ -248,3 +248,28 @@ def test_a_mutated_data_page_is_rejected_or_gives_the_same_table(
         assert exc.path == str(path)
         return
     assert _table_values(table) == reference
+
+
+def test_a_tables_footer_is_signed_and_a_changed_one_refused(tmp_path):
+    """Page checksums cover the values, not the footer: a renamed column or a changed
+    metadata value of a table vslearn wrote is refused by the schema digest."""
+    from tests.helpers.rl import write_feature_table
+    from vslearn.logs.tables import SCHEMA_DIGEST
+
+    path = write_feature_table(tmp_path / "f.parquet", "passer", episodes=2, steps=5)
+    table = read_feature_table(path)
+    assert SCHEMA_DIGEST in table.schema.metadata
+    meta = dict(table.schema.metadata)
+    meta[b"vslearn.note"] = b"added after signing"
+    pq.write_table(table.replace_schema_metadata(meta), tmp_path / "meta.parquet")
+    renamed = table.rename_columns(["reward_" if n == "reward" else n for n in table.column_names])
+    renamed = renamed.replace_schema_metadata(table.schema.metadata)
+    pq.write_table(renamed, tmp_path / "renamed.parquet")
+    for name in ("meta.parquet", "renamed.parquet"):
+        with pytest.raises(BadInput, match="do not match their digest") as exc:
+            read_feature_table(tmp_path / name)
+        assert exc.value.path == str(tmp_path / name)
+    # a table of another writer (no digest) is read as it is
+    unsigned = {k: v for k, v in meta.items() if k not in (SCHEMA_DIGEST, b"vslearn.note")}
+    pq.write_table(table.replace_schema_metadata(unsigned), tmp_path / "other.parquet")
+    assert read_feature_table(tmp_path / "other.parquet").num_rows == table.num_rows

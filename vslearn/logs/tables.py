@@ -245,14 +245,54 @@ def check_feature_values(table: pa.Table, source: str | Path) -> None:
 CORRUPTED_PAGE = "corrupted Parquet page (checksum mismatch)"
 
 
+#: the key of a table's schema digest: the page checksums cover the values, not the footer
+#: (column names, types, metadata such as vslearn.inputs), so vslearn signs that itself
+SCHEMA_DIGEST = b"vslearn.schema_digest"
+
+
+def schema_digest(schema: pa.Schema) -> bytes:
+    """``sha256:<hex>`` of a schema's fields and metadata (the digest key left out)."""
+    import hashlib
+    import json
+
+    meta = sorted((k.hex(), v.hex()) for k, v in (schema.metadata or {}).items())
+    body = {
+        "fields": [[f.name, str(f.type), f.nullable] for f in schema],
+        "metadata": [kv for kv in meta if kv[0] != SCHEMA_DIGEST.hex()],
+    }
+    text = json.dumps(body, separators=(",", ":"))
+    return b"sha256:" + hashlib.sha256(text.encode()).hexdigest().encode()
+
+
+def signed_schema(schema: pa.Schema) -> pa.Schema:
+    """``schema`` with its digest in its metadata (what vslearn writes)."""
+    meta = {k: v for k, v in (schema.metadata or {}).items() if k != SCHEMA_DIGEST}
+    schema = schema.with_metadata(meta)
+    return schema.with_metadata({**meta, SCHEMA_DIGEST: schema_digest(schema)})
+
+
+def check_schema_digest(schema: pa.Schema, path: str | Path) -> None:
+    """BadInput when a table signed by vslearn has another schema or metadata than it signed
+    (a table without the key, from another writer, is read as it is)."""
+    signed = (schema.metadata or {}).get(SCHEMA_DIGEST)
+    if signed is not None and signed != schema_digest(schema):
+        raise BadInput(path, "corrupted: its columns or metadata do not match their digest")
+
+
 def read_parquet(path: str | Path, columns: list[str] | None = None) -> pa.Table:
-    """Read any Parquet file with errors that name it; page checksums, if any, are verified."""
+    """Read any Parquet file with errors that name it; page checksums, if any, are verified,
+    and so is the digest of the schema vslearn signs."""
     path = Path(path)
     if not path.exists():
         raise BadInput(path, "no such file")
     try:
-        return pq.read_table(path, columns=columns, page_checksum_verification=True)
-    except (pa.ArrowInvalid, OSError) as exc:
+        if columns is not None:
+            check_schema_digest(pq.read_schema(path), path)
+        table = pq.read_table(path, columns=columns, page_checksum_verification=True)
+        if columns is None:
+            check_schema_digest(table.schema, path)
+        return table
+    except (pa.ArrowInvalid, OSError, UnicodeDecodeError) as exc:
         if "CRC checksum" in str(exc):
             raise BadInput(path, CORRUPTED_PAGE) from None
         raise BadInput(path, f"not a readable Parquet file ({str(exc).splitlines()[0]})") from None
@@ -305,7 +345,7 @@ class FeatureTableWriter:
 
     def __init__(self, path: str | Path, schema: pa.Schema = FEATURE_SCHEMA):
         self.path = Path(path)
-        self.schema = schema
+        self.schema = schema = signed_schema(schema)
         self.rows = 0
         self._ctx = atomic_path(self.path)
         self._tmp = self._ctx.__enter__()
@@ -344,6 +384,7 @@ class FeatureTableWriter:
 
 
 def write_table_atomic(table: pa.Table, path: str | Path) -> Path:
+    table = table.replace_schema_metadata(signed_schema(table.schema).metadata)
     with atomic_path(path) as tmp:
         pq.write_table(table, tmp, compression="zstd", write_page_checksum=True)
     return Path(path)
@@ -371,8 +412,10 @@ def read_stdin_table() -> pa.Table:
             STDIO, "stdin is empty (expected a Parquet table, e.g. from extract --out -)"
         )
     try:
-        return pq.read_table(pa.BufferReader(data), page_checksum_verification=True)
-    except (pa.ArrowInvalid, OSError) as exc:
+        table = pq.read_table(pa.BufferReader(data), page_checksum_verification=True)
+        check_schema_digest(table.schema, STDIO)
+        return table
+    except (pa.ArrowInvalid, OSError, UnicodeDecodeError) as exc:
         if "CRC checksum" in str(exc):
             raise BadInput(STDIO, CORRUPTED_PAGE) from None
         problem = str(exc).splitlines()[0]

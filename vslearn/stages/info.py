@@ -208,3 +208,10 @@ def _check_contents(path: Path, family: str) -> None:
         if path.name != "policy.json":
             raise BadInput(path, "a policy document is its folder's policy.json")
         load_policy(path.parent)
+    elif family.startswith("vslearn."):  # another artifact of ours: its digest
+        from vslearn.logs.artifacts import read_json
+        from vslearn.logs.digest import check_digest
+
+        check_digest(read_json(path), path)
+    else:
+        raise BadInput(path, f"format family {family!r} is not vslearn's (vslearn.cva, ...)")

@@ -65,11 +65,13 @@ def _open(path: str):
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from vslearn.logs.tables import CORRUPTED_PAGE
+    from vslearn.logs.tables import CORRUPTED_PAGE, check_schema_digest
 
     try:
-        return pq.ParquetFile(path, page_checksum_verification=True)
-    except (pa.ArrowInvalid, OSError) as exc:
+        pf = pq.ParquetFile(path, page_checksum_verification=True)
+        check_schema_digest(pf.schema_arrow, path)
+        return pf
+    except (pa.ArrowInvalid, OSError, UnicodeDecodeError) as exc:
         if "CRC checksum" in str(exc):
             raise BadInput(path, CORRUPTED_PAGE) from None
         raise BadInput(path, f"not a readable Parquet file ({str(exc).splitlines()[0]})") from None
@@ -100,7 +102,7 @@ def read_rows(path: str, names: list[str], start: int, stop: int):
                 pos += batch.num_rows
                 if pos >= stop:
                     break
-        except (pa.ArrowInvalid, OSError) as exc:
+        except (pa.ArrowInvalid, OSError, UnicodeDecodeError) as exc:
             problem = str(exc).splitlines()[0]
             if "CRC checksum" in problem:
                 raise BadInput(path, CORRUPTED_PAGE) from None

@@ -326,7 +326,7 @@ def read_any_table(path: Path):
 
         try:
             return pcsv.read_csv(path)
-        except (pa.ArrowInvalid, OSError) as exc:
+        except (pa.ArrowInvalid, OSError, UnicodeDecodeError) as exc:
             raise BadInput(path, f"not a readable CSV file ({str(exc).splitlines()[0]})") from None
     raise BadInput(path, "generic mode reads .parquet or .csv files")
 
