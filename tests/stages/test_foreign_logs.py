@@ -283,7 +283,9 @@ def test_own_logs_are_unchanged_and_their_json_commands_can_be_read_too(tmp_path
     out = tmp_path / "own.parquet"
     extract(ExtractConfig(source="features"), [log], out, executor="local")
     table = read_feature_table(out)
-    assert table.column_names == FEATURE_COLUMNS and table.schema.metadata is None
+    assert table.column_names == FEATURE_COLUMNS
+    # no metadata beyond the digest every table vslearn writes carries (docs/formats.md)
+    assert set(table.schema.metadata) == {b"vslearn.schema_digest"}
     assert table_inputs(table) == ["u_v", "u_phi"]
     # several cameras: a command topic without =OBSERVER names the choice
     code, _, err = cli(
