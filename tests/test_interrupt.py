@@ -71,8 +71,9 @@ def test_an_interrupt_inside_a_pipeline_step_is_reported_once_by_the_pipeline(
 
     monkeypatch.setattr(collect_stage, "collect", interrupted)
     out = tmp_path / "run"
+    before = signal.getsignal(signal.SIGINT)  # SIG_IGN in a job started with & by a shell
     assert run(["pipeline", "--out", str(out), "--budget", "smoke", "--workers", "1"]) == 130
     err = capsys.readouterr().err
     assert err.count("vslearn: interrupted") == 1 and "Traceback" not in err
     assert err.rstrip("\n").splitlines()[-1] == "vslearn: interrupted; rerun to resume"
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # given back
+    assert signal.getsignal(signal.SIGINT) is before  # given back

@@ -108,10 +108,14 @@ def _feature_table(folder: Path) -> Path:
 
 
 def _read_table(path: Path):
-    from vslearn.logs.tables import read_feature_table
+    """The table's schema, metadata and values; not its digest, which is no data (a damage
+    that only loses the digest of a table leaves the same table)."""
+    from vslearn.logs.tables import SCHEMA_DIGEST, read_feature_table
 
     table = read_feature_table(path)
-    return table.schema.to_string(show_schema_metadata=True), table.to_pydict()
+    meta = {k: v for k, v in (table.schema.metadata or {}).items() if k != SCHEMA_DIGEST}
+    schema = table.schema.with_metadata(meta)
+    return schema.to_string(show_schema_metadata=True), table.to_pydict()
 
 
 def _extracted(path: Path):
