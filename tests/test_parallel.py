@@ -44,12 +44,18 @@ def test_bad_executor_choices():
         get_executor("local", scheduler="tcp://127.0.0.1:1")
 
 
-def test_bad_input_survives_the_trip_back_from_a_worker():
-    import pickle
-
+def _refuse_odd(item):
     from vslearn.errors import BadInput
 
-    err = pickle.loads(pickle.dumps(BadInput("logs/a.mcap", "corrupted: CRC mismatch")))
-    assert isinstance(err, BadInput)
-    assert (err.path, err.problem) == ("logs/a.mcap", "corrupted: CRC mismatch")
-    assert str(err) == "logs/a.mcap: corrupted: CRC mismatch"
+    if item % 2:
+        raise BadInput(f"logs/{item}.mcap", "corrupted: CRC mismatch")
+    return item
+
+
+def test_bad_input_raised_in_a_worker_process_reaches_the_caller_whole():
+    from vslearn.errors import BadInput
+
+    with pytest.raises(BadInput) as exc:
+        get_executor("local", workers=2).map(_refuse_odd, [0, 1, 2], "checking")
+    assert (exc.value.path, exc.value.problem) == ("logs/1.mcap", "corrupted: CRC mismatch")
+    assert str(exc.value) == "logs/1.mcap: corrupted: CRC mismatch"
