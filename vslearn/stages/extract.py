@@ -670,7 +670,8 @@ def _custom_targets(profile) -> tuple[str, ...]:
 
 
 def _run_task(task: _Task) -> dict:
-    """Worker entry point: bad input comes back as a value (BadInput does not pickle well)."""
+    """Worker entry point: bad input comes back as a value, so that ``--skip-bad`` can go on
+    with the other inputs and report every bad one (its part file is removed here)."""
     try:
         return _extract_log(task)
     except BadInput as exc:
