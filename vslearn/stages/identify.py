@@ -36,7 +36,7 @@ from vslearn.errors import BadInput, VslearnError
 from vslearn.logs import outputs
 from vslearn.progress import log
 from vslearn.sysid.config import IdentifyConfig, IdentifyExtract
-from vslearn.sysid.moments import stream_generic
+from vslearn.sysid.moments import CHUNK_ROWS, stream_generic
 from vslearn.sysid.search import CVASearch
 from vslearn.sysid.series import (
     Series,
@@ -47,6 +47,8 @@ from vslearn.sysid.series import (
 )
 
 TABLE_SUFFIXES = (".parquet", ".csv")
+#: the most rows of a feature table's chunk (a module constant, so tests can make it small)
+FEATURE_CHUNK_ROWS = CHUNK_ROWS
 
 
 # --------------------------------------------------------------------------- fitting
@@ -164,11 +166,9 @@ def identify(
             )
         ]
     else:
-        with loaded_tables(paths, config.extract) as loaded:
-            model_inputs = config.model_inputs or default_inputs(loaded)
-            series_list = feature_series(
-                loaded, config.targets, True, tuple(model_inputs), strict=True
-            )
+        with feature_tables(paths, config.extract) as named:
+            series_list, results = _fit_features(named, config, executor, scheduler, workers)
+        out_of_core = results is not None
 
     if not out_of_core:
         tasks = [(s, search) for s in series_list]
@@ -217,6 +217,36 @@ def identify(
 
 
 # --------------------------------------------------------------------------- features mode
+
+
+def _fit_features(named, config: IdentifyConfig, executor, scheduler, workers):
+    """(series, results) of the feature tables ``named``: Parquet files read out of core,
+    each model's chunks on the executor (vslearn.sysid.feature_stream); (series, None) for
+    tables read into memory (stdin, or an observer's rows out of order), to be fitted."""
+    from vslearn.parallel import get_executor
+    from vslearn.sysid.feature_stream import search_carry, stream_features
+
+    search = config.search
+    if named and all(path.suffix == ".parquet" for path, _ in named):
+        with get_executor(executor, scheduler, workers) as pool:
+            streamed = stream_features(
+                named,
+                config.targets,
+                config.model_inputs,
+                search_carry(search),
+                executor=pool,
+                chunk_rows=FEATURE_CHUNK_ROWS,
+            )
+            if streamed is not None:
+                log(
+                    f"identify: {len(streamed)} model(s) to fit, the CVA search over "
+                    f"l <= {search.lmax}, n <= {search.nmax}, "
+                    f"{sum(s.n_rows for s in streamed)} rows read in chunks"
+                )
+                return streamed, [_fit_streamed(s, search) for s in streamed]
+    loaded = read_tables(named)
+    model_inputs = config.model_inputs or default_inputs(loaded)
+    return feature_series(loaded, config.targets, True, tuple(model_inputs), strict=True), None
 
 
 def _expand(paths: list[Path]) -> tuple[list[Path], list[Path]]:
@@ -363,10 +393,11 @@ def _logs_name(given: list[Path], group: list[Path]) -> str:
 
 
 @contextlib.contextmanager
-def loaded_tables(paths: list[Path], extract: IdentifyExtract | None = None, strict=True):
-    """(path, table) of every feature table among ``paths``, logs extracted first
-    (``strict``: extract options without logs are a usage error)."""
-    from vslearn.logs.tables import is_stdio, read_feature_table_arg
+def feature_tables(paths: list[Path], extract: IdentifyExtract | None = None, strict=True):
+    """(file, name) of every feature table among ``paths``, logs extracted first into
+    temporary tables that last as long as the context (``name``: the user's log for one);
+    ``strict``: extract options without logs are a usage error."""
+    from vslearn.logs.tables import is_stdio
 
     tables, logs = _expand(paths)
     given = extract.given() if extract is not None and strict else []
@@ -379,19 +410,35 @@ def loaded_tables(paths: list[Path], extract: IdentifyExtract | None = None, str
     scratch = "vslearn-identify"  # the logs' tables, in the system's temporary folder
     remove_leftovers(tempfile.gettempdir(), names=(scratch,))
     with tempfile.TemporaryDirectory(prefix=temp_prefix(scratch, folder=True)) as tmp:
+        for path in tables:
+            if path.suffix != ".parquet" and not is_stdio(path):
+                raise BadInput(path, "a CSV needs generic mode: give --inputs and --outputs")
         named = [(path, str(path)) for path in tables]
         if logs:
             named += _extract(logs, Path(tmp), extract)
-        loaded = []
-        for path, name in named:
-            if path.suffix != ".parquet" and not is_stdio(path):
-                raise BadInput(path, "a CSV needs generic mode: give --inputs and --outputs")
-            try:
-                table = read_feature_table_arg(path)
-            except BadInput as exc:
-                raise BadInput(name, exc.problem) from None
-            loaded.append((Path(name), table))
-        yield loaded
+        yield named
+
+
+def read_tables(named: list[tuple[Path, str]]) -> list[tuple[Path, Any]]:
+    """(name, table) of every (file, name) of :func:`feature_tables`, read into memory."""
+    from vslearn.logs.tables import read_feature_table_arg
+
+    loaded = []
+    for path, name in named:
+        try:
+            table = read_feature_table_arg(path)
+        except BadInput as exc:
+            raise BadInput(name, exc.problem) from None
+        loaded.append((Path(name), table))
+    return loaded
+
+
+@contextlib.contextmanager
+def loaded_tables(paths: list[Path], extract: IdentifyExtract | None = None, strict=True):
+    """(path, table) of every feature table among ``paths``, logs extracted first
+    (``strict``: extract options without logs are a usage error)."""
+    with feature_tables(paths, extract, strict) as named:
+        yield read_tables(named)
 
 
 def load_features(

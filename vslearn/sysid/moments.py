@@ -77,14 +77,15 @@ def _open(path: str):
         raise BadInput(path, f"not a readable Parquet file ({str(exc).splitlines()[0]})") from None
 
 
-def read_rows(path: str, names: list[str], start: int, stop: int):
+def read_rows(path: str, names: list[str], start: int, stop: int, pf=None):
     """Rows ``start .. stop-1`` of columns ``names`` of a Parquet file as a pyarrow Table,
-    decoding only the row groups that hold them, one batch at a time."""
+    decoding only the row groups that hold them, one batch at a time (``pf``: the file
+    already opened, when a task reads several ranges)."""
     import pyarrow as pa
 
     from vslearn.logs.tables import CORRUPTED_PAGE
 
-    pf = _open(path)
+    pf = pf or _open(path)
     meta = pf.metadata
     sizes = [meta.row_group(i).num_rows for i in range(meta.num_row_groups)]
     offsets = np.concatenate([[0], np.cumsum(sizes, dtype=np.int64)])
@@ -203,6 +204,9 @@ class StreamedSeries:
     n_rows: int
     executor: Any = field(default_factory=_InProcess, repr=False)
     dropped: list[str] = field(default_factory=list)
+    #: the executor task of a pass, (chunk, horizons, mean, scale) -> [WindowStats]: a
+    #: generic table's or a feature table's series (vslearn.sysid.feature_stream)
+    window_fn: Any = field(default=None, repr=False)
     _planned: list = field(default_factory=list, repr=False)  # the (l, k) to come
     _ready: dict = field(default_factory=dict, repr=False)  # stats of this pass not yet asked
 
@@ -228,7 +232,7 @@ class StreamedSeries:
             scale = np.concatenate([self.input_scale, self.output_scale])
             summed = summed_map(
                 self.executor,
-                window_task,
+                self.window_fn or window_task,
                 [(c, horizons, mean, scale) for c in self.chunks],
                 lambda a, b: [x + y for x, y in zip(a, b, strict=True)],
                 [windows.WindowStats.empty((h[0] + h[1]) * (self.m + self.q)) for h in horizons],

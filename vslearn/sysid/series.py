@@ -142,6 +142,18 @@ def _input_columns(table, rows, names: tuple[str, ...], path) -> np.ndarray:
     return out
 
 
+def run_breaks(key: np.ndarray, step: np.ndarray, finite_u: np.ndarray) -> np.ndarray:
+    """True where an observer's row (in (file, log, episode, step) order) starts a new run:
+    row 0, a change of ``key`` (rows x (file, log, episode) codes), a step gap, and an
+    unknown input (no command yet, or too old), which splits the episode: windows and free
+    runs start again after it. The one rule of the in-memory and the out-of-core paths."""
+    brk = np.ones(step.size, dtype=bool)
+    brk[1:] = (key[1:] != key[:-1]).any(axis=1) | (step[1:] != step[:-1] + 1)
+    brk |= ~finite_u
+    brk[1:] |= ~finite_u[:-1]
+    return brk
+
+
 def feature_series(
     loaded: list[tuple[Path, Any]],
     targets: dict[str, list[str]] | None = None,
@@ -233,16 +245,8 @@ def feature_series(
             )
             steps.append(step[rows])
         u = np.concatenate(us)
-        key = np.concatenate(keys)
-        st = np.concatenate(steps)
-        brk = np.ones(st.size, dtype=bool)
-        brk[1:] = (key[1:] != key[:-1]).any(axis=1) | (st[1:] != st[:-1] + 1)
         finite_u = np.isfinite(u).all(axis=1)
-        # an unknown input (no command yet, or too old) splits the episode: windows and
-        # free runs start again after it
-        brk |= ~finite_u
-        brk[1:] |= ~finite_u[:-1]
-        episodes = np.cumsum(brk)
+        episodes = np.cumsum(run_breaks(np.concatenate(keys), np.concatenate(steps), finite_u))
         source = str(parts[0][0])
         for target, group, cols in chosen:
             both = sorted(set(model_inputs) & set(cols))
