@@ -1,7 +1,14 @@
-"""Memory and time of ``vslearn identify`` (generic mode, out of core) as the table grows.
+"""Memory and time of ``vslearn identify`` (out of core) as the table grows.
 
     python benchmarks/bench_identify_scale.py --rows 1e6,1e7          # a shared machine
     python benchmarks/bench_identify_scale.py --rows 1e6,1e7,1e8      # an idle one
+    python benchmarks/bench_identify_scale.py --mode features --rows 1e6,4e6
+
+``--mode features``: the same system's response as a feature table (the contract's
+columns): the shooter's and the passer's rows interleaved step by step, each observer's
+inputs u_v, u_phi and its ball columns from a system of its own (N/2 rows each, the ball
+out of view where an output is missing); ``vslearn identify TABLE --targets shooter:ball``,
+and in memory the tables read whole, ``feature_series`` and ``CVASearch.fit``.
 
 Each size is a Parquet table written row group by row group (generation stays bounded in
 memory): a random stable system of order 4 with m = 2 ternary inputs and q = 4 outputs,
@@ -92,6 +99,69 @@ def write_table(path: Path, rows: int, seed: int = 0) -> Path:
     return path
 
 
+def _interleave(pair: list[np.ndarray]) -> np.ndarray:
+    """shooter, passer, shooter, ...: one row per step and observer."""
+    out = np.empty(2 * pair[0].size, dtype=pair[0].dtype)
+    out[0::2], out[1::2] = pair
+    return out
+
+
+def write_feature_table(path: Path, rows: int, seed: int = 0) -> Path:
+    """A feature table of ``rows`` rows: two generic tables of rows/2 (one per observer,
+    :func:`write_table`) interleaved row group by row group (memory: two row groups)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from vslearn.logs.tables import BALL_FEATURES, FEATURE_SCHEMA, ROLES
+
+    half = rows // 2
+    parts = [
+        pq.ParquetFile(write_table(path.with_name(f"{path.stem}.{role}.parquet"), half, seed + i))
+        for i, role in enumerate(ROLES)
+    ]
+    per_episode = -(-half // EPISODES)
+    first = 0
+    with pq.ParquetWriter(path, FEATURE_SCHEMA) as writer:
+        for g in range(parts[0].num_row_groups):
+            groups = [p.read_row_group(g) for p in parts]
+            n = groups[0].num_rows
+            index = np.arange(first, first + n)
+            first += n
+            cols: dict[str, np.ndarray] = {}
+
+            episode = index // per_episode
+            cols["episode"] = np.repeat(episode, 2)
+            cols["step"] = np.repeat(index - episode * per_episode, 2)
+            cols["t"] = cols["step"] * 0.1
+            for j, c in enumerate(("u_v", "u_phi")):
+                cols[c] = _interleave(
+                    [t.column(INPUTS[j]).to_numpy().astype(np.int8) for t in groups]
+                )
+            for j, c in enumerate(BALL_FEATURES):
+                cols[c] = _interleave(
+                    [20.0 * t.column(OUTPUTS[j]).to_numpy() + 80.0 for t in groups]
+                )
+            cols["ball_visible"] = np.isfinite(cols["ball_cx"])
+            arrays = []
+            for field in FEATURE_SCHEMA:
+                if field.name in cols:
+                    arrays.append(pa.array(cols[field.name], type=field.type))
+                elif field.name == "observer":
+                    arrays.append(pa.array(list(ROLES) * n, type=pa.string()))
+                elif field.name in ("log", "event"):
+                    arrays.append(pa.array(["run0" if field.name == "log" else ""] * (2 * n)))
+                elif pa.types.is_boolean(field.type):
+                    arrays.append(pa.array(np.zeros(2 * n, dtype=bool)))
+                else:  # the goal and the other robot: never seen; no reward
+                    fill = 0.0 if field.name == "reward" else np.nan
+                    arrays.append(pa.array(np.full(2 * n, fill)))
+            table = pa.Table.from_arrays(arrays, schema=FEATURE_SCHEMA)
+            writer.write_table(table, row_group_size=ROW_GROUP)
+    for role in ROLES:
+        path.with_name(f"{path.stem}.{role}.parquet").unlink()
+    return path
+
+
 def _schema():
     import pyarrow as pa
 
@@ -141,6 +211,12 @@ class Launcher:
         self.proc.wait()
 
 
+def identify_features(run, table: Path, out: Path, workers: int) -> tuple[float, float, dict]:
+    args = ["-m", "vslearn", "identify", str(table), "--targets", "shooter:ball"]
+    seconds, peak, _ = run([*args, "--workers", str(workers), "--out", str(out), "--json"])
+    return seconds, peak, json.loads((out / "shooter_ball.json").read_text())
+
+
 def identify_out_of_core(run, table: Path, out: Path, workers: int) -> tuple[float, float, dict]:
     seconds, peak, _ = run(
         [
@@ -186,6 +262,21 @@ def child_in_memory(table: str, out: str, rows: int | None) -> None:
     print(json.dumps({"fit_seconds": time.perf_counter() - t0}))
 
 
+def child_in_memory_features(table: str, out: str) -> None:
+    """The features mode in memory: the table read whole, its series, CVASearch.fit."""
+    from vslearn.logs.artifacts import write_json_atomic
+    from vslearn.stages.identify import fit_series, read_tables
+    from vslearn.sysid import CVASearch
+    from vslearn.sysid.series import feature_series
+
+    t0 = time.perf_counter()
+    loaded = read_tables([(Path(table), table)])
+    (series,) = feature_series(loaded, {"shooter": ["ball"]}, True, ("u_v", "u_phi"), strict=True)
+    model = fit_series(series, CVASearch()).best_
+    write_json_atomic(out, model.to_dict(observer="shooter", target="ball"))
+    print(json.dumps({"fit_seconds": time.perf_counter() - t0}))
+
+
 def child_sippy(table: str, rows: int, l: int, n: int) -> None:  # noqa: E741
     """SIPPY's CVA at our l (f = max(l, n), SIPPY needs f >= n) and n, on the first rows."""
     import pyarrow.parquet as pq
@@ -226,6 +317,7 @@ def same_model(a: dict, b: dict) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rows", default="1e6,1e7,1e8", help="table sizes, comma-separated")
+    parser.add_argument("--mode", choices=["generic", "features"], default="generic")
     parser.add_argument("--workers", type=int, default=2, help="identify --workers")
     parser.add_argument("--compare-max", type=float, default=1e6, help="in-memory path up to")
     parser.add_argument("--sippy-rows", type=float, default=1e5, help="SIPPY's table (0: none)")
@@ -234,7 +326,9 @@ def main() -> None:
     args = parser.parse_args()
     if args.child:
         mode, *rest = args.child
-        if mode == "in-memory":
+        if mode == "in-memory-features":
+            child_in_memory_features(rest[0], rest[1])
+        elif mode == "in-memory":
             child_in_memory(rest[0], rest[1], int(rest[2]) if len(rest) > 2 else None)
         else:
             child_sippy(rest[0], int(rest[1]), int(rest[2]), int(rest[3]))
@@ -250,9 +344,12 @@ def main() -> None:
         print("rows        | path        | wall s  | us/row | peak MB | l, n | model")
         for rows in sizes:
             t0 = time.perf_counter()
-            table = write_table(root / f"t{rows}.parquet", rows)
+            features = args.mode == "features"
+            table = (write_feature_table if features else write_table)(
+                root / f"t{rows}.parquet", rows
+            )
             gen = time.perf_counter() - t0
-            t, peak, model = identify_out_of_core(
+            t, peak, model = (identify_features if features else identify_out_of_core)(
                 launcher.run, table, root / f"out{rows}", args.workers
             )
             seconds[rows] = t
@@ -265,14 +362,15 @@ def main() -> None:
             if rows <= args.compare_max:
                 out = root / f"mem{rows}.json"
                 script = str(Path(__file__).resolve())
-                t, peak, _ = launcher.run([script, "--child", "in-memory", str(table), str(out)])
+                child = "in-memory-features" if features else "in-memory"
+                t, peak, _ = launcher.run([script, "--child", child, str(table), str(out)])
                 ref = json.loads(out.read_text())
                 print(
                     f"{rows:>11,} | in memory   | {t:7.1f} | {1e6 * t / rows:6.2f} | "
                     f"{peak:7.0f} | {ref['l']}, {ref['n']} | {same_model(model, ref)}",
                     flush=True,
                 )
-            if args.sippy_rows and rows == sizes[0]:
+            if args.sippy_rows and rows == sizes[0] and not features:
                 few = int(min(args.sippy_rows, rows, ROW_GROUP))
                 script = str(Path(__file__).resolve())
                 out = root / f"few{few}.json"

@@ -257,7 +257,7 @@ def _identify(cli, path, out, *extra):
 
 def test_cli_streams_the_table_and_falls_back_on_an_unordered_one(cli, own, tmp_path, monkeypatch):
     monkeypatch.delenv("VSLEARN_QUIET", raising=False)
-    monkeypatch.setattr(identify_stage, "FEATURE_CHUNK_ROWS", 13)
+    monkeypatch.setattr(identify_stage, "STREAM_CHUNK_ROWS", 13)
     a, _ = own
     table = pq.read_table(a)
     shuffled = write(
@@ -284,7 +284,7 @@ def test_cli_streams_the_table_and_falls_back_on_an_unordered_one(cli, own, tmp_
 
 
 def test_cli_bad_values_in_a_later_chunk_are_one_line(cli, own, tmp_path, monkeypatch):
-    monkeypatch.setattr(identify_stage, "FEATURE_CHUNK_ROWS", 13)
+    monkeypatch.setattr(identify_stage, "STREAM_CHUNK_ROWS", 13)
     a, _ = own
     table = pq.read_table(a)
     values = table.column("ball_cx").to_numpy(zero_copy_only=False).copy()
@@ -298,5 +298,96 @@ def test_cli_bad_values_in_a_later_chunk_are_one_line(cli, own, tmp_path, monkey
     assert stderr.strip().splitlines() == [
         f"vslearn: error: {bad}: column ball_cx: 1 infinite value(s), expected finite numbers "
         "(NaN where not visible)"
+    ]
+    assert not (tmp_path / "o").exists()
+
+
+# ------------------------------------------------------------------------------ CSV (generic)
+
+
+def _generic_table(rows=400, seed=0):
+    system = random_system(2, 1, 2, seed, eigenvalues=[0.7, -0.4])
+    u, y = simulate_system(system, rows, seed + 1, state_noise=0.2, output_noise=0.2)
+    y[[50, 51, 200]] = np.nan
+    return pa.table({"u1": u[:, 0], "y1": y[:, 0], "y2": y[:, 1], "ep": np.arange(rows) // 130})
+
+
+def _generic(cli, path, out):
+    args = ["identify", path, "--inputs", "u1", "--outputs", "y1,y2", "--episode-column", "ep"]
+    code, _, stderr = cli(*args, "--out", out, "--lmax", "3", "--json")
+    assert code == 0, stderr
+    return json.loads((out / "model.json").read_text()), stderr
+
+
+def _in_memory_generic(path):
+    from vslearn.sysid.series import load_generic
+
+    s = load_generic([path], ["u1"], ["y1", "y2"], "ep", "m")
+    return CVASearch(lmax=3).fit(s.u, s.y, s.episodes, input_names=s.inputs, output_names=s.outputs)
+
+
+def test_cli_csv_is_streamed_block_by_block_with_the_in_memory_model(cli, tmp_path, monkeypatch):
+    """Blocks of 1 kB (a few dozen rows each) and chunks of 17 rows: the CSV's model is
+    the one of the whole file read into memory."""
+    import pyarrow.csv as pcsv
+
+    from vslearn.sysid import csv_stream
+
+    monkeypatch.delenv("VSLEARN_QUIET", raising=False)
+    monkeypatch.setattr(csv_stream, "BLOCK_BYTES", 1024)
+    monkeypatch.setattr(identify_stage, "STREAM_CHUNK_ROWS", 17)
+    path = tmp_path / "s.csv"
+    pcsv.write_csv(_generic_table(), path)
+    got, stderr = _generic(cli, path, tmp_path / "o")
+    assert f"identify: {path}: copied into a Parquet file, block by block" in stderr
+    assert "chunk(s)" in stderr and "read into memory" not in stderr
+    ref = _in_memory_generic(path)
+    assert (got["l"], got["n"]) == (ref.best_l_, ref.best_n_)
+    assert (got["n_windows"], got["n_windows_dropped"]) == (
+        ref.best_.n_windows_,
+        ref.best_.n_windows_dropped_,
+    )
+    for key, attr in (("A", "A_"), ("C", "C_"), ("output_scale", "output_scale_")):
+        np.testing.assert_allclose(got[key], getattr(ref.best_, attr), rtol=1e-9, atol=1e-10)
+
+
+def test_cli_csv_the_streaming_reader_cannot_convert_is_read_into_memory(
+    cli, tmp_path, monkeypatch
+):
+    """An episode column of integers that turns to text after the first block: the
+    streaming reader refuses it, the in-memory one reads the column as text; same model."""
+    from vslearn.sysid import csv_stream
+
+    monkeypatch.delenv("VSLEARN_QUIET", raising=False)
+    monkeypatch.setattr(csv_stream, "BLOCK_BYTES", 1024)
+    table = _generic_table()
+    labels = [str(v) for v in table.column("ep").to_pylist()]
+    labels[-130:] = ["last"] * 130
+    path = tmp_path / "t.csv"
+    import pyarrow.csv as pcsv
+
+    pcsv.write_csv(table.set_column(3, "ep", pa.array(labels)), path)
+    got, stderr = _generic(cli, path, tmp_path / "o")
+    assert f"identify: {path}: read into memory (the CSV cannot be streamed)" in stderr
+    ref = _in_memory_generic(path)
+    assert (got["l"], got["n"], got["n_windows"]) == (
+        ref.best_l_,
+        ref.best_n_,
+        ref.best_.n_windows_,
+    )
+    np.testing.assert_allclose(got["A"], ref.best_.A_, rtol=1e-12, atol=1e-12)
+
+
+def test_cli_csv_errors_name_the_csv(cli, tmp_path):
+    import pyarrow.csv as pcsv
+
+    table = _generic_table()
+    path = tmp_path / "k.csv"
+    pcsv.write_csv(table.set_column(2, "y2", pa.array(np.full(table.num_rows, 2.5))), path)
+    args = ["identify", path, "--inputs", "u1", "--outputs", "y1,y2", "--out", tmp_path / "o"]
+    code, _, stderr = cli(*args)
+    assert code == 2
+    assert stderr.strip().splitlines() == [
+        f"vslearn: error: {path}: output column 'y2' is constant"
     ]
     assert not (tmp_path / "o").exists()

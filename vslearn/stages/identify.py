@@ -11,10 +11,12 @@ Two modes:
   else ``u_v, u_phi``; ``model_inputs`` chooses, ``u_turn`` = ``u_v * u_phi`` is the
   yaw-rate command), outputs the target's feature columns. Windows break at file, log,
   episode and observer boundaries, at step gaps, where the target is not visible and where
-  an input is unknown (NaN).
+  an input is unknown (NaN). Parquet tables are read out of core
+  (:mod:`vslearn.sysid.feature_stream`) when each observer's rows are in order.
 * **generic**: any Parquet or CSV time series with input/output column names and an
-  optional episode column; one model. Parquet files are read out of core, in chunks of
-  rows on the executor (:mod:`vslearn.sysid.moments`), with the in-memory path's model.
+  optional episode column; one model. The files are read out of core, in chunks of
+  rows on the executor (:mod:`vslearn.sysid.moments`; a CSV copied into a temporary
+  Parquet file first, :mod:`vslearn.sysid.csv_stream`), with the in-memory path's model.
 
 The series come from :mod:`vslearn.sysid.series`, the search is
 :class:`~vslearn.sysid.search.CVASearch` with the config's settings.
@@ -47,8 +49,8 @@ from vslearn.sysid.series import (
 )
 
 TABLE_SUFFIXES = (".parquet", ".csv")
-#: the most rows of a feature table's chunk (a module constant, so tests can make it small)
-FEATURE_CHUNK_ROWS = CHUNK_ROWS
+#: the most rows of a chunk of a table read out of core (a module constant: tests make it small)
+STREAM_CHUNK_ROWS = CHUNK_ROWS
 
 
 # --------------------------------------------------------------------------- fitting
@@ -142,20 +144,14 @@ def identify(
         raise VslearnError("give at least one INPUT")
     generic = config.generic
     search = config.search
-    out_of_core = generic and all(p.suffix == ".parquet" for p in paths)
+    out_of_core = generic and all(p.suffix in TABLE_SUFFIXES for p in paths)
     if out_of_core:
         # out of core: chunks of rows on the executor, summed (vslearn.sysid.moments)
-        with get_executor(executor, scheduler, workers) as pool:
-            c = config
-            streamed = stream_generic(
-                paths, c.input_columns, c.output_columns, c.episode_column, c.name, executor=pool
-            )
-            log(
-                f"identify: 1 model to fit, the CVA search over l <= {search.lmax}, "
-                f"n <= {search.nmax}, {streamed.n_rows} rows in {len(streamed.chunks)} chunk(s)"
-            )
-            series_list, results = [streamed], [_fit_streamed(streamed, search)]
-    elif generic:
+        with streamable(paths, config) as parquet:
+            out_of_core = parquet is not None
+            if out_of_core:
+                series_list, results = _fit_generic(parquet, config, executor, scheduler, workers)
+    if generic and not out_of_core:
         series_list = [
             load_generic(
                 paths,
@@ -165,7 +161,7 @@ def identify(
                 config.name,
             )
         ]
-    else:
+    elif not generic:
         with feature_tables(paths, config.extract) as named:
             series_list, results = _fit_features(named, config, executor, scheduler, workers)
         out_of_core = results is not None
@@ -235,7 +231,7 @@ def _fit_features(named, config: IdentifyConfig, executor, scheduler, workers):
                 config.model_inputs,
                 search_carry(search),
                 executor=pool,
-                chunk_rows=FEATURE_CHUNK_ROWS,
+                chunk_rows=STREAM_CHUNK_ROWS,
             )
             if streamed is not None:
                 log(
@@ -456,6 +452,68 @@ def load_features(
 
 
 # --------------------------------------------------------------------------- generic mode
+
+
+@contextlib.contextmanager
+def streamable(paths: list[Path], config: IdentifyConfig):
+    """{Parquet file: the user's file} to read out of core: the Parquet files as they
+    are, each CSV copied into a temporary Parquet file (vslearn.sysid.csv_stream); None
+    when a CSV cannot be streamed (it is read into memory, with the in-memory messages)."""
+    from vslearn.logs.leftovers import remove_leftovers, temp_prefix
+    from vslearn.sysid.csv_stream import csv_as_parquet
+
+    if all(p.suffix == ".parquet" for p in paths):
+        yield {p: p for p in paths}
+        return
+    scratch = "vslearn-identify"
+    remove_leftovers(tempfile.gettempdir(), names=(scratch,))
+    with tempfile.TemporaryDirectory(prefix=temp_prefix(scratch, folder=True)) as tmp:
+        c, out = config, {}
+        for i, path in enumerate(paths):
+            if path.suffix == ".csv":
+                log(f"identify: {path}: copied into a Parquet file, block by block")
+                copy = Path(tmp) / f"{i}.parquet"
+                if (
+                    csv_as_parquet(path, c.input_columns, c.output_columns, c.episode_column, copy)
+                    is None
+                ):
+                    log(f"identify: {path}: read into memory (the CSV cannot be streamed)")
+                    yield None
+                    return
+                out[copy] = path
+            else:
+                out[path] = path
+        yield out
+
+
+def _fit_generic(parquet: dict[Path, Path], config, executor, scheduler, workers):
+    """([series], [result]) of the one generic model, the files read out of core; errors
+    name the user's files (not a CSV's temporary copy)."""
+    from vslearn.parallel import get_executor
+
+    names = {str(k): v for k, v in parquet.items()}
+    search, c = config.search, config
+    try:
+        with get_executor(executor, scheduler, workers) as pool:
+            streamed = stream_generic(
+                list(parquet),
+                c.input_columns,
+                c.output_columns,
+                c.episode_column,
+                c.name,
+                executor=pool,
+                chunk_rows=STREAM_CHUNK_ROWS,
+            )
+            streamed.source = str(names.get(streamed.source, streamed.source))
+            log(
+                f"identify: 1 model to fit, the CVA search over l <= {search.lmax}, "
+                f"n <= {search.nmax}, {streamed.n_rows} rows in {len(streamed.chunks)} chunk(s)"
+            )
+            return [streamed], [_fit_streamed(streamed, search)]
+    except BadInput as exc:
+        if str(exc.path) in names:
+            raise BadInput(names[str(exc.path)], exc.problem) from None
+        raise
 
 
 # --------------------------------------------------------------------------- validation
