@@ -157,12 +157,12 @@ INPUTS = ("u_v", "u_phi", "u_turn")
 @pytest.fixture(scope="module")
 def own(tmp_path_factory):
     root = tmp_path_factory.mktemp("own")
-    return write(feature_table(), root / "a.parquet"), write(
+    return write(feature_table(), root / "a.parquet", 64), write(
         feature_table(seed=3, gaps=(4,)), root / "b.parquet", 50
     )
 
 
-@pytest.mark.parametrize("chunk_rows", [7, 37, 1000])
+@pytest.mark.parametrize("chunk_rows", [9, 37, 1000])
 def test_every_chunk_size_gives_the_in_memory_models(own, chunk_rows):
     """Interleaved observers, two files, logs, episodes, step gaps and hidden targets; a
     u_turn input (from the soccer command) beside u_v and u_phi."""

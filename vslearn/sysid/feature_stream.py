@@ -114,18 +114,31 @@ def _read(path: str, name: str, columns_of, ranges) -> object:
     return pa.concat_tables(parts).replace_schema_metadata(schema.metadata)
 
 
+def _text(column):
+    """A text column as the in-memory path reads it (``astype(str)``: a null is "None")."""
+    import pyarrow.compute as pc
+
+    return pc.fill_null(column.cast("string"), "None")
+
+
 def _observer_rows(table, name: str, observer: str, model_inputs) -> tuple:
-    """(rows, u, (log, episode, step)) of one observer's rows of a table, in file order."""
+    """(rows, part, u, keys) of one observer's rows of a table, in file order: their row
+    numbers in the table, the table of them, the model inputs, and (log codes, log names,
+    episode, step), the log as a code per row and the name of each code."""
+    import pyarrow.compute as pc
+
     from vslearn.sysid.series import _input_columns
 
-    obs = np.asarray(table.column("observer").to_numpy(zero_copy_only=False)).astype(str)
-    rows = np.flatnonzero(obs == observer)
-    part = table.take(rows)
-    logs = np.asarray(part.column("log").to_numpy(zero_copy_only=False)).astype(str)
+    mask = pc.equal(_text(table.column("observer")), observer)
+    rows = np.flatnonzero(mask.to_numpy(zero_copy_only=False))
+    part = table.filter(mask)
+    logs = pc.dictionary_encode(_text(part.column("log"))).combine_chunks()
+    codes = logs.indices.to_numpy(zero_copy_only=False).astype(np.int64)
+    names = logs.dictionary.to_pylist()
     episode = part.column("episode").to_numpy(zero_copy_only=False)
     step = part.column("step").to_numpy(zero_copy_only=False)
-    u = _input_columns(part, np.arange(rows.size), tuple(model_inputs), Path(name))
-    return rows, part, u, (logs, episode, step)
+    u = _input_columns(part, None, tuple(model_inputs), Path(name))
+    return rows, part, u, (codes, names, episode, step)
 
 
 def _target(part, name: str, group: str, cols) -> np.ndarray:
@@ -141,25 +154,28 @@ def _target(part, name: str, group: str, cols) -> np.ndarray:
 def _breaks(keys: tuple, finite_u: np.ndarray) -> np.ndarray:
     from vslearn.sysid.series import run_breaks
 
-    logs, episode, step = keys
-    _, log_code = np.unique(logs, return_inverse=True)
-    key = np.stack([log_code.reshape(-1), episode], axis=1)
-    return run_breaks(key, step, finite_u)
+    codes, _, episode, step = keys
+    return run_breaks(np.stack([codes, episode], axis=1), step, finite_u)
 
 
 def _in_order(keys: tuple) -> bool:
     """Whether (log, episode, step) never decreases: the order the in-memory path sorts
     the rows into (its sort is stable, so equal keys keep the file order)."""
-    logs, episode, step = keys
-    if logs.size < 2:
+    codes, names, episode, step = keys
+    if codes.size < 2:
         return True
-    l0, l1, e0, e1, s0, s1 = logs[:-1], logs[1:], episode[:-1], episode[1:], step[:-1], step[1:]
-    up = (l0 < l1) | ((l0 == l1) & ((e0 < e1) | ((e0 == e1) & (s0 <= s1))))
+    same = codes[1:] == codes[:-1]
+    changes = np.flatnonzero(~same)  # a log changes: its name must come later
+    if any(names[codes[i]] > names[codes[i + 1]] for i in changes):
+        return False
+    e0, e1, s0, s1 = episode[:-1], episode[1:], step[:-1], step[1:]
+    up = ~same | (e0 < e1) | ((e0 == e1) & (s0 <= s1))
     return bool(up.all())
 
 
 def _key(keys: tuple, i: int) -> tuple:
-    return (str(keys[0][i]), int(keys[1][i]), int(keys[2][i]))
+    codes, names, episode, step = keys
+    return (str(names[codes[i]]), int(episode[i]), int(step[i]))
 
 
 def groups_of(observer: str, schema) -> list[tuple[str, list[str]]]:
@@ -190,7 +206,7 @@ def scan_task(task: tuple[FeatureChunk, tuple[str, ...], int]) -> dict[str, Obse
     table = _read(chunk.path, chunk.name, lambda s: list(s.names), [(chunk.start, chunk.stop)])
     schema = table.schema
     check_feature_values(table, chunk.name)
-    observers = sorted(set(map(str, table.column("observer").to_pylist())))
+    observers = sorted(set(_text(table.column("observer")).unique().to_pylist()))
     out: dict[str, ObserverPart] = {}
     for observer in observers:
         rows, part, u, keys = _observer_rows(table, chunk.name, observer, model_inputs)

@@ -117,12 +117,12 @@ def _resolve(observer: str, target: str, available: dict) -> tuple[str, list[str
 
 
 def _input_columns(table, rows, names: tuple[str, ...], path) -> np.ndarray:
-    """The model inputs of ``rows``: u_v, u_phi, u_turn from the soccer command, any other
-    name a numeric column of the table (NaN where missing)."""
+    """The model inputs of ``rows`` (None: every row): u_v, u_phi, u_turn from the soccer
+    command, any other name a numeric column of the table (NaN where missing)."""
     from vslearn.actions import COMMAND_INPUTS, command_inputs
     from vslearn.logs.tables import INPUT_COLUMNS, table_inputs, table_to_numpy
 
-    part = table.take(rows)
+    part = table if rows is None else table.take(rows)
     missing = [c for c in names if c not in COMMAND_INPUTS and c not in table.column_names]
     if missing:
         raise BadInput(
@@ -131,7 +131,7 @@ def _input_columns(table, rows, names: tuple[str, ...], path) -> np.ndarray:
             f"{', '.join(table_inputs(table))}; u_turn = u_v * u_phi)",
         )
     own = [c for c in names if c in COMMAND_INPUTS]
-    out = np.empty((rows.size, len(names)), dtype=np.float64)
+    out = np.empty((part.num_rows, len(names)), dtype=np.float64)
     if own:
         cmd = command_inputs(table_to_numpy(part, INPUT_COLUMNS), tuple(own))
         for j, c in enumerate(own):
