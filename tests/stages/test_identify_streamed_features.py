@@ -171,6 +171,27 @@ def test_every_chunk_size_gives_the_in_memory_models(own, chunk_rows):
     assert_same_series_models(ref, got)
 
 
+def test_carried_rows_far_back_in_the_file(own, tmp_path, monkeypatch):
+    """Each episode's shooter rows, then its passer rows: a chunk's carried rows lie before
+    the other observer's, read as row ranges of their own (RANGE_GAP 3: one per row)."""
+    from vslearn.sysid import feature_stream
+
+    monkeypatch.setattr(feature_stream, "RANGE_GAP", 3)
+    table = pq.read_table(own[0])
+    block = np.array(
+        [
+            f"{a}/{b}"
+            for a, b in zip(table["log"].to_pylist(), table["episode"].to_pylist(), strict=True)
+        ]
+    )
+    observer = np.array(table["observer"].to_pylist())
+    order = np.lexsort((np.arange(table.num_rows), observer == "passer", block))
+    path = write(table.take(order), tmp_path / "blocks.parquet")
+    assert_same_series_models(
+        in_memory([own[0]], TARGETS, INPUTS), streamed([path], TARGETS, INPUTS, 11)
+    )
+
+
 def test_unknown_inputs_and_every_target_seen_often_enough(tmp_path):
     """Declared command columns with NaN steps: the observers are foreign, so every target
     seen in enough frames is modelled (none named), and an unknown input breaks the runs."""
@@ -391,3 +412,27 @@ def test_cli_csv_errors_name_the_csv(cli, tmp_path):
         f"vslearn: error: {path}: output column 'y2' is constant"
     ]
     assert not (tmp_path / "o").exists()
+
+
+def test_cli_logs_are_extracted_into_a_table_that_is_streamed(cli, tmp_path, monkeypatch):
+    """extract writes each observer's rows in order: the logs' table is read out of core,
+    with the models of the whole table read into memory."""
+    code, _, stderr = cli(
+        "collect", "--out", tmp_path / "logs", "--episodes", "3", "--no-images", "--seed", "4"
+    )
+    assert code == 0, stderr
+    monkeypatch.delenv("VSLEARN_QUIET", raising=False)
+    args = ["--targets", "shooter:ball;passer:ball", "--lmax", "2", "--workers", "1"]
+    code, _, memory = cli("identify", tmp_path / "logs", "--out", tmp_path / "m", *args)
+    assert code == 0, memory
+    assert "read in chunks" not in memory
+    monkeypatch.setattr(identify_stage, "STREAM_CHUNK_ROWS", 40)
+    code, _, stderr = cli("identify", tmp_path / "logs", "--out", tmp_path / "s", *args)
+    assert code == 0, stderr
+    assert "rows read in chunks" in stderr and "read into memory" not in stderr
+    for name in ("shooter_ball.json", "passer_ball.json"):
+        got = json.loads((tmp_path / "s" / name).read_text())
+        ref = json.loads((tmp_path / "m" / name).read_text())
+        assert (got["l"], got["n"], got["n_windows"]) == (ref["l"], ref["n"], ref["n_windows"])
+        np.testing.assert_allclose(got["A"], ref["A"], rtol=1e-9, atol=1e-10)
+        np.testing.assert_allclose(got["C"], ref["C"], rtol=1e-9, atol=1e-10)

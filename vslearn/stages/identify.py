@@ -216,14 +216,16 @@ def identify(
 
 
 def _fit_features(named, config: IdentifyConfig, executor, scheduler, workers):
-    """(series, results) of the feature tables ``named``: Parquet files read out of core,
-    each model's chunks on the executor (vslearn.sysid.feature_stream); (series, None) for
-    tables read into memory (stdin, or an observer's rows out of order), to be fitted."""
+    """(series, results) of the feature tables ``named``: Parquet files of more than one
+    chunk read out of core, each model's chunks on the executor (one model after the
+    other; vslearn.sysid.feature_stream); (series, None) for tables read into memory, to
+    be fitted a model per worker: smaller ones, stdin, an observer's rows out of order."""
     from vslearn.parallel import get_executor
-    from vslearn.sysid.feature_stream import search_carry, stream_features
+    from vslearn.sysid.feature_stream import search_carry, stream_features, total_rows
 
     search = config.search
-    if named and all(path.suffix == ".parquet" for path, _ in named):
+    parquet = named and all(path.suffix == ".parquet" for path, _ in named)
+    if parquet and total_rows([path for path, _ in named]) > STREAM_CHUNK_ROWS:
         with get_executor(executor, scheduler, workers) as pool:
             streamed = stream_features(
                 named,

@@ -273,6 +273,18 @@ def search_carry(search) -> int:
     return max([l + (search.k or l) - 1 for l in ls] or [1])  # noqa: E741
 
 
+def total_rows(paths: list[Path]) -> int:
+    """The rows of Parquet files from their footers (0 for one that cannot be read: the
+    in-memory path, which reads it, says what is wrong with it)."""
+    total = 0
+    for path in paths:
+        try:
+            total += _open(str(path)).metadata.num_rows
+        except BadInput:
+            return 0
+    return total
+
+
 def _ranges(positions: np.ndarray) -> tuple[tuple[int, int], ...]:
     if positions.size == 0:
         return ()
