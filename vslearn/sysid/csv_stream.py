@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-#: bytes of CSV per block the reader converts at a time
+#: bytes of CSV per block the reader converts at a time (one thread: a block at a time)
 BLOCK_BYTES = 1 << 22
 
 
@@ -39,21 +39,23 @@ def csv_as_parquet(
         return None
     channels = [*inputs, *outputs]
     needed = list(dict.fromkeys([*channels, *([episode_column] if episode_column else [])]))
-    read = pcsv.ReadOptions(block_size=BLOCK_BYTES)
+    read = pcsv.ReadOptions(block_size=BLOCK_BYTES, use_threads=False)
     try:
-        first = pcsv.open_csv(path, read_options=read)
-        schema = first.schema
-        first.close()
+        # a Python file: Arrow's own file reader reads ahead of the conversion without
+        # bound (measured: the peak grows with the file), a Python one block by block
+        with open(path, "rb") as source:
+            schema = pcsv.open_csv(source, read_options=read).schema
         check_numeric(schema, path, channels)
         if episode_column and episode_column not in schema.names:
             return None
         convert = pcsv.ConvertOptions(
             column_types={c: pa.float64() for c in channels}, include_columns=needed
         )
-        reader = pcsv.open_csv(path, read_options=read, convert_options=convert)
-        with pq.ParquetWriter(out, reader.schema) as writer:
-            for batch in reader:
-                writer.write_batch(batch)
+        with open(path, "rb") as source:
+            reader = pcsv.open_csv(source, read_options=read, convert_options=convert)
+            with pq.ParquetWriter(out, reader.schema) as writer:
+                for batch in reader:
+                    writer.write_batch(batch)
     except (BadInput, pa.ArrowInvalid, OSError, UnicodeDecodeError):
         out.unlink(missing_ok=True)
         return None
