@@ -15,8 +15,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-#: bytes of CSV per block the reader converts at a time (one thread: a block at a time)
-BLOCK_BYTES = 1 << 22
+#: bytes of CSV per block the reader converts at a time (one thread; its readahead, a few
+#: dozen blocks, is the memory this step takes: measured ~50 MB at 1 MB blocks, ~120 at 4)
+BLOCK_BYTES = 1 << 20
 
 
 def csv_as_parquet(
