@@ -86,6 +86,7 @@ class ObserverPart:
 
 
 def _names(schema, model_inputs, observer_groups) -> list[str]:
+    """The columns a window task reads: the keys, the inputs' sources, the targets'."""
     from vslearn.actions import COMMAND_INPUTS
     from vslearn.logs.tables import INPUT_COLUMNS
 
@@ -378,7 +379,13 @@ def stream_features(
     episode, step) order in a file (the caller reads the tables into memory)."""
     from vslearn.logs.tables import INPUTS_KEY, ROLES
     from vslearn.sysid.moments import _InProcess
-    from vslearn.sysid.series import DEFAULT_TARGETS, MIN_FRAMES, _available, _resolve
+    from vslearn.sysid.series import (
+        DEFAULT_TARGETS,
+        MIN_FRAMES,
+        _available,
+        _resolve,
+        check_numeric,
+    )
     from vslearn.sysid.series import default_inputs as table_default_inputs
 
     executor = executor or _InProcess()
@@ -426,8 +433,6 @@ def stream_features(
         )
         for _, group, cols in chosen:
             for _, name, schema in holding:
-                from vslearn.sysid.series import check_numeric
-
                 missing = [c for c in [f"{group}_visible", *cols] if c not in schema.names]
                 if missing:
                     raise BadInput(name, f"{role}: no column(s) {', '.join(missing)}")
