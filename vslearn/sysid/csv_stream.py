@@ -42,8 +42,8 @@ def csv_as_parquet(
     needed = list(dict.fromkeys([*channels, *([episode_column] if episode_column else [])]))
     read = pcsv.ReadOptions(block_size=BLOCK_BYTES, use_threads=False)
     try:
-        # a Python file: Arrow's own file reader reads ahead of the conversion without
-        # bound (measured: the peak grows with the file), a Python one block by block
+        # a Python file: with its own file reader Arrow reads far ahead of the conversion
+        # (measured: its pool peaked at 94 MB on an 84 MB file), with a Python one 14 MB
         with open(path, "rb") as source:
             schema = pcsv.open_csv(source, read_options=read).schema
         check_numeric(schema, path, channels)
