@@ -117,12 +117,12 @@ def _resolve(observer: str, target: str, available: dict) -> tuple[str, list[str
 
 
 def _input_columns(table, rows, names: tuple[str, ...], path) -> np.ndarray:
-    """The model inputs of ``rows``: u_v, u_phi, u_turn from the soccer command, any other
-    name a numeric column of the table (NaN where missing)."""
+    """The model inputs of ``rows`` (None: every row): u_v, u_phi, u_turn from the soccer
+    command, any other name a numeric column of the table (NaN where missing)."""
     from vslearn.actions import COMMAND_INPUTS, command_inputs
     from vslearn.logs.tables import INPUT_COLUMNS, table_inputs, table_to_numpy
 
-    part = table.take(rows)
+    part = table if rows is None else table.take(rows)
     missing = [c for c in names if c not in COMMAND_INPUTS and c not in table.column_names]
     if missing:
         raise BadInput(
@@ -131,7 +131,7 @@ def _input_columns(table, rows, names: tuple[str, ...], path) -> np.ndarray:
             f"{', '.join(table_inputs(table))}; u_turn = u_v * u_phi)",
         )
     own = [c for c in names if c in COMMAND_INPUTS]
-    out = np.empty((rows.size, len(names)), dtype=np.float64)
+    out = np.empty((part.num_rows, len(names)), dtype=np.float64)
     if own:
         cmd = command_inputs(table_to_numpy(part, INPUT_COLUMNS), tuple(own))
         for j, c in enumerate(own):
@@ -140,6 +140,18 @@ def _input_columns(table, rows, names: tuple[str, ...], path) -> np.ndarray:
         if c not in COMMAND_INPUTS:
             out[:, names.index(c)] = numeric_columns(part, path, [c])[:, 0]
     return out
+
+
+def run_breaks(key: np.ndarray, step: np.ndarray, finite_u: np.ndarray) -> np.ndarray:
+    """True where an observer's row (in (file, log, episode, step) order) starts a new run:
+    row 0, a change of ``key`` (rows x (file, log, episode) codes), a step gap, and an
+    unknown input (no command yet, or too old), which splits the episode: windows and free
+    runs start again after it. The one rule of the in-memory and the out-of-core paths."""
+    brk = np.ones(step.size, dtype=bool)
+    brk[1:] = (key[1:] != key[:-1]).any(axis=1) | (step[1:] != step[:-1] + 1)
+    brk |= ~finite_u
+    brk[1:] |= ~finite_u[:-1]
+    return brk
 
 
 def feature_series(
@@ -233,16 +245,8 @@ def feature_series(
             )
             steps.append(step[rows])
         u = np.concatenate(us)
-        key = np.concatenate(keys)
-        st = np.concatenate(steps)
-        brk = np.ones(st.size, dtype=bool)
-        brk[1:] = (key[1:] != key[:-1]).any(axis=1) | (st[1:] != st[:-1] + 1)
         finite_u = np.isfinite(u).all(axis=1)
-        # an unknown input (no command yet, or too old) splits the episode: windows and
-        # free runs start again after it
-        brk |= ~finite_u
-        brk[1:] |= ~finite_u[:-1]
-        episodes = np.cumsum(brk)
+        episodes = np.cumsum(run_breaks(np.concatenate(keys), np.concatenate(steps), finite_u))
         source = str(parts[0][0])
         for target, group, cols in chosen:
             both = sorted(set(model_inputs) & set(cols))
