@@ -48,6 +48,7 @@ _UNIT_CIRCLE = np.stack(
 )
 # the 12 edges of a box whose 8 corners are indexed by bits (x, y, z)
 _BOX_EDGES = np.array([(i, i | (1 << b)) for i in range(8) for b in range(3) if not i & (1 << b)])
+_BOX_EDGE_PAIRS = tuple((int(i), int(j)) for i, j in _BOX_EDGES)
 
 
 class Camera:
@@ -122,12 +123,19 @@ class Camera:
             return cv2.convexHull(uv.astype(np.float32))
         if z.max() < NEAR:
             return None
-        a, b = pc[_BOX_EDGES[:, 0]], pc[_BOX_EDGES[:, 1]]
-        za, zb = a[:, 2] - NEAR, b[:, 2] - NEAR
-        cross = za * zb < 0
-        t = (za[cross] / (za[cross] - zb[cross]))[:, None]
-        pc = np.concatenate([pc[z >= NEAR], a[cross] + t * (b[cross] - a[cross])])
-        return cv2.convexHull(self.project(pc).astype(np.float32))
+        # the corners in front, then where the edges cross the near plane: the same
+        # IEEE operations per coordinate as numpy's, on Python floats (faster for 8 points)
+        pts = pc.tolist()
+        kept = [p for p in pts if p[2] >= NEAR]
+        for i, j in _BOX_EDGE_PAIRS:
+            a, b = pts[i], pts[j]
+            za, zb = a[2] - NEAR, b[2] - NEAR
+            if za * zb < 0:
+                t = za / (za - zb)
+                kept.append(
+                    [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]), a[2] + t * (b[2] - a[2])]
+                )
+        return cv2.convexHull(self.project(np.array(kept)).astype(np.float32))
 
     def clip(self, poly: np.ndarray) -> tuple[float, np.ndarray | None]:
         """Convex polygon ∩ image: (area, polygon or None)."""
@@ -139,22 +147,45 @@ class Camera:
 
 def _clip_near(pc: np.ndarray) -> np.ndarray | None:
     """Sutherland-Hodgman clip of a convex polygon (n, 3) to z >= NEAR."""
+    # on Python floats: the same IEEE operations per coordinate as numpy's, without the
+    # cost of a numpy call per vertex
+    pts = pc.tolist()
     out = []
-    n = len(pc)
+    n = len(pts)
     for i in range(n):
-        a, b = pc[i], pc[(i + 1) % n]
+        a, b = pts[i], pts[(i + 1) % n]
         ina, inb = a[2] >= NEAR, b[2] >= NEAR
         if ina:
             out.append(a)
         if ina != inb:
             t = (NEAR - a[2]) / (b[2] - a[2])
-            out.append(a + t * (b - a))
+            out.append(
+                [a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]), a[2] + t * (b[2] - a[2])]
+            )
     return np.array(out) if len(out) >= 3 else None
 
 
+_FLT_EPSILON = float(np.finfo(np.float32).eps)
+
+
 def _moments(poly: np.ndarray) -> tuple[float, float, float]:
-    m = cv2.moments(poly)
-    return abs(m["m00"]), m["m10"], m["m01"]
+    """(|m00|, m10, m01) of a float32 polygon: OpenCV's contour moments (cv2.moments,
+    imgproc/src/moments.cpp) in the same double operations, in the same order, for only the
+    three moments used: cv2.moments costs ~14 us a call, mostly in building its 24-entry dict.
+    tests/world/test_camera.py checks the bits against cv2.moments."""
+    pts = poly.reshape(-1, 2).tolist()
+    a00 = a10 = a01 = 0.0
+    x0, y0 = pts[-1]
+    for x1, y1 in pts:
+        dxy = x0 * y1 - x1 * y0
+        a00 += dxy
+        a10 += dxy * (x0 + x1)
+        a01 += dxy * (y0 + y1)
+        x0, y0 = x1, y1
+    if not abs(a00) > _FLT_EPSILON:
+        return 0.0, 0.0, 0.0
+    half, sixth = (0.5, 1 / 6) if a00 > 0 else (-0.5, -1 / 6)
+    return abs(a00 * half), a10 * sixth, a01 * sixth
 
 
 def _overlap(p: np.ndarray | None, q: np.ndarray | None) -> np.ndarray | None:
@@ -196,13 +227,16 @@ def view_features(cam: Camera, ball, goal_poly, hull, robot_in_front: bool) -> d
         m = _minus(_minus(m, goal_ball), goal_robot)
         if goal_ball is not None and goal_robot is not None:
             m = _minus(m, _overlap(goal_ball, robot_vis), +1.0)
-        pts = goal_vis.reshape(-1, 2).astype(np.float64)
-        s, d = pts[:, 0] + pts[:, 1], pts[:, 0] - pts[:, 1]
+        # the extreme corners, on Python floats (float32 -> float64 as numpy's astype; the
+        # first extreme point wins ties, as argmin/argmax)
+        pts = goal_vis.reshape(-1, 2).tolist()
+        s = [x + y for x, y in pts]
+        d = [x - y for x, y in pts]
         tl, tr, br, bl = (
-            pts[s.argmin()].tolist(),
-            pts[d.argmax()].tolist(),
-            pts[s.argmax()].tolist(),
-            pts[d.argmin()].tolist(),
+            pts[s.index(min(s))],
+            pts[d.index(max(d))],
+            pts[s.index(max(s))],
+            pts[d.index(min(d))],
         )
         out["goal"] = _entry(
             m,

@@ -11,17 +11,20 @@ only set flags (no Python runs per contact beyond that).
 
 from __future__ import annotations
 
+import functools
 import math
 
 import pymunk
+
+# Chipmunk's own functions (what pymunk's Body properties call, on ``body._body``): the
+# substep loop calls them ~40 times a step, and pymunk's Python wrappers cost more than them
+from pymunk._chipmunk import lib as _CP
 
 from vslearn.world.profiles import ROLES, WorldProfile
 
 _GET_ANGLE = pymunk.Body.angle.fget
 _SET_VELOCITY = pymunk.Body.velocity.fset
 _SET_ANGULAR_VELOCITY = pymunk.Body.angular_velocity.fset
-_GET_VELOCITY = pymunk.Body.velocity.fget
-_GET_ANGULAR_VELOCITY = pymunk.Body.angular_velocity.fget
 
 BALL, SHOOTER, PASSER, WALL, GOAL_SENSOR, END_WALL = 1, 2, 3, 4, 5, 6
 ROLE_TYPE = {"shooter": SHOOTER, "passer": PASSER}
@@ -186,8 +189,8 @@ class Field:
             drives.append(
                 (
                     robot,
-                    robot.body,
-                    robot.control,
+                    robot.body._body,
+                    robot.control._body,
                     _alpha(h, p.motor_lag),
                     _alpha(h, p.steer_lag),
                     p.motor_gain * p.max_speed * robot.v_cmd,
@@ -195,24 +198,28 @@ class Field:
                     robot._half_wb,
                 )
             )
-        ball = self.ball
+        ball = self.ball._body
         dv = self._decel * h
-        step = self.space.step
-        cos, sin, tan = math.cos, math.sin, math.tan
+        step = _space_step(self.space)
+        cos, sin, tan, hypot = math.cos, math.sin, math.tan, math.hypot
+        get_angle, get_velocity = _CP.cpBodyGetAngle, _CP.cpBodyGetVelocity
+        set_velocity, set_angular = _CP.cpBodySetVelocity, _CP.cpBodySetAngularVelocity
+        get_angular = _CP.cpBodyGetAngularVelocity
         for _ in range(substeps):
             for robot, body, control, a_speed, a_steer, v_to, steer_to, half_wb in drives:
                 speed = robot.speed + (v_to - robot.speed) * a_speed
                 steer = robot.steer + (steer_to - robot.steer) * a_steer
                 robot.speed, robot.steer = speed, steer
-                theta = _GET_ANGLE(body)
-                _SET_VELOCITY(control, (speed * cos(theta), speed * sin(theta)))
-                _SET_ANGULAR_VELOCITY(control, speed * tan(steer) / half_wb)
-            vx, vy = _GET_VELOCITY(ball)
-            speed = math.hypot(vx, vy)
+                theta = get_angle(body)
+                set_velocity(control, (speed * cos(theta), speed * sin(theta)))
+                set_angular(control, speed * tan(steer) / half_wb)
+            v = get_velocity(ball)
+            vx, vy = v.x, v.y
+            speed = hypot(vx, vy)
             if speed > 0.0:
                 k = max(0.0, 1.0 - dv / speed)
-                _SET_VELOCITY(ball, (vx * k, vy * k))
-                _SET_ANGULAR_VELOCITY(ball, _GET_ANGULAR_VELOCITY(ball) * 0.9)
+                set_velocity(ball, (vx * k, vy * k))
+                set_angular(ball, get_angular(ball) * 0.9)
             step(h)
 
     def ball_distance_to(self, role: str) -> float:
@@ -221,6 +228,18 @@ class Field:
             self.robots[role].shape.point_query(self.ball.position).distance
             - self.ball_shape.radius
         )
+
+
+def _space_step(space: pymunk.Space):
+    """``space.step``, or Chipmunk's step itself when pymunk's wrapper has nothing to do
+    around it: no body added since the last step (pymunk checks their masses once), nothing
+    added or removed, no post-step callback (the world's collision callbacks only set flags).
+    The wrapper's bookkeeping costs more than a substep of this small space."""
+    if space.threaded or space._bodies_to_check or space._post_step_callbacks:
+        return space.step
+    if space._add_later or space._remove_later:
+        return space.step
+    return functools.partial(_CP.cpSpaceStep, space._space)  # a C call: no Python frame
 
 
 def _alpha(h: float, tau: float) -> float:

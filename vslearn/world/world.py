@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import pymunk
+from pymunk._chipmunk import lib as _CP
 
 from vslearn.actions import ACTIONS, N_ACTIONS
 from vslearn.world.camera import Camera, view_features
@@ -28,9 +28,10 @@ PASS_REWARD, GOAL_REWARD, COLLISION_REWARD = 1.0, 1.0, -0.3
 _OTHER = {"shooter": "passer", "passer": "shooter"}
 #: (v, phi) per action index as Python ints (ACTIONS' rows, without indexing numpy each step)
 _COMMANDS = tuple((int(v), int(phi)) for v, phi in ACTIONS)
-# pymunk's body properties read without the property lookup (the world reads them every step)
-_POSITION, _VELOCITY = pymunk.Body.position.fget, pymunk.Body.velocity.fget
-_ANGLE, _ANGULAR_VELOCITY = pymunk.Body.angle.fget, pymunk.Body.angular_velocity.fget
+# pymunk's body properties read as Chipmunk's functions on ``body._body`` (what the
+# properties call): the world reads them every step, and the Python wrappers cost more
+_POSITION, _VELOCITY = _CP.cpBodyGetPosition, _CP.cpBodyGetVelocity
+_ANGLE, _ANGULAR_VELOCITY = _CP.cpBodyGetAngle, _CP.cpBodyGetAngularVelocity
 
 
 @dataclass
@@ -211,7 +212,8 @@ class SoccerWorld:
             events.append("collision")
             rewards["shooter"] += COLLISION_REWARD
             rewards["passer"] += COLLISION_REWARD
-        bx, by = fld.ball.position
+        ball_at = _POSITION(fld.ball._body)
+        bx, by = ball_at.x, ball_at.y
         escaped = (
             abs(by) > fld.half_width + 0.2
             or abs(bx) > fld.half_length + self.profile.field.goal_depth + 0.2
@@ -229,18 +231,18 @@ class SoccerWorld:
     # -- sensing ---------------------------------------------------------------------------
     def _truth(self) -> dict:
         fld = self.field
-        b = fld.ball
-        (bx, by), (vx, vy) = _POSITION(b), _VELOCITY(b)
-        out: dict = {"t": self.t, "ball": {"x": bx, "y": by, "vx": vx, "vy": vy}}
+        b = fld.ball._body
+        p, v = _POSITION(b), _VELOCITY(b)
+        out: dict = {"t": self.t, "ball": {"x": p.x, "y": p.y, "vx": v.x, "vy": v.y}}
         for role, robot in fld.robots.items():
-            body = robot.body
-            (x, y), (vx, vy) = _POSITION(body), _VELOCITY(body)
+            body = robot.body._body
+            p, v = _POSITION(body), _VELOCITY(body)
             out[role] = {
-                "x": x,
-                "y": y,
+                "x": p.x,
+                "y": p.y,
                 "theta": _ANGLE(body),
-                "vx": vx,
-                "vy": vy,
+                "vx": v.x,
+                "vy": v.y,
                 "omega": _ANGULAR_VELOCITY(body),
                 "speed": robot.speed,
                 "steer": robot.steer,
