@@ -108,20 +108,20 @@ class Camera:
 
     def polygon(self, pc: np.ndarray, uv: np.ndarray) -> np.ndarray | None:
         """A planar convex polygon (n, 3), near-clipped and projected -> (k, 2) float32."""
-        z = pc[:, 2]
-        if z.min() >= NEAR:
+        z = pc[:, 2].tolist()  # min/max of a few Python floats: faster than numpy's
+        if min(z) >= NEAR:
             return uv.astype(np.float32)
-        if z.max() < NEAR:
+        if max(z) < NEAR:
             return None
         pc = _clip_near(pc)
         return None if pc is None else self.project(pc).astype(np.float32)
 
     def box(self, pc: np.ndarray, uv: np.ndarray) -> np.ndarray | None:
         """The silhouette (convex hull) of a box given by its 8 corners -> (k, 1, 2) float32."""
-        z = pc[:, 2]
-        if z.min() >= NEAR:
+        z = pc[:, 2].tolist()
+        if min(z) >= NEAR:
             return cv2.convexHull(uv.astype(np.float32))
-        if z.max() < NEAR:
+        if max(z) < NEAR:
             return None
         # the corners in front, then where the edges cross the near plane: the same
         # IEEE operations per coordinate as numpy's, on Python floats (faster for 8 points)
@@ -166,6 +166,7 @@ def _clip_near(pc: np.ndarray) -> np.ndarray | None:
 
 
 _FLT_EPSILON = float(np.finfo(np.float32).eps)
+_MIN, _MAX = np.minimum.reduce, np.maximum.reduce
 
 
 def _moments(poly: np.ndarray) -> tuple[float, float, float]:
@@ -258,7 +259,7 @@ def view_features(cam: Camera, ball, goal_poly, hull, robot_in_front: bool) -> d
         if not robot_in_front:
             m = _minus(m, ball_robot)
         pts = robot_vis.reshape(-1, 2)
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        lo, hi = _MIN(pts, axis=0), _MAX(pts, axis=0)  # .min/.max without their Python layer
         out["robot"] = _entry(m, {"h": float(hi[1] - lo[1]), "w": float(hi[0] - lo[0])})
     else:
         out["robot"] = {"visible": False}

@@ -291,7 +291,9 @@ class SoccerWorld:
             goal_poly = cam.polygon(pci[1:5], uvi[1:5])
             hull = cam.box(pci[5:], uvi[5:])
             robot_dist = 0.0
-            if hull is not None:
+            # the robot's distance decides which of it and the ball hides the other, and the
+            # drawing order: not needed without a ball in front and without images
+            if hull is not None and (ball is not None or self.images):
                 corners = pci[5:]
                 centre = np.add.reduce(corners, axis=0) / len(corners)  # as .mean(axis=0)
                 robot_dist = math.sqrt(float(centre @ centre))
