@@ -167,13 +167,18 @@ def _clip_near(pc: np.ndarray) -> np.ndarray | None:
 
 _FLT_EPSILON = float(np.finfo(np.float32).eps)
 _MIN, _MAX = np.minimum.reduce, np.maximum.reduce
+_MOMENTS_IN_PYTHON = 12  # vertices
 
 
 def _moments(poly: np.ndarray) -> tuple[float, float, float]:
     """(|m00|, m10, m01) of a float32 polygon: OpenCV's contour moments (cv2.moments,
     imgproc/src/moments.cpp) in the same double operations, in the same order, for only the
-    three moments used: cv2.moments costs ~14 us a call, mostly in building its 24-entry dict.
-    tests/world/test_camera.py checks the bits against cv2.moments."""
+    three moments used: cv2.moments costs ~10 us a call, mostly in building its 24-entry dict,
+    which a Python loop beats up to about a dozen vertices (the goal and the robot; the ball's
+    32-gon stays with OpenCV). tests/world/test_camera.py checks the bits against cv2.moments."""
+    if len(poly) > _MOMENTS_IN_PYTHON:
+        m = cv2.moments(poly)
+        return abs(m["m00"]), m["m10"], m["m01"]
     pts = poly.reshape(-1, 2).tolist()
     a00 = a10 = a01 = 0.0
     x0, y0 = pts[-1]

@@ -106,7 +106,7 @@ class SoccerWorld:
                 ]
             )
         self._box_stack = np.stack([self._box_local[r] for r in ROLES])
-        self._box_lx, self._box_ly = self._box_stack[:, :, 0], self._box_stack[:, :, 1]
+        self._box_xy = [self._box_local[r][:, :2].tolist() for r in ROLES]
         self._points = np.zeros((len(ROLES), 13, 3))
         self._points[:, 0, 2] = self.profile.ball.radius
         self._points[:, 1:5] = self._goal_world
@@ -257,18 +257,22 @@ class SoccerWorld:
         buf = self._points
         buf[:, 0, :2] = truth["ball"]["x"], truth["ball"]["y"]
         poses = [(truth[r]["x"], truth[r]["y"], truth[r]["theta"]) for r in ROLES]
-        # both robots' box corners at once; camera i sees the other robot:
-        # x + cos * lx - sin * ly and y + sin * lx + cos * ly (in x, as + (-sin) * ly)
-        (x0, y0, th0), (x1, y1, th1) = poses
-        ths = np.array([th0, th1])
-        (c0, c1), (s0, s1) = np.cos(ths).tolist(), np.sin(ths).tolist()
-        # offsets, x/y factors of lx and of ly: one array (the same operations per element)
-        terms = np.array([x0, x1, y0, y1, c0, c1, s0, s1, -s0, -s1, c0, c1]).reshape(3, 2, 2, 1)
-        corners = terms[0] + terms[1] * self._box_lx + terms[2] * self._box_ly
-        buf[::-1, 5:, :2] = corners.transpose(1, 2, 0)
-        frames = [self.cameras[r].pose_lists(*poses[i]) for i, r in enumerate(ROLES)]
-        origins = np.array([f[0] for f in frames])
-        rots = np.array([f[1] for f in frames])
+        # both robots' box corners; camera i sees the other robot: x + cos * lx + (-sin) * ly
+        # and y + sin * lx + cos * ly, on Python floats (16 corners: cheaper than numpy's
+        # calls; numpy's cos/sin kept, as they may differ from math's in the last bit)
+        cos, sin = np.cos([p[2] for p in poses]).tolist(), np.sin([p[2] for p in poses]).tolist()
+        buf[::-1, 5:, :2] = [
+            [[x + c * lx + -s * ly, y + s * lx + c * ly] for lx, ly in self._box_xy[i]]
+            for i, ((x, y, _), c, s) in enumerate(zip(poses, cos, sin, strict=True))
+        ]
+        # the cameras' origins and rotations in one array (the rotations a view of it)
+        frames = np.array(
+            [
+                [o, *rot]
+                for o, rot in (self.cameras[r].pose_lists(*poses[i]) for i, r in enumerate(ROLES))
+            ]
+        )
+        origins, rots = frames[:, 0], frames[:, 1:]
         pc = np.matmul(buf - origins[:, None, :], rots.transpose(0, 2, 1))
         depth = pc[..., 2:3]
         if depth.all():  # the usual case: no division by zero to silence (errstate costs more)
