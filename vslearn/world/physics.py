@@ -235,11 +235,20 @@ def _space_step(space: pymunk.Space):
     around it: no body added since the last step (pymunk checks their masses once), nothing
     added or removed, no post-step callback (the world's collision callbacks only set flags).
     The wrapper's bookkeeping costs more than a substep of this small space."""
-    if space.threaded or space._bodies_to_check or space._post_step_callbacks:
+    try:  # pymunk 7's private state; another version's wrapper is simply called
+        busy = (
+            space.threaded
+            or space._bodies_to_check
+            or space._post_step_callbacks
+            or space._add_later
+            or space._remove_later
+        )
+        handle = space._space
+    except AttributeError:
         return space.step
-    if space._add_later or space._remove_later:
+    if busy:
         return space.step
-    return functools.partial(_CP.cpSpaceStep, space._space)  # a C call: no Python frame
+    return functools.partial(_CP.cpSpaceStep, handle)  # a C call: no Python frame
 
 
 def _alpha(h: float, tau: float) -> float:
