@@ -13,7 +13,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import pymunk
+from pymunk._chipmunk import lib as _CP
 
 from vslearn.actions import ACTIONS, N_ACTIONS
 from vslearn.world.camera import Camera, view_features
@@ -28,9 +28,10 @@ PASS_REWARD, GOAL_REWARD, COLLISION_REWARD = 1.0, 1.0, -0.3
 _OTHER = {"shooter": "passer", "passer": "shooter"}
 #: (v, phi) per action index as Python ints (ACTIONS' rows, without indexing numpy each step)
 _COMMANDS = tuple((int(v), int(phi)) for v, phi in ACTIONS)
-# pymunk's body properties read without the property lookup (the world reads them every step)
-_POSITION, _VELOCITY = pymunk.Body.position.fget, pymunk.Body.velocity.fget
-_ANGLE, _ANGULAR_VELOCITY = pymunk.Body.angle.fget, pymunk.Body.angular_velocity.fget
+# pymunk's body properties read as Chipmunk's functions on ``body._body`` (what the
+# properties call): the world reads them every step, and the Python wrappers cost more
+_POSITION, _VELOCITY = _CP.cpBodyGetPosition, _CP.cpBodyGetVelocity
+_ANGLE, _ANGULAR_VELOCITY = _CP.cpBodyGetAngle, _CP.cpBodyGetAngularVelocity
 
 
 @dataclass
@@ -105,7 +106,7 @@ class SoccerWorld:
                 ]
             )
         self._box_stack = np.stack([self._box_local[r] for r in ROLES])
-        self._box_lx, self._box_ly = self._box_stack[:, :, 0], self._box_stack[:, :, 1]
+        self._box_xy = [self._box_local[r][:, :2].tolist() for r in ROLES]
         self._points = np.zeros((len(ROLES), 13, 3))
         self._points[:, 0, 2] = self.profile.ball.radius
         self._points[:, 1:5] = self._goal_world
@@ -211,7 +212,8 @@ class SoccerWorld:
             events.append("collision")
             rewards["shooter"] += COLLISION_REWARD
             rewards["passer"] += COLLISION_REWARD
-        bx, by = fld.ball.position
+        ball_at = _POSITION(fld.ball._body)
+        bx, by = ball_at.x, ball_at.y
         escaped = (
             abs(by) > fld.half_width + 0.2
             or abs(bx) > fld.half_length + self.profile.field.goal_depth + 0.2
@@ -229,18 +231,18 @@ class SoccerWorld:
     # -- sensing ---------------------------------------------------------------------------
     def _truth(self) -> dict:
         fld = self.field
-        b = fld.ball
-        (bx, by), (vx, vy) = _POSITION(b), _VELOCITY(b)
-        out: dict = {"t": self.t, "ball": {"x": bx, "y": by, "vx": vx, "vy": vy}}
+        b = fld.ball._body
+        p, v = _POSITION(b), _VELOCITY(b)
+        out: dict = {"t": self.t, "ball": {"x": p.x, "y": p.y, "vx": v.x, "vy": v.y}}
         for role, robot in fld.robots.items():
-            body = robot.body
-            (x, y), (vx, vy) = _POSITION(body), _VELOCITY(body)
+            body = robot.body._body
+            p, v = _POSITION(body), _VELOCITY(body)
             out[role] = {
-                "x": x,
-                "y": y,
+                "x": p.x,
+                "y": p.y,
                 "theta": _ANGLE(body),
-                "vx": vx,
-                "vy": vy,
+                "vx": v.x,
+                "vy": v.y,
                 "omega": _ANGULAR_VELOCITY(body),
                 "speed": robot.speed,
                 "steer": robot.steer,
@@ -255,18 +257,22 @@ class SoccerWorld:
         buf = self._points
         buf[:, 0, :2] = truth["ball"]["x"], truth["ball"]["y"]
         poses = [(truth[r]["x"], truth[r]["y"], truth[r]["theta"]) for r in ROLES]
-        # both robots' box corners at once; camera i sees the other robot:
-        # x + cos * lx - sin * ly and y + sin * lx + cos * ly (in x, as + (-sin) * ly)
-        (x0, y0, th0), (x1, y1, th1) = poses
-        ths = np.array([th0, th1])
-        (c0, c1), (s0, s1) = np.cos(ths).tolist(), np.sin(ths).tolist()
-        # offsets, x/y factors of lx and of ly: one array (the same operations per element)
-        terms = np.array([x0, x1, y0, y1, c0, c1, s0, s1, -s0, -s1, c0, c1]).reshape(3, 2, 2, 1)
-        corners = terms[0] + terms[1] * self._box_lx + terms[2] * self._box_ly
-        buf[::-1, 5:, :2] = corners.transpose(1, 2, 0)
-        frames = [self.cameras[r].pose_lists(*poses[i]) for i, r in enumerate(ROLES)]
-        origins = np.array([f[0] for f in frames])
-        rots = np.array([f[1] for f in frames])
+        # both robots' box corners; camera i sees the other robot: x + cos * lx + (-sin) * ly
+        # and y + sin * lx + cos * ly, on Python floats (16 corners: cheaper than numpy's
+        # calls; numpy's cos/sin kept, as they may differ from math's in the last bit)
+        cos, sin = np.cos([p[2] for p in poses]).tolist(), np.sin([p[2] for p in poses]).tolist()
+        buf[::-1, 5:, :2] = [
+            [[x + c * lx + -s * ly, y + s * lx + c * ly] for lx, ly in self._box_xy[i]]
+            for i, ((x, y, _), c, s) in enumerate(zip(poses, cos, sin, strict=True))
+        ]
+        # the cameras' origins and rotations in one array (the rotations a view of it)
+        frames = np.array(
+            [
+                [o, *rot]
+                for o, rot in (self.cameras[r].pose_lists(*poses[i]) for i, r in enumerate(ROLES))
+            ]
+        )
+        origins, rots = frames[:, 0], frames[:, 1:]
         pc = np.matmul(buf - origins[:, None, :], rots.transpose(0, 2, 1))
         depth = pc[..., 2:3]
         if depth.all():  # the usual case: no division by zero to silence (errstate costs more)
@@ -289,7 +295,9 @@ class SoccerWorld:
             goal_poly = cam.polygon(pci[1:5], uvi[1:5])
             hull = cam.box(pci[5:], uvi[5:])
             robot_dist = 0.0
-            if hull is not None:
+            # the robot's distance decides which of it and the ball hides the other, and the
+            # drawing order: not needed without a ball in front and without images
+            if hull is not None and (ball is not None or self.images):
                 corners = pci[5:]
                 centre = np.add.reduce(corners, axis=0) / len(corners)  # as .mean(axis=0)
                 robot_dist = math.sqrt(float(centre @ centre))
