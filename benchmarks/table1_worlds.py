@@ -15,6 +15,8 @@ when the other robot is moved by its own random commands, so it tracks log|R|.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import json
 import os
 import sys
@@ -47,7 +49,9 @@ def quiet_real(folder: Path) -> Path:
 
 
 def must(argv: list[str]) -> None:
-    code = run(argv)
+    """Run one vslearn command, its console tables kept out of this script's output."""
+    with contextlib.redirect_stdout(io.StringIO()):
+        code = run(argv)
     if code != 0:
         sys.exit(f"vslearn {' '.join(argv)}: exit {code}")
 
