@@ -380,11 +380,13 @@ def stream_features(
     from vslearn.logs.tables import INPUTS_KEY, ROLES
     from vslearn.sysid.moments import _InProcess
     from vslearn.sysid.series import (
-        DEFAULT_TARGETS,
         MIN_FRAMES,
         _available,
-        _resolve,
         check_numeric,
+        check_targets,
+        chosen_targets,
+        observer_order,
+        wanted_targets,
     )
     from vslearn.sysid.series import default_inputs as table_default_inputs
 
@@ -398,9 +400,7 @@ def stream_features(
     model_inputs = tuple(model_inputs or table_default_inputs(schemas))
     scan = _scan(files, model_inputs, carry, executor, chunk_rows)
     found = {o for part in scan.parts for o in part}
-    if not found:
-        raise BadInput(files[0][1] if files else "INPUT", "the feature table has no rows")
-    observers = [o for o in ROLES if o in found] + sorted(found - set(ROLES))
+    observers = observer_order(found, files[0][1] if files else "INPUT")
     for observer in observers:
         if not scan.in_order(observer):
             log(
@@ -408,29 +408,15 @@ def stream_features(
                 "order: the tables are read into memory (sort them to read them out of core)"
             )
             return None
-    if targets:
-        unknown = sorted(set(targets) - found - {"*"})
-        if unknown:
-            raise BadInput(
-                files[0][1],
-                f"--targets: no observer {', '.join(unknown)} in the table (its observers: "
-                f"{', '.join(observers)})",
-            )
+    check_targets(targets, found, observers, files[0][1])
     out: list[StreamedSeries] = []
     for role in observers:
         with_role = {scan.chunks[i].file for i, _ in scan.observer_parts(role)}
         holding = [f for f in scan.files if f[0] in with_role]
         foreign = role not in ROLES or any(INPUTS_KEY in (s.metadata or {}) for *_, s in holding)
         available = _available(role, list(holding[0][2].names))
-        if targets:
-            wanted = targets.get(role, targets.get("*", []))
-        else:
-            wanted = None if foreign else DEFAULT_TARGETS.get(role, [])
-        chosen = (
-            [(t, *_resolve(role, t, available)) for t in dict.fromkeys(wanted)]
-            if wanted is not None
-            else [(t, g, cols) for t, (g, cols) in available.items()]
-        )
+        wanted = wanted_targets(role, targets, foreign)
+        chosen = chosen_targets(role, wanted, available)
         for _, group, cols in chosen:
             for _, name, schema in holding:
                 missing = [c for c in [f"{group}_visible", *cols] if c not in schema.names]

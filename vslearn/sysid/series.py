@@ -154,6 +154,41 @@ def run_breaks(key: np.ndarray, step: np.ndarray, finite_u: np.ndarray) -> np.nd
     return brk
 
 
+def observer_order(found: set[str], source) -> list[str]:
+    """The observers of a table: vslearn's roles first (Table 1's order), then the others."""
+    from vslearn.logs.tables import ROLES
+
+    if not found:
+        raise BadInput(source, "the feature table has no rows")
+    return [o for o in ROLES if o in found] + sorted(found - set(ROLES))
+
+
+def check_targets(targets: dict | None, found: set[str], observers: list[str], source) -> None:
+    """--targets must name observers the table has (or ``*``)."""
+    unknown = sorted(set(targets or {}) - found - {"*"})
+    if unknown:
+        raise BadInput(
+            source,
+            f"--targets: no observer {', '.join(unknown)} in the table (its observers: "
+            f"{', '.join(observers)})",
+        )
+
+
+def wanted_targets(role: str, targets: dict | None, foreign: bool) -> list[str] | None:
+    """The targets to model for one observer: the ones --targets names, else Table 1's for
+    vslearn's robots; None for any other observer: every target seen often enough."""
+    if targets:
+        return targets.get(role, targets.get("*", []))
+    return None if foreign else DEFAULT_TARGETS.get(role, [])
+
+
+def chosen_targets(role: str, wanted: list[str] | None, available: dict) -> list:
+    """(target, group, columns) of each model to fit (``wanted`` None: every one available)."""
+    if wanted is None:
+        return [(t, g, cols) for t, (g, cols) in available.items()]
+    return [(t, *_resolve(role, t, available)) for t in dict.fromkeys(wanted)]
+
+
 def feature_series(
     loaded: list[tuple[Path, Any]],
     targets: dict[str, list[str]] | None = None,
@@ -194,34 +229,16 @@ def feature_series(
             per_observer.setdefault(name, []).append((path, index, table, sel, logs, episode, step))
             if name not in ROLES or declared_inputs(table) is not None:
                 foreign.add(name)
-    if not per_observer:
-        raise BadInput(loaded[0][0] if loaded else "INPUT", "the feature table has no rows")
-    observers = [o for o in ROLES if o in per_observer]
-    observers += sorted(set(per_observer) - set(ROLES))
-    if targets and strict:
-        unknown = sorted(set(targets) - set(per_observer) - {"*"})
-        if unknown:
-            raise BadInput(
-                loaded[0][0],
-                f"--targets: no observer {', '.join(unknown)} in the table (its observers: "
-                f"{', '.join(observers)})",
-            )
+    source = loaded[0][0] if loaded else "INPUT"
+    observers = observer_order(set(per_observer), source)
+    if strict:
+        check_targets(targets, set(per_observer), observers, source)
     out: list[Series] = []
     for role in observers:
         parts = per_observer[role]
         columns = list(parts[0][2].column_names)
-        available = _available(role, columns)
-        if targets:
-            wanted = targets.get(role, targets.get("*", []))
-        elif role in foreign:
-            wanted = None  # every target seen often enough
-        else:
-            wanted = DEFAULT_TARGETS.get(role, [])
-        chosen = (
-            [(t, *_resolve(role, t, available)) for t in dict.fromkeys(wanted)]
-            if wanted is not None
-            else [(t, g, cols) for t, (g, cols) in available.items()]
-        )
+        wanted = wanted_targets(role, targets, role in foreign)
+        chosen = chosen_targets(role, wanted, _available(role, columns))
         groups = {g: cols for _, g, cols in chosen}
         if not chosen:
             continue
