@@ -183,7 +183,8 @@ def _moments(poly: np.ndarray) -> tuple[float, float, float]:
     imgproc/src/moments.cpp) in the same double operations, in the same order, for only the
     three moments used: cv2.moments costs ~10 us a call, mostly in building its 24-entry dict,
     which a Python loop beats up to about a dozen vertices (the goal and the robot; the ball's
-    32-gon stays with OpenCV). tests/world/test_camera.py checks the bits against cv2.moments."""
+    32-gon stays with OpenCV). tests/world/test_camera_fast_paths.py checks the bits against
+    cv2.moments."""
     if len(poly) > _MOMENTS_IN_PYTHON:
         m = cv2.moments(poly)
         return abs(m["m00"]), m["m10"], m["m01"]
