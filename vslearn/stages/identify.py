@@ -522,32 +522,87 @@ def _fit_generic(parquet: dict[Path, Path], config, executor, scheduler, workers
 
 
 def run_validation(models: list[dict], paths: list[Path], config: IdentifyConfig) -> list[dict]:
-    """One-step and free-run fit of every model on held-out data (nothing written yet)."""
+    """One-step and free-run fit of every model on held-out data (nothing written yet):
+    read out of core where identify would read the tables so (vslearn.sysid.validate_tables),
+    else into memory."""
+    from vslearn.sysid.feature_stream import total_rows
     from vslearn.sysid.model_file import model_from_dict
+    from vslearn.sysid.validate_tables import validate_features
+
+    cvas = [model_from_dict(m) for m in models]
+    if config.generic:
+        return _validate_generic(models, cvas, paths, config)
+    inputs = []
+    for model in models:
+        inputs += [c for c in model["inputs"] if c not in inputs]
+    with feature_tables(paths, config.extract, strict=False) as named:
+        parquet = named and all(path.suffix == ".parquet" for path, _ in named)
+        if parquet and total_rows([path for path, _ in named]) > STREAM_CHUNK_ROWS:
+            runs = validate_features(models, cvas, named, inputs, STREAM_CHUNK_ROWS)
+            if runs is not None:
+                return _streamed_reports(models, runs, paths)
+        loaded = read_tables(named)
+        series = feature_series(loaded, targets_of(models), False, tuple(inputs))
+    held = {(s.observer, s.target): s for s in series}
+    return _in_memory_reports(models, cvas, held, paths)
+
+
+def _validate_generic(models, cvas, paths: list[Path], config: IdentifyConfig) -> list[dict]:
+    """The generic model's validation: tables read out of core as identify reads them
+    (errors naming the user's files, not a CSV's temporary copy), else into memory."""
+    from vslearn.sysid.validate_tables import validate_generic
+
+    c = config
+    if all(p.suffix in TABLE_SUFFIXES for p in paths):
+        with streamable(paths, config) as parquet:
+            if parquet is not None:
+                names = {str(k): v for k, v in parquet.items()}
+                try:
+                    run, source = validate_generic(
+                        models[0],
+                        cvas[0],
+                        list(parquet),
+                        c.input_columns,
+                        c.output_columns,
+                        c.episode_column,
+                        c.name,
+                        STREAM_CHUNK_ROWS,
+                    )
+                except BadInput as exc:
+                    if str(exc.path) in names:
+                        raise BadInput(names[str(exc.path)], exc.problem) from None
+                    raise
+                return _streamed_reports(models, [(run, str(names.get(source, source)))], paths)
+    held = {
+        (None, c.name): load_generic(
+            paths, c.input_columns, c.output_columns, c.episode_column, c.name
+        )
+    }
+    return _in_memory_reports(models, cvas, held, paths)
+
+
+def _streamed_reports(models: list[dict], runs: list, paths: list[Path]) -> list[dict]:
+    results = []
+    for model, (run, source) in zip(models, runs, strict=True):
+        key = (model["observer"], model["target"])
+        if run.n_rows == 0:
+            raise BadInput(paths[0], f"no {key[0]}/{key[1]} data to validate on")
+        report = run.report()
+        report.update({"observer": key[0], "target": key[1], "source": source})
+        report["_arrays"] = run.plot_arrays()
+        results.append(report)
+    return results
+
+
+def _in_memory_reports(models: list[dict], cvas, held: dict, paths: list[Path]) -> list[dict]:
     from vslearn.sysid.validate import validate as validate_model
 
-    if config.generic:
-        c = config
-        held = {
-            (None, c.name): load_generic(
-                paths, c.input_columns, c.output_columns, c.episode_column, c.name
-            )
-        }
-    else:
-        inputs = []
-        for model in models:
-            inputs += [c for c in model["inputs"] if c not in inputs]
-        held = {
-            (s.observer, s.target): s
-            for s in load_features(paths, targets_of(models), False, tuple(inputs), config.extract)
-        }
     results = []
-    for model in models:
+    for model, cva in zip(models, cvas, strict=True):
         key = (model["observer"], model["target"])
         series = held.get(key)
         if series is None:
             raise BadInput(paths[0], f"no {key[0]}/{key[1]} data to validate on")
-        cva = model_from_dict(model)
         cols_u = [series.inputs.index(c) if c in series.inputs else None for c in model["inputs"]]
         cols_y = [
             series.outputs.index(c) if c in series.outputs else None for c in model["outputs"]
