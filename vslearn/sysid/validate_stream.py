@@ -134,23 +134,23 @@ class StreamedValidation:
         live = np.isfinite(mu).all(axis=1)
         if carried and pos0[0] > lag:  # the run started in a chunk before
             mu[0], live[0] = self.mu, self.live
-        out = np.full((rows, model.q_), np.nan)
-        for s in range(int(np.max(ends - first, initial=0))):
-            t = first + s
-            active = live & (t < ends)
-            if not active.any():
-                break
-            sel = np.flatnonzero(active)
-            at, uu = t[sel], us[t[sel]]
-            known = np.isfinite(uu).all(axis=1)
-            if not known.all():
-                live[sel[~known]] = False  # a non-finite input ends the episode's run
-                sel, at, uu = sel[known], at[known], uu[known]
-            m_now = mu[sel]
-            out[at] = m_now @ model.C_.T + uu @ model.D_.T
-            mu[sel] = m_now @ model.A_.T + uu @ model.B_.T
+        known = np.isfinite(us).all(axis=1)
+        drive = np.where(known[:, None], us, 0.0) @ model.B_.T
+        run = np.full((rows, model.n_), np.nan)  # the free run's states, NaN where it stops
+        A = model.A_
+        for i in range(starts.size):
+            f, e, state = int(first[i]), int(ends[i]), mu[i]
+            if not live[i] or f >= e:
+                continue
+            unknown = np.flatnonzero(~known[f:e])
+            stop = f + int(unknown[0]) if unknown.size else e  # an unknown input ends the run
+            for t in range(f, stop):
+                run[t] = state
+                state = A @ state + drive[t]
+            mu[i], live[i] = state, stop == e
         self.mu, self.live = mu[-1], bool(live[-1])
         self.pos = int(pos0[-1] + rows - starts[-1])
+        out = run @ model.C_.T + us @ model.D_.T
         return model.output_mean_ + model.output_scale_ * out
 
     def report(self) -> dict:
