@@ -215,17 +215,26 @@ def identify(
 # --------------------------------------------------------------------------- features mode
 
 
+def streams_features(named: list[tuple[Path, str]]) -> bool:
+    """Whether feature tables are read out of core: Parquet files (not stdin) of more than
+    one chunk in all (smaller ones fit a model per worker, faster)."""
+    from vslearn.sysid.feature_stream import total_rows
+
+    if not named or any(path.suffix != ".parquet" for path, _ in named):
+        return False
+    return total_rows([path for path, _ in named]) > STREAM_CHUNK_ROWS
+
+
 def _fit_features(named, config: IdentifyConfig, executor, scheduler, workers):
     """(series, results) of the feature tables ``named``: Parquet files of more than one
     chunk read out of core, each model's chunks on the executor (one model after the
     other; vslearn.sysid.feature_stream); (series, None) for tables read into memory, to
     be fitted a model per worker: smaller ones, stdin, an observer's rows out of order."""
     from vslearn.parallel import get_executor
-    from vslearn.sysid.feature_stream import search_carry, stream_features, total_rows
+    from vslearn.sysid.feature_stream import search_carry, stream_features
 
     search = config.search
-    parquet = named and all(path.suffix == ".parquet" for path, _ in named)
-    if parquet and total_rows([path for path, _ in named]) > STREAM_CHUNK_ROWS:
+    if streams_features(named):
         with get_executor(executor, scheduler, workers) as pool:
             streamed = stream_features(
                 named,
@@ -485,7 +494,18 @@ def streamable(paths: list[Path], config: IdentifyConfig):
                 out[copy] = path
             else:
                 out[path] = path
-        yield out
+        try:
+            yield out
+        except BadInput as exc:  # about a copy: name the user's CSV
+            given = given_name(out, exc.path)
+            if given != str(exc.path):
+                raise BadInput(given, exc.problem) from None
+            raise
+
+
+def given_name(parquet: dict[Path, Path], path) -> str:
+    """The user's file of a file that :func:`streamable` gives (a CSV's temporary copy)."""
+    return str({str(k): v for k, v in parquet.items()}.get(str(path), path))
 
 
 def _fit_generic(parquet: dict[Path, Path], config, executor, scheduler, workers):
@@ -493,29 +513,23 @@ def _fit_generic(parquet: dict[Path, Path], config, executor, scheduler, workers
     name the user's files (not a CSV's temporary copy)."""
     from vslearn.parallel import get_executor
 
-    names = {str(k): v for k, v in parquet.items()}
     search, c = config.search, config
-    try:
-        with get_executor(executor, scheduler, workers) as pool:
-            streamed = stream_generic(
-                list(parquet),
-                c.input_columns,
-                c.output_columns,
-                c.episode_column,
-                c.name,
-                executor=pool,
-                chunk_rows=STREAM_CHUNK_ROWS,
-            )
-            streamed.source = str(names.get(streamed.source, streamed.source))
-            log(
-                f"identify: 1 model to fit, the CVA search over l <= {search.lmax}, "
-                f"n <= {search.nmax}, {streamed.n_rows} rows in {len(streamed.chunks)} chunk(s)"
-            )
-            return [streamed], [_fit_streamed(streamed, search)]
-    except BadInput as exc:
-        if str(exc.path) in names:
-            raise BadInput(names[str(exc.path)], exc.problem) from None
-        raise
+    with get_executor(executor, scheduler, workers) as pool:
+        streamed = stream_generic(
+            list(parquet),
+            c.input_columns,
+            c.output_columns,
+            c.episode_column,
+            c.name,
+            executor=pool,
+            chunk_rows=STREAM_CHUNK_ROWS,
+        )
+        streamed.source = given_name(parquet, streamed.source)
+        log(
+            f"identify: 1 model to fit, the CVA search over l <= {search.lmax}, "
+            f"n <= {search.nmax}, {streamed.n_rows} rows in {len(streamed.chunks)} chunk(s)"
+        )
+        return [streamed], [_fit_streamed(streamed, search)]
 
 
 # --------------------------------------------------------------------------- validation
@@ -525,7 +539,6 @@ def run_validation(models: list[dict], paths: list[Path], config: IdentifyConfig
     """One-step and free-run fit of every model on held-out data (nothing written yet):
     read out of core where identify would read the tables so (vslearn.sysid.validate_tables),
     else into memory."""
-    from vslearn.sysid.feature_stream import total_rows
     from vslearn.sysid.model_file import model_from_dict
     from vslearn.sysid.validate_tables import validate_features
 
@@ -536,8 +549,7 @@ def run_validation(models: list[dict], paths: list[Path], config: IdentifyConfig
     for model in models:
         inputs += [c for c in model["inputs"] if c not in inputs]
     with feature_tables(paths, config.extract, strict=False) as named:
-        parquet = named and all(path.suffix == ".parquet" for path, _ in named)
-        if parquet and total_rows([path for path, _ in named]) > STREAM_CHUNK_ROWS:
+        if streams_features(named):
             runs = validate_features(models, cvas, named, inputs, STREAM_CHUNK_ROWS)
             if runs is not None:
                 return _streamed_reports(models, runs, paths)
@@ -556,23 +568,17 @@ def _validate_generic(models, cvas, paths: list[Path], config: IdentifyConfig) -
     if all(p.suffix in TABLE_SUFFIXES for p in paths):
         with streamable(paths, config) as parquet:
             if parquet is not None:
-                names = {str(k): v for k, v in parquet.items()}
-                try:
-                    run, source = validate_generic(
-                        models[0],
-                        cvas[0],
-                        list(parquet),
-                        c.input_columns,
-                        c.output_columns,
-                        c.episode_column,
-                        c.name,
-                        STREAM_CHUNK_ROWS,
-                    )
-                except BadInput as exc:
-                    if str(exc.path) in names:
-                        raise BadInput(names[str(exc.path)], exc.problem) from None
-                    raise
-                return _streamed_reports(models, [(run, str(names.get(source, source)))], paths)
+                run, source = validate_generic(
+                    models[0],
+                    cvas[0],
+                    list(parquet),
+                    c.input_columns,
+                    c.output_columns,
+                    c.episode_column,
+                    c.name,
+                    STREAM_CHUNK_ROWS,
+                )
+                return _streamed_reports(models, [(run, given_name(parquet, source))], paths)
     held = {
         (None, c.name): load_generic(
             paths, c.input_columns, c.output_columns, c.episode_column, c.name

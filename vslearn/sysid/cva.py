@@ -561,8 +561,11 @@ class CVA:
         """One-step-ahead predictions y_hat(t) from the past l samples and u(t) (NaN where unknown)."""
         mu = self.transform(u, y, episodes)
         us, _ = self._scaled(u, None, mu.shape[0])
-        ys = mu @ self.C_.T + us @ self.D_.T
-        return self.output_mean_ + self.output_scale_ * ys
+        return self.outputs_of(mu, us)
+
+    def outputs_of(self, mu: np.ndarray, us: np.ndarray) -> np.ndarray:
+        """y = C mu + D u in the outputs' units, from states and scaled inputs (``_scaled``)."""
+        return self.output_mean_ + self.output_scale_ * (mu @ self.C_.T + us @ self.D_.T)
 
     def simulate(self, u, y0=None, episodes=None) -> np.ndarray:
         """Free-run outputs: mu(t+1) = A mu + B u, y = C mu + D u, never fed measured outputs.

@@ -459,6 +459,7 @@ def stream_features(
 def _series(scan, role, target, group, cols, model_inputs, source, carry, executor):
     """One screened series (:func:`~vslearn.sysid.series.screened`'s rule and messages)."""
     from vslearn.sysid.moments import summed_map
+    from vslearn.sysid.series import kept_columns, never_visible
 
     parts = [p for _, p in scan.observer_parts(role)]
     m0 = len(model_inputs)
@@ -466,23 +467,12 @@ def _series(scan, role, target, group, cols, model_inputs, source, carry, execut
     for part in parts:
         moments = moments.merge(part.moments[group, tuple(cols)])
     if moments.n == 0:
-        raise BadInput(
-            source,
-            f"{role}/{target}: the target is never visible with finite features "
-            "(choose the models with --targets)",
-        )
+        raise never_visible(source, role, target)
     inputs, outputs = list(model_inputs), list(cols)
     problems = moments.select(range(m0)).screen(inputs, "input") + moments.select(
         range(m0, m0 + len(cols))
     ).screen(outputs, "output")
-    drop_u = {p.index for p in problems if p.group == "input"}
-    drop_y = {p.index for p in problems if p.group == "output"}
-    if len(drop_y) == len(outputs):
-        raise BadInput(source, f"{role}/{target}: every output column is constant or duplicated")
-    for p in problems:
-        log(f"identify: {role}/{target}: warning: {p.describe()}; dropped")
-    keep_u = [j for j in range(m0) if j not in drop_u]
-    keep_y = [j for j in range(len(outputs)) if j not in drop_y]
+    keep_u, keep_y = kept_columns(source, role, target, problems, m0, len(outputs))
     selection = Selection(
         role, tuple(model_inputs), tuple(keep_u), group, tuple(outputs[j] for j in keep_y)
     )

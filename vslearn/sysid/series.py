@@ -293,6 +293,29 @@ def feature_series(
     return out
 
 
+def never_visible(source, observer, target) -> BadInput:
+    return BadInput(
+        source,
+        f"{observer}/{target}: the target is never visible with finite features "
+        "(choose the models with --targets)",
+    )
+
+
+def kept_columns(source, observer, target, problems, m: int, q: int) -> tuple[list, list]:
+    """The input and output columns a series keeps after screening (``problems``: the
+    constant and duplicated ones, each dropped with a warning); BadInput if no output is
+    left. The rule of the in-memory and of the streamed features mode."""
+    drop_u = {p.index for p in problems if p.group == "input"}
+    drop_y = {p.index for p in problems if p.group == "output"}
+    if len(drop_y) == q:
+        raise BadInput(
+            source, f"{observer}/{target}: every output column is constant or duplicated"
+        )
+    for p in problems:
+        log(f"identify: {observer}/{target}: warning: {p.describe()}; dropped")
+    return [j for j in range(m) if j not in drop_u], [j for j in range(q) if j not in drop_y]
+
+
 def screened(s: Series) -> Series:
     """Drop constant and duplicated columns with a warning (the features-mode rule)."""
     from vslearn.sysid.channels import screen
@@ -302,22 +325,9 @@ def screened(s: Series) -> Series:
 
     valid = np.isfinite(u).all(axis=1) & np.isfinite(y).all(axis=1)
     if valid.sum() == 0:
-        raise BadInput(
-            source,
-            f"{observer}/{target}: the target is never visible with finite features "
-            "(choose the models with --targets)",
-        )
+        raise never_visible(source, observer, target)
     problems = screen(u[valid], inputs, "input") + screen(y[valid], outputs, "output")
-    drop_u = {p.index for p in problems if p.group == "input"}
-    drop_y = {p.index for p in problems if p.group == "output"}
-    if len(drop_y) == len(outputs):
-        raise BadInput(
-            source, f"{observer}/{target}: every output column is constant or duplicated"
-        )
-    for p in problems:
-        log(f"identify: {observer}/{target}: warning: {p.describe()}; dropped")
-    keep_u = [j for j in range(len(inputs)) if j not in drop_u]
-    keep_y = [j for j in range(len(outputs)) if j not in drop_y]
+    keep_u, keep_y = kept_columns(source, observer, target, problems, len(inputs), len(outputs))
     return Series(
         source=source,
         observer=observer,

@@ -94,7 +94,7 @@ class StreamedValidation:
         states = self._states(u, y, breaks)
         model = self.model
         us, _ = model._scaled(u, None, rows)
-        one = model.output_mean_ + model.output_scale_ * (states @ model.C_.T + us @ model.D_.T)
+        one = model.outputs_of(states, us)
         free = self._free_run(us, breaks, states)
         self.one = self.one.merge(ErrorMoments.of(y, one))
         self.free = self.free.merge(ErrorMoments.of(y, free))
@@ -150,8 +150,7 @@ class StreamedValidation:
             mu[i], live[i] = state, stop == e
         self.mu, self.live = mu[-1], bool(live[-1])
         self.pos = int(pos0[-1] + rows - starts[-1])
-        out = run @ model.C_.T + us @ model.D_.T
-        return model.output_mean_ + model.output_scale_ * out
+        return model.outputs_of(run, us)
 
     def report(self) -> dict:
         """:func:`~vslearn.sysid.validate.validate`'s report of the rows fed."""

@@ -132,6 +132,11 @@ def validate_features(models: list[dict], cvas: list, named, model_inputs, chunk
         schema = pf.schema_arrow
         validate_feature_table(schema.empty_table(), name)
         sizes = [pf.metadata.row_group(i).num_rows for i in range(pf.metadata.num_row_groups)]
+        # per model, its target's (group, columns) and its columns' positions in this file
+        found = [_resolved(model, list(schema.names)) for model in models]
+        where = [
+            f and _model_columns(m, model_inputs, f[1]) for m, f in zip(models, found, strict=True)
+        ]
         prev: dict[str, tuple] = {}  # per observer: its last row in this file
         for chunk in chunks_of(None, sizes, chunk_rows):
             table = _read(str(path), name, lambda s: list(s.names), [(chunk.start, chunk.stop)])
@@ -149,12 +154,9 @@ def validate_features(models: list[dict], cvas: list, named, model_inputs, chunk
                 for i, model in enumerate(models):
                     if model["observer"] != observer:
                         continue
-                    found = _resolved(model, list(schema.names))
-                    where = found and _model_columns(model, model_inputs, found[1])
-                    if not where:
+                    if not where[i]:
                         return _in_memory(f"{name} lacks columns of {observer}/{model['target']}")
-                    group, cols = found
-                    y = _target(part, name, group, cols)
-                    runs[i].feed(u[:, where[0]], y[:, where[1]], breaks)
+                    y = _target(part, name, *found[i])
+                    runs[i].feed(u[:, where[i][0]], y[:, where[i][1]], breaks)
                     sources[i] = sources[i] or str(Path(name))
     return list(zip(runs, sources, strict=True))
