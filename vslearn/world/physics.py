@@ -22,10 +22,6 @@ from pymunk._chipmunk import lib as _CP
 
 from vslearn.world.profiles import ROLES, WorldProfile
 
-_GET_ANGLE = pymunk.Body.angle.fget
-_SET_VELOCITY = pymunk.Body.velocity.fset
-_SET_ANGULAR_VELOCITY = pymunk.Body.angular_velocity.fset
-
 BALL, SHOOTER, PASSER, WALL, GOAL_SENSOR, END_WALL = 1, 2, 3, 4, 5, 6
 ROLE_TYPE = {"shooter": SHOOTER, "passer": PASSER}
 
@@ -70,18 +66,6 @@ class Robot:
         self.speed = 0.0
         self.steer = 0.0
         self.v_cmd = self.phi_cmd = 0
-
-    def drive(self, a_speed: float, a_steer: float) -> None:
-        """One substep of the drive: first-order lag toward the command, then the control body."""
-        p = self.params
-        speed = self.speed + (p.motor_gain * p.max_speed * self.v_cmd - self.speed) * a_speed
-        steer = self.steer + (self._max_steer * self.phi_cmd - self.steer) * a_steer
-        self.speed, self.steer = speed, steer
-        theta = _GET_ANGLE(self.body)
-        control = self.control
-        # the properties' setters called directly: pymunk's __setattr__ hook adds only time
-        _SET_VELOCITY(control, (speed * math.cos(theta), speed * math.sin(theta)))
-        _SET_ANGULAR_VELOCITY(control, speed * math.tan(steer) / self._half_wb)
 
 
 class Field:
@@ -182,7 +166,8 @@ class Field:
     def advance(self, dt: float, substeps: int) -> None:
         """Advance dt seconds in ``substeps`` pymunk steps, with the drives and rolling friction."""
         h = dt / substeps
-        # Robot.drive of every substep, inlined: its commands' targets are fixed for the step
+        # each robot's drive: a first-order lag of speed and steering toward the command (its
+        # targets fixed for the step), then its control body's velocity, every substep
         drives = []
         for robot in self.robots.values():
             p = robot.params
