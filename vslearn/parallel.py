@@ -160,12 +160,43 @@ def _stop_workers(pool: ProcessPoolExecutor) -> None:
 
 
 class LocalExecutor:
-    """A process pool (or the calling process when workers == 1 or there is one task)."""
+    """A process pool (or the calling process when workers == 1 or there is one task).
+
+    Each :meth:`map` starts its pool and stops it; inside :meth:`kept_pool` the maps share
+    one pool, for a loop of many small maps (a learner's rollouts): the workers, and what
+    they built for the run, outlive a map."""
 
     name = "local"
 
     def __init__(self, workers: int | None = None):
         self.workers = workers or default_workers()
+        self._pool: ProcessPoolExecutor | None = None
+
+    def _new_pool(self, tasks: int) -> ProcessPoolExecutor:
+        context = multiprocessing.get_context()
+        forked_by_us = context.get_start_method() != "forkserver"
+        return ProcessPoolExecutor(
+            max_workers=min(self.workers, tasks),
+            mp_context=context,
+            initializer=_worker_init,
+            initargs=(os.getpid() if forked_by_us else None,),
+        )
+
+    @contextlib.contextmanager
+    def kept_pool(self):
+        """The maps inside share one pool of ``workers`` processes (none with one worker)."""
+        if self.workers <= 1 or self._pool is not None:
+            yield self
+            return
+        self._pool = self._new_pool(self.workers)
+        try:
+            yield self
+        except BaseException:
+            _stop_workers(self._pool)
+            raise
+        finally:
+            pool, self._pool = self._pool, None
+            pool.shutdown()
 
     def map(
         self,
@@ -182,19 +213,13 @@ class LocalExecutor:
         with _progress(
             advance, description, sum(sizes), unit, _first_wave(sizes, self.workers)
         ) as advance:
-            if self.workers <= 1 or len(items) <= 1:
+            if self.workers <= 1 or (len(items) <= 1 and self._pool is None):
                 for i, item in enumerate(items):
                     results[i] = fn(item)
                     advance(sizes[i])
                 return results
-            context = multiprocessing.get_context()
-            forked_by_us = context.get_start_method() != "forkserver"
-            with ProcessPoolExecutor(
-                max_workers=min(self.workers, len(items)),
-                mp_context=context,
-                initializer=_worker_init,
-                initargs=(os.getpid() if forked_by_us else None,),
-            ) as pool:
+            with contextlib.ExitStack() as stack:
+                pool = self._pool or stack.enter_context(self._new_pool(len(items)))
                 try:
                     futures = {pool.submit(_run_task, fn, item): i for i, item in enumerate(items)}
                     for future in _as_completed(futures):
@@ -284,6 +309,11 @@ class DaskExecutor:
             self.client.cancel(futures)  # a shared cluster: no work left running for nobody
             raise
         return results
+
+    @contextlib.contextmanager
+    def kept_pool(self):
+        """Dask's workers outlive every map already (:meth:`LocalExecutor.kept_pool`)."""
+        yield self
 
     def close(self) -> None:
         self.client.close()

@@ -113,3 +113,41 @@ def load_checkpoint(folder: Path, config: TrainConfig):
         if f"priorq__{name}" in arrays:
             table.prior_q, table.prior_n = arrays[f"priorq__{name}"], arrays[f"priorn__{name}"]
     return controller, _samples_from(arrays), progress
+
+
+def save_ppo_checkpoint(folder: Path, config: TrainConfig, state) -> None:
+    """``--learner ppo``: the nets, their optimisers, the input moments and the counters
+    (a :class:`vslearn.rl.ppo.PPOState`), tied together by a token as above."""
+    token = f"ppo.{state.updates}.{state.episodes}"
+    save_npz_atomic(folder / "state.npz", **state.arrays(), token=np.array([token]))
+    write_json_atomic(
+        folder / "state.json",
+        {
+            "format": CHECKPOINT_FORMAT,
+            "token": token,
+            "config": config.to_json(),
+            "learner": "ppo",
+            "progress": state.counters(),
+        },
+    )
+
+
+def load_ppo_checkpoint(folder: Path, config: TrainConfig, state) -> None:
+    """Fill ``state`` (a fresh PPOState of the same config) from a checkpoint."""
+    meta = read_json(folder / "state.json")
+    arrays = load_npz(folder / "state.npz")
+    if str(arrays.get("token", np.array([""]))[0]) != meta.get("token"):
+        raise BadInput(
+            folder, "checkpoint files do not belong together (interrupted while saving?)"
+        )
+    saved = meta["config"]
+    if json.dumps(saved, sort_keys=True) != json.dumps(config.to_json(), sort_keys=True):
+        raise VslearnError(
+            f"{folder}: the checkpoint was made with other settings ({saved}); "
+            "rerun without --resume to start over"
+        )
+    try:
+        state.load_arrays(arrays)
+        state.load_counters(meta["progress"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise BadInput(folder / "state.json", f"not a ppo checkpoint ({exc})") from None

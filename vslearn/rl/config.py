@@ -20,10 +20,17 @@ from vslearn.errors import VslearnError
 from vslearn.rl.discretise import LOST_CODES
 from vslearn.rl.estimator import MAX_CARRY
 from vslearn.rl.modular import COMPOSITE_SCENARIO, TASK, soccer_role
+from vslearn.rl.ppo import PPOSettings
 from vslearn.rl.qlearning import Schedule
 
 ROLES = ("passer", "shooter")
 ENVS = ("sim", "log", "model")
+#: paper: modular Q-learning on bins of the CVA states; ppo: a neural policy on the states
+LEARNERS = ("paper", "ppo")
+#: --learner ppo: learning episodes per role (its default budget, --env sim)
+PPO_EPISODES = {"passer": 20000, "shooter": 36000}
+#: --learner ppo: the occlusion carry-over of its inputs unless --carry is given
+PPO_CARRY = 10
 #: how --init-policy initialises: map its Q onto new models, continue the policy itself, or
 #: continue it on grown models rebased onto its state basis
 INIT_MODES = ("map", "continue", "rebase")
@@ -89,6 +96,13 @@ class TrainConfig:
         "sim (pymunk world), log (replay --data), model (Dyna rollouts of the models)",
         flag="--env",
     )
+    learner: str = setting(
+        "paper",
+        "paper (the paper's modular Q-learning on bins of the CVA states) or ppo (a neural "
+        "policy on the whole CVA states, PPO; passer or shooter, --env sim only: it learns "
+        "from its own play; no --restarts, --init-policy or transfer re-learning)",
+        flag="--learner",
+    )
     episodes: int | None = setting(
         None,
         "learning episodes of one run over all phases, shared among them; a module phase "
@@ -100,7 +114,8 @@ class TrainConfig:
             f"{env} {budget['passer']}/{budget['shooter']}"
             for env, budget in DEFAULT_EPISODES.items()
         )
-        + " (passer/shooter)",
+        + " (passer/shooter); --learner ppo: "
+        + "/".join(str(PPO_EPISODES[r]) for r in ROLES),
     )
     seed: int = seed_setting()
     actions: int | None = setting(
@@ -244,6 +259,7 @@ class TrainConfig:
         panel=ENVIRONMENT,
     )
     schedule: Schedule = nested(lambda: Schedule(shaping=None))
+    ppo: PPOSettings = nested(PPOSettings)
 
     def __post_init__(self) -> None:
         if self.role is None:
@@ -255,6 +271,9 @@ class TrainConfig:
         if self.env not in ENVS:
             raise VslearnError(f"--env must be one of {', '.join(ENVS)}, got {self.env!r}")
         check_choice(self.init_mode, INIT_MODES, "--init-mode")
+        check_choice(self.learner, LEARNERS, "--learner")
+        if self.learner == "ppo":
+            self._check_ppo()
         if soccer_role(self.role):
             if self.actions is not None:
                 raise VslearnError(
@@ -284,6 +303,8 @@ class TrainConfig:
             self.eval_points = 0
             if self.actions < 1:
                 raise VslearnError(f"--actions must be >= 1, got {self.actions}")
+        if self.episodes is None and self.learner == "ppo":
+            self.episodes = PPO_EPISODES[self.role]
         if self.episodes is None:
             budget = DEFAULT_EPISODES[self.env]
             self.episodes = budget.get(self.role, budget["passer"])
@@ -313,6 +334,23 @@ class TrainConfig:
             raise VslearnError(f"--carry must be in 0..{MAX_CARRY}, got {self.carry}")
         if self.tilings is not None and int(self.tilings) < 1:
             raise VslearnError(f"--tilings must be >= 1, got {self.tilings}")
+
+    def _check_ppo(self) -> None:
+        """What --learner ppo cannot do, refused before anything runs."""
+        if not soccer_role(self.role):
+            raise VslearnError(
+                f"--learner ppo trains passer or shooter in the sim world, not {self.role!r} "
+                "(your own robot: --learner paper with --env log or model)"
+            )
+        if self.env != "sim":
+            raise VslearnError(
+                f"--learner ppo learns from its own play in the world: --env sim, not {self.env}"
+            )
+        if self.init_policy is not None:
+            raise VslearnError("--init-policy is for --learner paper (its Q tables)")
+        if self.carry is None:
+            self.carry = PPO_CARRY
+        self.ppo.check()
 
     def fill_defaults(self) -> None:
         """The defaults of the settings a warm start would otherwise take from its policy."""

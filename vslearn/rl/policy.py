@@ -148,21 +148,11 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def save_policy(
-    out: str | Path,
-    role: str,
-    models: dict[str, CvaModel],
-    controller: ModularController,
-    extra: dict,
-    carry: int = 0,
-) -> Path:
-    """Write the policy folder; policy.json is written last, so it marks a complete policy.
-    ``carry``: the estimators' occlusion carry-over the Q was learned with."""
-    out = Path(out)
+def copy_models(out: Path, models: dict[str, CvaModel], keys: list[str]) -> list[dict]:
+    """Copy the models a policy reads into ``out/models``: policy.json's ``models`` entries."""
     (out / "models").mkdir(parents=True, exist_ok=True)
-    used = sorted({k for m in controller.modules for k in m.keys})
     entries = []
-    for key in used:
+    for key in keys:
         model = models[key]
         name = f"{model.observer}_{model.target}.json"
         dest = out / "models" / name
@@ -179,6 +169,21 @@ def save_policy(
                 "n": model.n,
             }
         )
+    return entries
+
+
+def save_policy(
+    out: str | Path,
+    role: str,
+    models: dict[str, CvaModel],
+    controller: ModularController,
+    extra: dict,
+    carry: int = 0,
+) -> Path:
+    """Write the policy folder; policy.json is written last, so it marks a complete policy.
+    ``carry``: the estimators' occlusion carry-over the Q was learned with."""
+    out = Path(out)
+    entries = copy_models(out, models, sorted({k for m in controller.modules for k in m.keys}))
     save_npz_atomic(out / "policy.npz", **controller_arrays(controller))
     doc = {
         "format": POLICY_FORMAT,
@@ -341,12 +346,16 @@ class Policy:
         self._u_prev = np.asarray(command, dtype=np.float64)
 
 
-def load_policy(folder: str | Path) -> Policy:
+def load_policy(folder: str | Path):
     """Read a policy folder, checked whole by :func:`vslearn.rl.policy_check.read_policy_folder`
     (policy.json, the files it names, the model files, the arrays): BadInput naming the file
     at fault."""
     files = read_policy_folder(folder)
     role = files.meta["role"]
+    if files.meta.get("learner") == "ppo":
+        from vslearn.rl.net_policy import NetPolicy
+
+        return NetPolicy(role, files.models, files.meta, files.arrays, str(folder))
     controller = build_controller(role, files.meta, files.arrays, files.doc)
     try:
         return Policy(role, files.models, controller, files.meta, str(folder))

@@ -326,9 +326,20 @@ def read_policy_folder(folder: str | Path) -> PolicyFiles:
     if not 0 <= carry <= MAX_CARRY:
         f.fail(f"estimator.carry must be in 0..{MAX_CARRY}, not {carry}")
     models = _load_models(f, _model_entries(f, meta, folder))
+    learner = f.get(meta, "learner", "", "str", "paper", need=False)
+    arrays_path = inside(folder, meta.get("arrays", "policy.npz"), doc, "arrays")
+    if learner == "ppo":
+        from vslearn.rl.net_policy import check_net_arrays, expected_net_arrays
+
+        if role not in ("passer", "shooter"):
+            f.fail(f"a ppo policy is a soccer robot's, not {role!r}'s")
+        arrays = load_npz(arrays_path, expected_net_arrays(f, meta, models), declared_by=doc.name)
+        check_net_arrays(arrays, arrays_path)
+        return PolicyFiles(meta, arrays, models, doc)
+    if learner != "paper":
+        f.fail(f"learner {learner!r} is not paper or ppo")
     specs, edge_bins = expected_arrays(meta, doc)
     _check_bins_read_models(f, meta, models)
-    arrays_path = inside(folder, meta.get("arrays", "policy.npz"), doc, "arrays")
     arrays = load_npz(arrays_path, specs, declared_by=doc.name)
     check_arrays(arrays, edge_bins, arrays_path)
     return PolicyFiles(meta, arrays, models, doc)

@@ -87,6 +87,10 @@ def train(
         start, model_set = WarmStart.load(config, model_set, models, data, log)
         config = inherit(config, start.policy)
     partner = _partner(passer, config)
+    if config.learner == "ppo":
+        recipe = EnvRecipe(config, model_set, data, passer, env_factory)
+        run = dict(resume=resume, checkpoint_every=checkpoint_every, stop_after=stop_after)
+        return _train_ppo(config, model_set, out, recipe, run, executor, scheduler, workers)
     env, dataset, config = _environment(config, model_set, data, partner, env_factory)
 
     # kept (for --resume) when the run stops or fails after its first checkpoint, else
@@ -339,3 +343,121 @@ def _partner(passer, config: TrainConfig):
     if partner.role != "passer":
         raise BadInput(passer, f"policy role is {partner.role!r}, expected passer")
     return partner
+
+
+def _train_ppo(config, model_set, out, recipe, run, executor, scheduler, workers) -> dict:
+    """``--learner ppo`` (:mod:`vslearn.rl.ppo`): the same staging, checkpoints, progress
+    lines and policy folder contract as the paper's learner."""
+    from vslearn.parallel import get_executor
+    from vslearn.rl.checkpoint import load_ppo_checkpoint, save_ppo_checkpoint
+    from vslearn.rl.curves import write_curves
+    from vslearn.rl.net_policy import save_net_policy
+    from vslearn.rl.ppo import PPOState, StateInputs, task_module, train_ppo
+
+    role, settings = config.role, config.ppo
+    keys = [f"{role}/{t}" for t in task_module(role).targets]
+    inputs = StateInputs(keys, [model_set[k].n for k in keys], settings.max_age)
+    stage = outputs.new_staging(
+        out, POLICY_FOLDER, "a policy folder", keep_if=CHECKPOINT_MARK, resume=run["resume"]
+    )
+    ckpt = stage / CHECKPOINT_DIR
+    state = PPOState.start(config.seed, inputs.size, settings)
+    if run["resume"] and (ckpt / "state.json").is_file():
+        load_ppo_checkpoint(ckpt, config, state)
+        log(f"train: resuming from {ckpt} at episode {state.episodes}")
+    elif run["resume"]:
+        log(f"train: nothing to resume for {out}; starting")
+    batch = int(settings.batch_episodes)
+    evals = -(-int(config.episodes) // (batch * int(settings.eval_every)))
+    log(
+        f"train {role} (sim, ppo): plan, {config.episodes} learning episodes in updates of "
+        f"{batch}, + {evals} greedy evaluations x {settings.eval_episodes} episodes"
+    )
+    every_episodes = run["checkpoint_every"] or max(batch, int(config.episodes) // 10)
+    every = max(1, int(every_episodes) // batch)
+
+    def checkpoint(st) -> None:
+        outputs.replace_folder(ckpt, lambda f: save_ppo_checkpoint(f, config, st))
+
+    def status() -> str:
+        if not state.evals:
+            return "ppo"
+        return f"ppo; greedy success {state.evals[-1]['success_rate']:.2f}"
+
+    with (
+        get_executor(executor, scheduler, workers) as ex,
+        ex.kept_pool(),
+        progress_bar(
+            f"train {role} (sim, ppo)",
+            int(config.episodes),
+            "episodes",
+            completed=state.episodes,
+            first_after=batch,
+            status=status,
+        ) as advance,
+    ):
+        train_ppo(
+            ex,
+            recipe,
+            config,
+            keys,
+            inputs.dims,
+            state,
+            checkpoint=checkpoint,
+            every=every,
+            stop_after=run["stop_after"],
+            advance=advance,
+        )
+    if state.episodes < config.episodes:
+        checkpoint(state)
+        log(f"train: stopped; {out} is unchanged, `--resume` continues from {ckpt}")
+        return {
+            "role": role,
+            "env": config.env,
+            "learner": "ppo",
+            "complete": False,
+            "episodes_done": state.episodes,
+            "checkpoint": str(ckpt),
+        }
+    tail = state.rows[-max(1, len(state.rows) // 10) :]
+    phase = {
+        "episodes": len(state.rows),
+        "final_success_rate": float(sum(r["success"] for r in tail) / len(tail)),
+        "final_mean_return": float(sum(r["return"] for r in tail) / len(tail)),
+        "kept_snapshot": None,
+        "final_greedy_success": state.evals[-1]["success_rate"] if state.evals else None,
+    }
+    training = {
+        "episodes": {"ppo": len(state.rows)},
+        "steps": state.steps,
+        "updates": state.updates,
+        "q_updates": 0,
+        "wall_time_s": round(state.wall_time_s, 3),
+        "phases": {"ppo": phase},
+        "greedy_evaluations": state.evals,
+        "partner": None if recipe.passer is None else str(recipe.passer),
+        "data": None,
+    }
+    extra = {
+        "schedule": config.schedule.to_json(),
+        "seed": config.seed,
+        "env": config.env,
+        "config": config.to_json(),
+        "training": training,
+    }
+    write_curves(
+        state.rows, stage, title=f"{role}: sim, ppo, seed {config.seed}", evals=state.evals
+    )
+    mean, scale = state.norm.mean, state.norm.scale()
+    save_net_policy(stage, role, model_set, inputs, state.policy, mean, scale, extra, config.carry)
+    outputs.remove_with_temporaries(ckpt)
+    outputs.commit(stage, out)
+    return {
+        "role": role,
+        "env": config.env,
+        "learner": "ppo",
+        "complete": True,
+        "policy": str(out),
+        "format": POLICY_FORMAT,
+        **training,
+    }

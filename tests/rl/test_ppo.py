@@ -1,0 +1,187 @@
+"""``train --learner ppo``: the net's gradient, learning a tiny task, the policy folder, the
+same run for any workers and after a resume, and what the learner refuses."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from tests.helpers.rl import chase_factory, train_role, write_role_models
+from vslearn.errors import BadInput
+from vslearn.rl.net import Adam, backward, forward, init_mlp, softmax
+from vslearn.rl.policy import load_policy
+
+#: a run small enough for a test: updates of 10 episodes, a greedy evaluation of 4 every 2
+TINY = dict(learner="ppo", episodes=30, seed=3)
+
+
+def tiny_ppo(**changes):
+    from vslearn.rl.ppo import PPOSettings
+
+    base = dict(batch_episodes=10, eval_every=2, eval_episodes=4, minibatch=64)
+    return PPOSettings(**{**base, **changes})
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    sizes=st.lists(st.integers(1, 6), min_size=2, max_size=4),
+)
+def test_backward_is_the_gradient_of_forward(seed, sizes):
+    rng = np.random.default_rng(seed)
+    params = init_mlp(rng, sizes, 1.0)
+    for p in params:
+        p += 0.1 * rng.standard_normal(p.shape)  # biases too
+    x = rng.standard_normal((3, sizes[0]))
+    w = rng.standard_normal((3, sizes[-1]))
+
+    def loss(ps):
+        return float((forward(ps, x)[0] * w).sum())
+
+    out, acts = forward(params, x)
+    grads = backward(params, acts, w)
+    eps = 1e-6
+    for p, g in zip(params, grads, strict=True):
+        for idx in list(np.ndindex(p.shape))[:6]:
+            old = p[idx]
+            p[idx] = old + eps
+            up = loss(params)
+            p[idx] = old - eps
+            down = loss(params)
+            p[idx] = old
+            assert g[idx] == pytest.approx((up - down) / (2 * eps), rel=1e-4, abs=1e-6)
+
+
+def test_init_is_orthogonal_and_adam_descends():
+    rng = np.random.default_rng(0)
+    params = init_mlp(rng, [8, 8, 1], 1.0)
+    w = params[0] / np.sqrt(2.0)
+    assert np.allclose(w.T @ w, np.eye(8), atol=1e-12)
+    x = rng.standard_normal((64, 8))
+    y = x @ rng.standard_normal(8)
+    opt = Adam(params, 1e-2, 10.0)
+
+    def mse():
+        return float(((forward(params, x)[0][:, 0] - y) ** 2).mean())
+
+    before = mse()
+    for _ in range(200):
+        out, acts = forward(params, x)
+        opt.step(params, backward(params, acts, (out[:, 0] - y)[:, None] / len(x)))
+    assert mse() < 0.05 * before
+    assert np.allclose(softmax(np.array([[0.0, np.log(3.0)]])), [[0.25, 0.75]])
+
+
+def test_ppo_learns_the_chase_task(tmp_path, models):
+    """The 1-D chase (the ball 2-5 steps ahead, forward closes it): the greedy policy reaches
+    it on every start in the fewest steps."""
+    summary = train_role(
+        models,
+        "shooter",
+        tmp_path / "p",
+        learner="ppo",
+        episodes=1200,
+        seed=0,
+        shaping=0.0,
+        ppo=tiny_ppo(batch_episodes=50, eval_every=4, eval_episodes=20, lr=3e-3, value_lr=3e-3),
+        env_factory=chase_factory,
+        workers=1,
+    )
+    assert summary["complete"] and summary["learner"] == "ppo"
+    assert summary["greedy_evaluations"][-1]["success_rate"] == 1.0
+    policy = load_policy(tmp_path / "p")
+    from tests.helpers.rl import ChaseEnv
+
+    env = ChaseEnv("shooter", policy.models)
+    for seed in range(20):
+        states = env.reset("shoot", 1000 + seed)
+        start, prev = env.pos, None
+        policy.inputs.reset()
+        for t in range(1, 30):
+            x = policy.inputs(None, states, prev)
+            from vslearn.rl.ppo import scaled
+
+            logits = forward(policy.params, scaled(x, policy.mean, policy.scale)[None])[0][0]
+            prev = int(np.argmax(logits))
+            step = env.step(prev)
+            states = step.states
+            if step.done:
+                break
+        assert "goal" in step.events and t == start
+
+
+def test_same_run_for_any_workers_and_after_a_resume(tmp_path, models):
+    """In the pymunk world: 1 worker, 2 workers, and a run stopped after 10 episodes and
+    resumed give the same policy, to the bit."""
+    kw = dict(TINY, ppo=tiny_ppo(), checkpoint_every=10)
+    a = train_role(models, "shooter", tmp_path / "a", workers=1, **kw)
+    b = train_role(models, "shooter", tmp_path / "b", workers=2, **kw)
+    stopped = train_role(models, "shooter", tmp_path / "c", workers=2, stop_after=10, **kw)
+    assert not stopped["complete"] and stopped["episodes_done"] == 10
+    assert not (tmp_path / "c").exists()  # nothing half-written where the policy goes
+    c = train_role(models, "shooter", tmp_path / "c", workers=1, resume=True, **kw)
+    arrays = [dict(np.load(tmp_path / x / "policy.npz")) for x in "abc"]
+    assert arrays[0].keys() == arrays[1].keys() == arrays[2].keys()
+    for name in arrays[0]:
+        assert np.array_equal(arrays[0][name], arrays[1][name]), name
+        assert np.array_equal(arrays[0][name], arrays[2][name]), name
+    for s in (b, c):
+        assert s["steps"] == a["steps"] and s["greedy_evaluations"] == a["greedy_evaluations"]
+    other = train_role(models, "shooter", tmp_path / "d", workers=1, **{**kw, "seed": 4})
+    assert other["steps"] != a["steps"]  # another seed, another run
+
+
+def test_policy_folder_plays_in_evaluate_and_is_checked(tmp_path, models, cli):
+    train_role(models, "shooter", tmp_path / "p", workers=1, **TINY, ppo=tiny_ppo())
+    doc = json.loads((tmp_path / "p" / "policy.json").read_text())
+    assert doc["learner"] == "ppo" and doc["estimator"]["carry"] == 10
+    assert [e["model"] for e in doc["net"]["inputs"]] == ["shooter/ball", "shooter/goal"]
+    code, out, err = cli(
+        "evaluate", "--shooter", tmp_path / "p", "--scenario", "shoot", "--trials", "3",
+        "--out", tmp_path / "ev", "--json",
+    )  # fmt: skip
+    assert code == 0, err
+    assert json.loads(out)["trials"] == 3
+    # a policy.npz whose layer does not have the shape policy.json gives is refused
+    arrays = dict(np.load(tmp_path / "p" / "policy.npz"))
+    arrays["net__w1"] = arrays["net__w1"][:, :3]
+    np.savez(tmp_path / "p" / "policy.npz", **arrays)
+    with pytest.raises(BadInput, match="policy.npz"):
+        load_policy(tmp_path / "p")
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--env", "log", "--data", "x.parquet"], "--env sim"),
+        (["--role", "r1"], "passer or shooter"),
+        (["--init-policy", "somewhere"], "--init-policy"),
+    ],
+)
+def test_what_ppo_refuses(tmp_path, models, cli, args, message):
+    base = ["train", "--models", models, "--out", tmp_path / "p", "--learner", "ppo"]
+    role = [] if "--role" in args else ["--role", "shooter"]
+    code, out, err = cli(*base, *role, *args)
+    assert code == 2
+    assert message in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "p").exists()
+
+
+def test_other_learner_names_are_refused(tmp_path, models, cli):
+    code, _, err = cli(
+        "train", "--models", models, "--role", "shooter", "--out", tmp_path / "p",
+        "--learner", "dqn",
+    )  # fmt: skip
+    assert code == 2 and "--learner" in err
+
+
+def test_passer_learns_with_ppo_in_the_world(tmp_path):
+    models = write_role_models(tmp_path / "models", "passer", l=2)
+    s = train_role(models, "passer", tmp_path / "p", workers=1, **TINY, ppo=tiny_ppo())
+    assert s["complete"] and s["phases"]["ppo"]["episodes"] == 30
+    policy = load_policy(tmp_path / "p")
+    assert policy.role == "passer" and policy.inputs.keys == ["passer/ball", "passer/shooter"]
