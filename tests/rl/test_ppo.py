@@ -10,10 +10,11 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tests.helpers.rl import chase_factory, train_role, write_role_models
+from tests.helpers.rl import ChaseEnv, chase_factory, train_role, write_role_models
 from vslearn.errors import BadInput
 from vslearn.rl.net import Adam, backward, forward, init_mlp, softmax
 from vslearn.rl.policy import load_policy
+from vslearn.rl.ppo import scaled
 
 #: a run small enough for a test: updates of 10 episodes, a greedy evaluation of 4 every 2
 TINY = dict(learner="ppo", episodes=30, seed=3)
@@ -94,24 +95,20 @@ def test_ppo_learns_the_chase_task(tmp_path, models):
     assert summary["complete"] and summary["learner"] == "ppo"
     assert summary["greedy_evaluations"][-1]["success_rate"] == 1.0
     policy = load_policy(tmp_path / "p")
-    from tests.helpers.rl import ChaseEnv
-
     env = ChaseEnv("shooter", policy.models)
     for seed in range(20):
         states = env.reset("shoot", 1000 + seed)
-        start, prev = env.pos, None
+        start, prev, steps = env.pos, None, 0
         policy.inputs.reset()
-        for t in range(1, 30):
+        while True:
             x = policy.inputs(None, states, prev)
-            from vslearn.rl.ppo import scaled
-
             logits = forward(policy.params, scaled(x, policy.mean, policy.scale)[None])[0][0]
             prev = int(np.argmax(logits))
-            step = env.step(prev)
+            step, steps = env.step(prev), steps + 1
             states = step.states
             if step.done:
                 break
-        assert "goal" in step.events and t == start
+        assert "goal" in step.events and steps == start
 
 
 def test_same_run_for_any_workers_and_after_a_resume(tmp_path, models):
