@@ -182,3 +182,22 @@ def test_passer_learns_with_ppo_in_the_world(tmp_path):
     assert s["complete"] and s["phases"]["ppo"]["episodes"] == 30
     policy = load_policy(tmp_path / "p")
     assert policy.role == "passer" and policy.inputs.keys == ["passer/ball", "passer/shooter"]
+
+
+def test_what_needs_q_tables_refuses_a_ppo_policy(tmp_path, models, cli):
+    """act, --init-policy and transfer read the paper learner's Q tables: one line, exit 2."""
+    from tests.helpers.rl import write_feature_table
+
+    train_role(models, "shooter", tmp_path / "p", workers=1, **TINY, ppo=tiny_ppo())
+    table = write_feature_table(tmp_path / "t.parquet", "shooter", episodes=2, steps=5)
+    runs = [
+        ["act", table, "--policy", tmp_path / "p"],
+        ["train", "--models", models, "--role", "shooter", "--out", tmp_path / "q",
+         "--init-policy", tmp_path / "p"],
+        ["transfer", "--models", models, "--passer", tmp_path / "p", "--shooter", tmp_path / "p",
+         "--out", tmp_path / "tr"],
+    ]  # fmt: skip
+    for args in runs:
+        code, out, err = cli(*args)
+        assert code == 2, (args, err)
+        assert "--learner ppo policy" in err and len(err.strip().splitlines()) == 1, err

@@ -363,6 +363,18 @@ def load_policy(folder: str | Path):
         raise BadInput(files.doc, str(exc)) from None
 
 
+def load_tabular_policy(folder: str | Path, needs: str) -> Policy:
+    """:func:`load_policy` of a ``--learner paper`` policy: what ``needs`` its Q tables (a
+    warm start, transfer's re-learning, act's replay of logged rows) refuses a ppo policy
+    with one line."""
+    policy = load_policy(folder)
+    if not isinstance(policy, Policy):
+        raise BadInput(
+            folder, f"is a --learner ppo policy; {needs} needs a --learner paper policy (Q tables)"
+        )
+    return policy
+
+
 class PolicyBehaviour(Behaviour):
     """A learned policy folder (``vslearn train``) driving its robot from the camera features,
     with semi-uniform exploration: a random action with probability ``epsilon`` (the paper's

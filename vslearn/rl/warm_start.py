@@ -304,9 +304,9 @@ class WarmStart:
     def load(cls, config, models: dict, models_dir, data, log) -> tuple[WarmStart, dict]:
         """The warm start of ``config`` and the models the run learns on."""
         from vslearn.errors import BadInput
-        from vslearn.rl.policy import load_policy
+        from vslearn.rl.policy import load_tabular_policy
 
-        policy = load_policy(config.init_policy)
+        policy = load_tabular_policy(config.init_policy, "--init-policy")
         if policy.role != config.role:
             raise BadInput(
                 config.init_policy, f"policy role is {policy.role!r}, expected {config.role}"

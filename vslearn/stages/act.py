@@ -56,7 +56,7 @@ def act(policy_dir, table, out=None, plot=None) -> dict:
 
     from vslearn.logs.tables import read_feature_table
     from vslearn.rl.envs import logged_transitions
-    from vslearn.rl.policy import greedy_batch, load_policy
+    from vslearn.rl.policy import greedy_batch, load_tabular_policy
 
     table = Path(table)
     if not table.is_file() or table.suffix.lower() != ".parquet":
@@ -66,7 +66,7 @@ def act(policy_dir, table, out=None, plot=None) -> dict:
             "--camera-topic TOPIC=OBSERVER --command-topic TOPIC` first (the topic options "
             "for your own robot's logs)",
         )
-    policy = load_policy(policy_dir)
+    policy = load_tabular_policy(policy_dir, "act (its replay of logged rows)")
     out = default_out(table) if out is None else Path(out)
     plot = out.with_suffix(".png") if plot is None else Path(plot)
     data = logged_transitions(

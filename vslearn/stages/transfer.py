@@ -52,9 +52,10 @@ def _check(cfg: TransferConfig) -> None:
     for role in ("passer", "shooter"):
         if not (Path(getattr(cfg, role)) / "policy.json").is_file():
             raise BadInput(getattr(cfg, role), "not a policy folder (no policy.json)")
-        from vslearn.rl.policy import load_policy
+        from vslearn.rl.policy import load_tabular_policy
 
-        load_policy(getattr(cfg, role))  # the one check, before any trial is collected
+        # the one check, before any trial is collected
+        load_tabular_policy(getattr(cfg, role), "transfer (its re-learning)")
     if cfg.relearn_env == "sim" and _is_log_folder(cfg.world):
         raise VslearnError("--relearn-env sim needs a world profile, not a folder of logs")
     if not _is_log_folder(cfg.world):
