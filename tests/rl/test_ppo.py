@@ -132,6 +132,60 @@ def test_same_run_for_any_workers_and_after_a_resume(tmp_path, models):
     assert other["steps"] != a["steps"]  # another seed, another run
 
 
+def _same_policy(a, b):
+    x, y = dict(np.load(a / "policy.npz")), dict(np.load(b / "policy.npz"))
+    return x.keys() == y.keys() and all(np.array_equal(x[k], y[k]) for k in x)
+
+
+def test_the_best_candidate_at_the_probe_goes_on_as_its_run_alone(tmp_path, models):
+    """Three candidates probe 20 episodes each; the one with the best greedy success there
+    (the first of equals) goes on, and its policy is the run of its seed alone, to the bit."""
+    from vslearn.rl.ppo import candidate_seed
+
+    ppo = tiny_ppo(candidates=3, probe=0.2, eval_episodes=6)
+    s = train_role(
+        models, "shooter", tmp_path / "k3", workers=1, **{**TINY, "episodes": 60}, ppo=ppo
+    )
+    c = s["candidates"]
+    assert c["probe_episodes"] == 20 and len(c["probe_success"]) == 3
+    assert c["chosen"] == int(np.argmax(c["probe_success"]))
+    assert c["seeds"][0] == 3 and len(set(c["seeds"])) == 3
+    assert s["episodes"] == {"ppo": 60, "probes": 40} and s["phases"]["ppo"]["episodes"] == 60
+    alone = train_role(
+        models, "shooter", tmp_path / "k1", workers=1,
+        **{**TINY, "episodes": 60, "seed": candidate_seed(3, c["chosen"])},
+        ppo=tiny_ppo(candidates=1, eval_episodes=6),
+    )  # fmt: skip
+    assert alone["candidates"]["probe_success"] == [] and alone["episodes"]["probes"] == 0
+    assert _same_policy(tmp_path / "k3", tmp_path / "k1")
+
+
+def test_a_run_stopped_between_candidates_resumes_to_the_same_policy(tmp_path, models):
+    """Stopped half-way through the second candidate's probe, resumed with 2 workers."""
+    kw = dict(TINY, episodes=60, ppo=tiny_ppo(probe=0.34), checkpoint_every=10)
+    a = train_role(models, "shooter", tmp_path / "a", workers=1, **kw)
+    stopped = train_role(models, "shooter", tmp_path / "b", workers=1, stop_after=40, **kw)
+    assert not stopped["complete"] and stopped["episodes_done"] == 40
+    b = train_role(models, "shooter", tmp_path / "b", workers=2, resume=True, **kw)
+    assert b["candidates"] == a["candidates"] and b["steps"] == a["steps"]
+    assert _same_policy(tmp_path / "a", tmp_path / "b")
+
+
+def test_bad_candidate_settings_are_refused(tmp_path, models, cli):
+    config = tmp_path / "c.toml"
+    for body, message in [
+        ("[train.ppo]\nprobe = 1.5\n", "ppo.probe"),
+        ("[train.ppo]\ncandidates = 0\n", "ppo.candidates"),
+        ("[train.ppo]\neval_episodes = 0\n", "ppo.candidates > 1"),
+    ]:
+        config.write_text(body)
+        code, _, err = cli(
+            "train", "--models", models, "--role", "shooter", "--out", tmp_path / "p",
+            "--learner", "ppo", "--config", config,
+        )  # fmt: skip
+        assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+
+
 def test_policy_folder_plays_in_evaluate_and_is_checked(tmp_path, models, cli):
     train_role(models, "shooter", tmp_path / "p", workers=1, **TINY, ppo=tiny_ppo())
     doc = json.loads((tmp_path / "p" / "policy.json").read_text())

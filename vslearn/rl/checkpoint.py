@@ -117,7 +117,7 @@ def load_checkpoint(folder: Path, config: TrainConfig):
 
 def save_ppo_checkpoint(folder: Path, config: TrainConfig, state) -> None:
     """``--learner ppo``: the nets, their optimisers, the input moments and the counters
-    (a :class:`vslearn.rl.ppo.PPOState`), tied together by a token as above."""
+    (a :class:`vslearn.rl.ppo.PPORun`: every candidate), tied together by a token as above."""
     token = f"ppo.{state.updates}.{state.episodes}"
     save_npz_atomic(folder / "state.npz", **state.arrays(), token=np.array([token]))
     write_json_atomic(
@@ -133,7 +133,7 @@ def save_ppo_checkpoint(folder: Path, config: TrainConfig, state) -> None:
 
 
 def load_ppo_checkpoint(folder: Path, config: TrainConfig, state) -> None:
-    """Fill ``state`` (a fresh PPOState of the same config) from a checkpoint."""
+    """Fill ``state`` (a fresh PPORun of the same config) from a checkpoint."""
     meta = read_json(folder / "state.json")
     arrays = load_npz(folder / "state.npz")
     if str(arrays.get("token", np.array([""]))[0]) != meta.get("token"):

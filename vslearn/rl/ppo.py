@@ -61,11 +61,14 @@ class PPOSettings:
     eval_every: int = 10  # updates between greedy evaluations
     eval_episodes: int = 100  # the fixed set of episodes each greedy evaluation plays
     max_age: int = 10  # the steps-since-seen input saturates here
+    candidates: int = 2  # runs started from their own seeds; the best at the probe goes on
+    probe: float = 0.1  # share of the episodes each candidate plays before the choice
 
     def check(self) -> None:
         from vslearn.errors import VslearnError
 
-        for name in ("hidden", "epochs", "minibatch", "batch_episodes", "eval_every", "max_age"):
+        names = ("hidden", "epochs", "minibatch", "batch_episodes", "eval_every", "max_age")
+        for name in (*names, "candidates"):
             if int(getattr(self, name)) < 1:
                 raise VslearnError(f"ppo.{name} must be >= 1, got {getattr(self, name)}")
         if int(self.eval_episodes) < 0:
@@ -78,6 +81,10 @@ class PPOSettings:
                 raise VslearnError(f"ppo.{name} must be in [0, 1], got {getattr(self, name)}")
         if not float(self.entropy) >= 0:
             raise VslearnError(f"ppo.entropy must be >= 0, got {self.entropy}")
+        if not 0.0 < float(self.probe) < 1.0:
+            raise VslearnError(f"ppo.probe must be in (0, 1), got {self.probe}")
+        if int(self.candidates) > 1 and int(self.eval_episodes) < 1:
+            raise VslearnError("ppo.candidates > 1 needs ppo.eval_episodes >= 1 to choose by")
 
 
 def task_module(role: str):
@@ -382,11 +389,17 @@ def train_ppo(
     every: int = 0,
     stop_after: int | None = None,
     advance=lambda n=1: None,
+    seed: int | None = None,
+    until: int | None = None,
 ) -> PPOState:
-    """Updates until ``config.episodes`` learning episodes are played (``state`` may be a
-    resumed one); ``checkpoint(state)`` every ``every`` updates; ``stop_after`` episodes stop
-    the run as if interrupted."""
+    """Updates until ``until`` (default ``config.episodes``) learning episodes are played
+    (``state`` may be a resumed one), its episodes and updates drawn from ``seed`` (default
+    ``config.seed``; the greedy evaluations always play the episodes of ``config.seed``, so
+    that candidates compare on the same starts); ``checkpoint(state)`` every ``every``
+    updates; ``stop_after`` episodes stop the run as if interrupted."""
     settings: PPOSettings = config.ppo
+    seed = int(config.seed if seed is None else seed)
+    until = int(config.episodes if until is None else until)
     batch = int(settings.batch_episodes)
     workers = max(1, int(getattr(executor, "workers", 1) or 1))
     shaping = float(config.schedule.shaping or 0.0)
@@ -413,19 +426,17 @@ def train_ppo(
                 played[w + j * len(chunks)] = ep
         return played
 
-    while state.episodes < config.episodes:
+    while state.episodes < until:
         if stop_after is not None and state.episodes >= stop_after:
             break
         t0 = time.perf_counter()
-        n = min(batch, int(config.episodes) - state.episodes)
+        n = min(batch, until - state.episodes)
         mean, scale = state.norm.mean.copy(), state.norm.scale()
         episodes = play(
-            episode_seeds(config.seed, _TRAIN, state.updates, n), False, mean, scale, "ppo rollouts"
+            episode_seeds(seed, _TRAIN, state.updates, n), False, mean, scale, "ppo rollouts"
         )
         state.norm.update(np.concatenate([ep.inputs for ep in episodes]))
-        rng = np.random.default_rng(
-            np.random.SeedSequence([int(config.seed), 0x5EED, state.updates])
-        )
+        rng = np.random.default_rng(np.random.SeedSequence([seed, 0x5EED, state.updates]))
         update(state, episodes, mean, scale, settings, rng)
         for ep in episodes:
             state.episodes += 1
@@ -442,7 +453,7 @@ def train_ppo(
             )
         state.updates += 1
         advance(n)
-        done = state.episodes >= config.episodes
+        done = state.episodes >= until
         if eval_seeds and (state.updates % int(settings.eval_every) == 0 or done):
             greedy = play(
                 eval_seeds,
@@ -465,6 +476,118 @@ def train_ppo(
         if checkpoint is not None and every and state.updates % every == 0 and not done:
             checkpoint(state)
     return state
+
+
+def candidate_seed(seed: int, k: int) -> int:
+    """Candidate k's seed: candidate 0 is the run of ``seed`` itself."""
+    return int(seed) if k == 0 else _seed_int(seed, 0xCA4D, k)
+
+
+def probe_episodes(config) -> int:
+    """Episodes each candidate plays before the choice: ``probe`` of the run's, in whole
+    updates (so that the candidate that goes on plays exactly its run alone); 0 with one."""
+    settings: PPOSettings = config.ppo
+    if int(settings.candidates) <= 1:
+        return 0
+    batch = int(settings.batch_episodes)
+    updates = -(-int(np.ceil(float(settings.probe) * int(config.episodes))) // batch)
+    return min(int(config.episodes), max(1, updates) * batch)
+
+
+@dataclass
+class PPORun:
+    """A run's candidates (each a :class:`PPOState` from its own seed) and the one chosen to
+    go on; a checkpoint holds it whole."""
+
+    candidates: list[PPOState]
+    chosen: int | None = None
+    scores: list[float] = field(default_factory=list)  # greedy success at each probe's end
+
+    @classmethod
+    def start(cls, seed: int, size: int, settings: PPOSettings) -> PPORun:
+        k = int(settings.candidates)
+        states = [PPOState.start(candidate_seed(seed, i), size, settings) for i in range(k)]
+        return cls(states, 0 if k == 1 else None)
+
+    @property
+    def state(self) -> PPOState:
+        """The chosen candidate (candidate 0 before the choice)."""
+        return self.candidates[self.chosen or 0]
+
+    @property
+    def episodes(self) -> int:  # every learning episode played, the candidates' probes too
+        return sum(c.episodes for c in self.candidates)
+
+    @property
+    def updates(self) -> int:
+        return sum(c.updates for c in self.candidates)
+
+    @property
+    def steps(self) -> int:
+        return sum(c.steps for c in self.candidates)
+
+    @property
+    def wall_time_s(self) -> float:
+        return sum(c.wall_time_s for c in self.candidates)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {
+            f"c{i}_{k}": v for i, c in enumerate(self.candidates) for k, v in c.arrays().items()
+        }
+
+    def load_arrays(self, arrays: dict[str, np.ndarray]) -> None:
+        for i, c in enumerate(self.candidates):
+            prefix = f"c{i}_"
+            c.load_arrays({k[len(prefix) :]: v for k, v in arrays.items() if k.startswith(prefix)})
+
+    def counters(self) -> dict:
+        return {
+            "chosen": self.chosen,
+            "scores": self.scores,
+            "candidates": [c.counters() for c in self.candidates],
+        }
+
+    def load_counters(self, data: dict) -> None:
+        if len(data["candidates"]) != len(self.candidates):
+            raise ValueError("another number of candidates")
+        self.chosen, self.scores = data["chosen"], list(data["scores"])
+        for c, d in zip(self.candidates, data["candidates"], strict=True):
+            c.load_counters(d)
+
+
+def train_run(executor, recipe, config, keys, dims, run: PPORun, **kw) -> PPORun:
+    """A run with candidates: each plays :func:`probe_episodes`, the one with the best greedy
+    success there (the first of equals) goes on to ``config.episodes``. PPO's early episodes
+    decide much of where a seed ends, and a candidate that has not taken off by then seldom
+    does (docs/learning.md); the losers' probes cost (candidates - 1) x probe episodes.
+    ``kw``: :func:`train_ppo`'s keywords; ``stop_after`` counts every episode of the run."""
+    stop_after = kw.pop("stop_after", None)
+    checkpoint = kw.pop("checkpoint", None)
+    save = None if checkpoint is None else (lambda _state: checkpoint(run))
+
+    def left() -> int | None:
+        return None if stop_after is None else max(0, stop_after - run.episodes)
+
+    def go(k: int, until: int) -> bool:
+        """Candidate k up to ``until`` episodes; False when stopped before."""
+        c = run.candidates[k]
+        budget = left()
+        train_ppo(
+            executor, recipe, config, keys, dims, c, checkpoint=save,
+            stop_after=None if budget is None else c.episodes + budget,
+            seed=candidate_seed(config.seed, k), until=until, **kw,
+        )  # fmt: skip
+        return c.episodes >= until
+
+    if run.chosen is None:
+        probe = probe_episodes(config)
+        for k in range(len(run.candidates)):
+            if not go(k, probe):
+                return run
+        run.scores = [float(c.evals[-1]["success_rate"]) for c in run.candidates]
+        run.chosen = int(np.argmax(run.scores))
+    go(run.chosen, int(config.episodes))
+    return run
 
 
 def settings_json(settings: PPOSettings) -> dict:

@@ -352,7 +352,14 @@ def _train_ppo(config, model_set, out, recipe, run, executor, scheduler, workers
     from vslearn.rl.checkpoint import load_ppo_checkpoint, save_ppo_checkpoint
     from vslearn.rl.curves import write_curves
     from vslearn.rl.net_policy import save_net_policy
-    from vslearn.rl.ppo import PPOState, StateInputs, task_module, train_ppo
+    from vslearn.rl.ppo import (
+        PPORun,
+        StateInputs,
+        candidate_seed,
+        probe_episodes,
+        task_module,
+        train_run,
+    )
 
     role, settings = config.role, config.ppo
     keys = [f"{role}/{t}" for t in task_module(role).targets]
@@ -361,17 +368,26 @@ def _train_ppo(config, model_set, out, recipe, run, executor, scheduler, workers
         out, POLICY_FOLDER, "a policy folder", keep_if=CHECKPOINT_MARK, resume=run["resume"]
     )
     ckpt = stage / CHECKPOINT_DIR
-    state = PPOState.start(config.seed, inputs.size, settings)
+    ppo_run = PPORun.start(config.seed, inputs.size, settings)
     if run["resume"] and (ckpt / "state.json").is_file():
-        load_ppo_checkpoint(ckpt, config, state)
-        log(f"train: resuming from {ckpt} at episode {state.episodes}")
+        load_ppo_checkpoint(ckpt, config, ppo_run)
+        log(f"train: resuming from {ckpt} at episode {ppo_run.episodes}")
     elif run["resume"]:
         log(f"train: nothing to resume for {out}; starting")
-    batch = int(settings.batch_episodes)
+    batch, probe = int(settings.batch_episodes), probe_episodes(config)
+    losers = (int(settings.candidates) - 1) * probe
+    total = int(config.episodes) + losers
     evals = -(-int(config.episodes) // (batch * int(settings.eval_every)))
+    probes = (
+        f"{settings.candidates} candidates probed for {probe} episodes each, the best goes on "
+        f"(+{losers} episodes); "
+        if losers
+        else ""
+    )
     log(
-        f"train {role} (sim, ppo): plan, {config.episodes} learning episodes in updates of "
-        f"{batch}, + {evals} greedy evaluations x {settings.eval_episodes} episodes"
+        f"train {role} (sim, ppo): plan, {probes}{config.episodes} learning episodes in "
+        f"updates of {batch}, + about {evals} greedy evaluations x {settings.eval_episodes} "
+        "episodes"
     )
     every_episodes = run["checkpoint_every"] or max(batch, int(config.episodes) // 10)
     every = max(1, int(every_episodes) // batch)
@@ -380,43 +396,49 @@ def _train_ppo(config, model_set, out, recipe, run, executor, scheduler, workers
         outputs.replace_folder(ckpt, lambda f: save_ppo_checkpoint(f, config, st))
 
     def status() -> str:
+        state = ppo_run.state if ppo_run.chosen is not None else None
+        if state is None:
+            done = [c for c in ppo_run.candidates if c.episodes >= probe]
+            state = ppo_run.candidates[min(len(done), len(ppo_run.candidates) - 1)]
+        where = "ppo" if ppo_run.chosen is not None else "ppo probe"
         if not state.evals:
-            return "ppo"
-        return f"ppo; greedy success {state.evals[-1]['success_rate']:.2f}"
+            return where
+        return f"{where}; greedy success {state.evals[-1]['success_rate']:.2f}"
 
     with (
         get_executor(executor, scheduler, workers) as ex,
         ex.kept_pool(),
         progress_bar(
             f"train {role} (sim, ppo)",
-            int(config.episodes),
+            total,
             "episodes",
-            completed=state.episodes,
+            completed=ppo_run.episodes,
             first_after=batch,
             status=status,
         ) as advance,
     ):
-        train_ppo(
+        train_run(
             ex,
             recipe,
             config,
             keys,
             inputs.dims,
-            state,
+            ppo_run,
             checkpoint=checkpoint,
             every=every,
             stop_after=run["stop_after"],
             advance=advance,
         )
-    if state.episodes < config.episodes:
-        checkpoint(state)
+    state = ppo_run.state
+    if ppo_run.chosen is None or state.episodes < config.episodes:
+        checkpoint(ppo_run)
         log(f"train: stopped; {out} is unchanged, `--resume` continues from {ckpt}")
         return {
             "role": role,
             "env": config.env,
             "learner": "ppo",
             "complete": False,
-            "episodes_done": state.episodes,
+            "episodes_done": ppo_run.episodes,
             "checkpoint": str(ckpt),
         }
     tail = state.rows[-max(1, len(state.rows) // 10) :]
@@ -428,12 +450,18 @@ def _train_ppo(config, model_set, out, recipe, run, executor, scheduler, workers
         "final_greedy_success": state.evals[-1]["success_rate"] if state.evals else None,
     }
     training = {
-        "episodes": {"ppo": len(state.rows)},
-        "steps": state.steps,
-        "updates": state.updates,
+        "episodes": {"ppo": len(state.rows), "probes": losers},
+        "steps": ppo_run.steps,
+        "updates": ppo_run.updates,
         "q_updates": 0,
-        "wall_time_s": round(state.wall_time_s, 3),
+        "wall_time_s": round(ppo_run.wall_time_s, 3),
         "phases": {"ppo": phase},
+        "candidates": {
+            "probe_episodes": probe,
+            "seeds": [candidate_seed(config.seed, k) for k in range(len(ppo_run.candidates))],
+            "probe_success": ppo_run.scores,
+            "chosen": ppo_run.chosen,
+        },
         "greedy_evaluations": state.evals,
         "partner": None if recipe.passer is None else str(recipe.passer),
         "data": None,
