@@ -150,7 +150,10 @@ def test_the_best_candidate_at_the_probe_goes_on_as_its_run_alone(tmp_path, mode
     assert c["probe_episodes"] == 20 and len(c["probe_success"]) == 3
     assert c["chosen"] == int(np.argmax(c["probe_success"]))
     assert c["seeds"][0] == 3 and len(set(c["seeds"])) == 3
-    assert s["episodes"] == {"ppo": 60, "probes": 40} and s["phases"]["ppo"]["episodes"] == 60
+    assert (
+        s["episodes"] == {"ppo": 60, "probes": 40, "full_play": 0}
+        and s["phases"]["ppo"]["episodes"] == 60
+    )
     alone = train_role(
         models, "shooter", tmp_path / "k1", workers=1,
         **{**TINY, "episodes": 60, "seed": candidate_seed(3, c["chosen"])},
@@ -171,16 +174,34 @@ def test_a_run_stopped_between_candidates_resumes_to_the_same_policy(tmp_path, m
     assert _same_policy(tmp_path / "a", tmp_path / "b")
 
 
-def test_bad_candidate_settings_are_refused(tmp_path, models, cli):
+def test_full_play_share_plays_with_the_passer_the_same_on_any_workers(tmp_path, models):
+    """ppo.full_play: that share of the shooter's episodes is full play with its --passer
+    (each episode drawn on its own), the same run on 1 and 2 workers."""
+    passer_models = write_role_models(tmp_path / "pm", "passer", l=2)
+    passer = tmp_path / "passer"
+    train_role(passer_models, "passer", passer, workers=1, **TINY, ppo=tiny_ppo(candidates=1))
+    kw = dict(TINY, ppo=tiny_ppo(candidates=1, full_play=0.5), passer=passer)
+    a = train_role(models, "shooter", tmp_path / "a", workers=1, **kw)
+    assert 5 <= a["episodes"]["full_play"] <= 25
+    b = train_role(models, "shooter", tmp_path / "b", workers=2, **kw)
+    assert b["episodes"] == a["episodes"] and _same_policy(tmp_path / "a", tmp_path / "b")
+    alone = dict(TINY, ppo=tiny_ppo(candidates=1), passer=passer)
+    c = train_role(models, "shooter", tmp_path / "c", workers=1, **alone)
+    assert c["episodes"]["full_play"] == 0 and not _same_policy(tmp_path / "a", tmp_path / "c")
+
+
+def test_bad_ppo_settings_are_refused(tmp_path, models, cli):
     config = tmp_path / "c.toml"
-    for body, message in [
-        ("[train.ppo]\nprobe = 1.5\n", "ppo.probe"),
-        ("[train.ppo]\ncandidates = 0\n", "ppo.candidates"),
-        ("[train.ppo]\neval_episodes = 0\n", "ppo.candidates > 1"),
+    for role, body, message in [
+        ("shooter", "[train.ppo]\nprobe = 1.5\n", "ppo.probe"),
+        ("shooter", "[train.ppo]\ncandidates = 0\n", "ppo.candidates"),
+        ("shooter", "[train.ppo]\neval_episodes = 0\n", "ppo.candidates > 1"),
+        ("shooter", "[train.ppo]\nfull_play = -0.1\n", "ppo.full_play"),
+        ("passer", "[train.ppo]\nfull_play = 0.3\n", "the shooter's"),
     ]:
         config.write_text(body)
         code, _, err = cli(
-            "train", "--models", models, "--role", "shooter", "--out", tmp_path / "p",
+            "train", "--models", models, "--role", role, "--out", tmp_path / "p",
             "--learner", "ppo", "--config", config,
         )  # fmt: skip
         assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err

@@ -351,6 +351,8 @@ class TrainConfig:
         if self.carry is None:
             self.carry = PPO_CARRY
         self.ppo.check()
+        if self.role != "shooter" and float(self.ppo.full_play) > 0:
+            raise VslearnError("ppo.full_play is the shooter's (full play with its --passer)")
 
     def fill_defaults(self) -> None:
         """The defaults of the settings a warm start would otherwise take from its policy."""

@@ -34,7 +34,7 @@ import numpy as np
 
 from vslearn.actions import N_ACTIONS
 from vslearn.rl.estimator import HIGH, LOW, UNSEEN
-from vslearn.rl.modular import role_modules
+from vslearn.rl.modular import COMPOSITE_SCENARIO, role_modules
 from vslearn.rl.net import Adam, backward, forward, init_mlp, softmax
 from vslearn.rl.shaping import module_potential
 
@@ -63,6 +63,7 @@ class PPOSettings:
     max_age: int = 10  # the steps-since-seen input saturates here
     candidates: int = 2  # runs started from their own seeds; the best at the probe goes on
     probe: float = 0.1  # share of the episodes each candidate plays before the choice
+    full_play: float = 0.0  # shooter: share of its episodes in full play with the --passer
 
     def check(self) -> None:
         from vslearn.errors import VslearnError
@@ -81,6 +82,8 @@ class PPOSettings:
                 raise VslearnError(f"ppo.{name} must be in [0, 1], got {getattr(self, name)}")
         if not float(self.entropy) >= 0:
             raise VslearnError(f"ppo.entropy must be >= 0, got {self.entropy}")
+        if not 0.0 <= float(self.full_play) <= 1.0:
+            raise VslearnError(f"ppo.full_play must be in [0, 1], got {self.full_play}")
         if not 0.0 < float(self.probe) < 1.0:
             raise VslearnError(f"ppo.probe must be in (0, 1), got {self.probe}")
         if int(self.candidates) > 1 and int(self.eval_episodes) < 1:
@@ -166,7 +169,7 @@ class RolloutTask:
     policy: tuple  # the policy net's parameters
     mean: np.ndarray
     scale: np.ndarray
-    seeds: tuple  # (world seed, action seed) per episode
+    seeds: tuple  # (world seed, action seed, scenario) per episode
     greedy: bool
     keys: tuple
     dims: tuple
@@ -184,6 +187,7 @@ class Episode:
     last: np.ndarray  # the inputs after the last step
     success: bool
     task_return: float
+    scenario: str
 
 
 def play_episodes(task: RolloutTask) -> list[Episode]:
@@ -202,9 +206,12 @@ def play_episodes(task: RolloutTask) -> list[Episode]:
     gamma = float(task.settings.gamma)
     params = list(task.policy)
     out = []
-    for world_seed, action_seed in task.seeds:
+    modules = role_modules(env.role)
+    for world_seed, action_seed, scenario in task.seeds:
         rng = np.random.default_rng(int(action_seed))
-        states = env.reset(spec.scenario, int(world_seed))
+        states = env.reset(scenario, int(world_seed))
+        # the task's own scenario pays the task module's reward, full play the robot's whole
+        paid = (spec,) if scenario == spec.scenario else modules
         inputs.reset()
         phi = potential(env.outputs()) if potential else 0.0
         xs, acts, logps, rewards = [], [], [], []
@@ -219,7 +226,7 @@ def play_episodes(task: RolloutTask) -> list[Episode]:
                 a = int(min(np.searchsorted(np.cumsum(p), rng.random(), side="right"), len(p) - 1))
             step = env.step(a)
             events_so_far += step.events
-            r = spec.reward(step.events)
+            r = sum(m.reward(step.events) for m in paid)
             task_return += r
             terminal = step.done and not step.truncated
             phi_next = 0.0 if terminal or potential is None else potential(env.outputs())
@@ -240,6 +247,7 @@ def play_episodes(task: RolloutTask) -> list[Episode]:
                         last,
                         bool(spec.succeeded(events_so_far)),
                         task_return,
+                        scenario,
                     )
                 )
                 break
@@ -250,12 +258,23 @@ def _seed_int(*words: int) -> int:
     return int(np.random.SeedSequence([int(w) for w in words]).generate_state(1)[0])
 
 
-def episode_seeds(seed: int, stream: int, batch: int, n: int) -> list[tuple[int, int]]:
-    """(world seed, action seed) of the ``n`` episodes of batch ``batch`` of a stream."""
-    return [
-        (_seed_int(seed, stream, batch, i, 0), _seed_int(seed, stream, batch, i, 1))
-        for i in range(n)
-    ]
+def episode_seeds(
+    seed: int, stream: int, batch: int, n: int, scenario: str, full_play: float = 0.0
+) -> list[tuple[int, int, str]]:
+    """(world seed, action seed, scenario) of the ``n`` episodes of batch ``batch`` of a
+    stream: ``scenario``, or full play (pass_shoot) for a share ``full_play`` of them, each
+    by a draw of its own."""
+    out = []
+    for i in range(n):
+        full = full_play > 0 and _seed_int(seed, stream, batch, i, 2) / 2.0**32 < full_play
+        out.append(
+            (
+                _seed_int(seed, stream, batch, i, 0),
+                _seed_int(seed, stream, batch, i, 1),
+                COMPOSITE_SCENARIO if full else scenario,
+            )
+        )
+    return out
 
 
 @dataclass
@@ -270,6 +289,7 @@ class PPOState:
     updates: int = 0
     episodes: int = 0
     steps: int = 0
+    full_play: int = 0  # of the episodes, those in full play
     rows: list[dict] = field(default_factory=list)
     evals: list[dict] = field(default_factory=list)
     wall_time_s: float = 0.0
@@ -311,13 +331,14 @@ class PPOState:
             "updates": self.updates,
             "episodes": self.episodes,
             "steps": self.steps,
+            "full_play": self.full_play,
             "rows": self.rows,
             "evals": self.evals,
             "wall_time_s": self.wall_time_s,
         }
 
     def load_counters(self, data: dict) -> None:
-        for key in ("updates", "episodes", "steps", "rows", "evals", "wall_time_s"):
+        for key in ("updates", "episodes", "steps", "full_play", "rows", "evals", "wall_time_s"):
             setattr(self, key, data[key])
 
 
@@ -406,7 +427,9 @@ def train_ppo(
     spec = dict(
         keys=tuple(keys), dims=tuple(dims), settings=settings, shaping=shaping, recipe=recipe
     )
-    eval_seeds = episode_seeds(config.seed, _EVAL, 0, int(settings.eval_episodes))
+    scenario = task_module(config.role).scenario
+    full_play = float(settings.full_play)
+    eval_seeds = episode_seeds(config.seed, _EVAL, 0, int(settings.eval_episodes), scenario)
 
     def play(seeds, greedy, mean, scale, label):
         chunks = [tuple(seeds[i::workers]) for i in range(workers) if seeds[i::workers]]
@@ -433,7 +456,11 @@ def train_ppo(
         n = min(batch, until - state.episodes)
         mean, scale = state.norm.mean.copy(), state.norm.scale()
         episodes = play(
-            episode_seeds(seed, _TRAIN, state.updates, n), False, mean, scale, "ppo rollouts"
+            episode_seeds(seed, _TRAIN, state.updates, n, scenario, full_play),
+            False,
+            mean,
+            scale,
+            "ppo rollouts",
         )
         state.norm.update(np.concatenate([ep.inputs for ep in episodes]))
         rng = np.random.default_rng(np.random.SeedSequence([seed, 0x5EED, state.updates]))
@@ -441,6 +468,7 @@ def train_ppo(
         for ep in episodes:
             state.episodes += 1
             state.steps += len(ep.actions)
+            state.full_play += ep.scenario == COMPOSITE_SCENARIO
             state.rows.append(
                 {
                     "phase": "ppo",

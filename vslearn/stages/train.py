@@ -450,7 +450,7 @@ def _train_ppo(config, model_set, out, recipe, run, executor, scheduler, workers
         "final_greedy_success": state.evals[-1]["success_rate"] if state.evals else None,
     }
     training = {
-        "episodes": {"ppo": len(state.rows), "probes": losers},
+        "episodes": {"ppo": len(state.rows), "probes": losers, "full_play": state.full_play},
         "steps": ppo_run.steps,
         "updates": ppo_run.updates,
         "q_updates": 0,
