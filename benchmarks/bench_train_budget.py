@@ -2,6 +2,7 @@
 
     python benchmarks/bench_train_budget.py --models DIR --out RUN [--trials 200]
         [--passer-episodes N] [--shooter-episodes N] [--workers W]
+        [--passer-learner paper|ppo] [--shooter-learner paper|ppo]
 
 Trains the passer with ``train``'s defaults (or the given episodes), then the shooter with
 that passer, on ``--env sim``; then plays each alone at its task (``pass`` and ``shoot``, the
@@ -39,18 +40,22 @@ def cpu_seconds() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
-def train_role(models: Path, role: str, out: Path, episodes, workers, passer=None) -> dict:
+def train_role(
+    models: Path, role: str, out: Path, episodes, workers, passer=None, learner="paper"
+) -> dict:
     from vslearn.rl.config import TrainConfig
     from vslearn.stages.train import train
 
-    config = TrainConfig(role=role, episodes=episodes)
+    config = TrainConfig(role=role, episodes=episodes, learner=learner)
     wall0, cpu0 = time.perf_counter(), cpu_seconds()
     train(config, models, out, passer=passer, workers=workers)
     wall, cpu = time.perf_counter() - wall0, cpu_seconds() - cpu0
     training = json.loads((out / "policy.json").read_text())["training"]
+    episodes = dict(training["episodes"])
+    episodes.pop("full_play", None)  # ppo: a share of its episodes, not more of them
     return {
-        "role": role,
-        "learning_episodes": sum(training["episodes"].values()),
+        "role": f"{role} ({learner})",
+        "learning_episodes": sum(episodes.values()),
         "steps": training["steps"],
         "wall_s": wall,
         "cpu_s": cpu,
@@ -70,10 +75,19 @@ def main(argv=None) -> int:
     ap.add_argument("--passer-episodes", type=int, default=None, help="default: train's")
     ap.add_argument("--shooter-episodes", type=int, default=None, help="default: train's")
     ap.add_argument("--workers", type=int, default=None, help="default: every core")
+    for role in ("passer", "shooter"):
+        ap.add_argument(f"--{role}-learner", choices=("paper", "ppo"), default="paper")
     args = ap.parse_args(argv)
     world = bench_sim(args.models, steps=3000)
     rows = [
-        train_role(args.models, "passer", args.out / "passer", args.passer_episodes, args.workers)
+        train_role(
+            args.models,
+            "passer",
+            args.out / "passer",
+            args.passer_episodes,
+            args.workers,
+            learner=args.passer_learner,
+        )
     ]
     rows.append(
         train_role(
@@ -83,6 +97,7 @@ def main(argv=None) -> int:
             args.shooter_episodes,
             args.workers,
             passer=args.out / "passer",
+            learner=args.shooter_learner,
         )
     )
     passer, shooter = str(args.out / "passer"), str(args.out / "shooter")

@@ -37,6 +37,7 @@ from vslearn.rl.estimator import HIGH, LOW, UNSEEN
 from vslearn.rl.modular import COMPOSITE_SCENARIO, role_modules
 from vslearn.rl.net import Adam, backward, forward, init_mlp, softmax
 from vslearn.rl.shaping import module_potential
+from vslearn.sysid.linalg import single_threaded_blas
 
 #: stream tags of the generators, so that training and evaluation episodes never coincide
 _TRAIN, _EVAL = 0x7070, 0xE7A1
@@ -192,6 +193,11 @@ class Episode:
 
 def play_episodes(task: RolloutTask) -> list[Episode]:
     """Play ``task.seeds`` (a top-level function: it runs on the workers)."""
+    with single_threaded_blas():
+        return _play(task)
+
+
+def _play(task: RolloutTask) -> list[Episode]:
     from vslearn.rl.parallel_runs import _env
 
     env = _env(task.recipe)
@@ -464,7 +470,10 @@ def train_ppo(
         )
         state.norm.update(np.concatenate([ep.inputs for ep in episodes]))
         rng = np.random.default_rng(np.random.SeedSequence([seed, 0x5EED, state.updates]))
-        update(state, episodes, mean, scale, settings, rng)
+        # the nets are small: BLAS threads only add synchronisation (0.16 s an update on one
+        # thread against 0.29-2.0 s on two, on a loaded 2-core machine)
+        with single_threaded_blas():
+            update(state, episodes, mean, scale, settings, rng)
         for ep in episodes:
             state.episodes += 1
             state.steps += len(ep.actions)
