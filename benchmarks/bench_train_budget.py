@@ -2,7 +2,7 @@
 
     python benchmarks/bench_train_budget.py --models DIR --out RUN [--trials 200]
         [--passer-episodes N] [--shooter-episodes N] [--workers W]
-        [--passer-learner paper|ppo] [--shooter-learner paper|ppo]
+        [--passer-learner paper|ppo] [--shooter-learner paper|ppo] [--seed S]
 
 Trains the passer with ``train``'s defaults (or the given episodes), then the shooter with
 that passer, on ``--env sim``; then plays each alone at its task (``pass`` and ``shoot``, the
@@ -41,12 +41,12 @@ def cpu_seconds() -> float:
 
 
 def train_role(
-    models: Path, role: str, out: Path, episodes, workers, passer=None, learner="paper"
+    models: Path, role: str, out: Path, episodes, workers, passer=None, learner="paper", seed=0
 ) -> dict:
     from vslearn.rl.config import TrainConfig
     from vslearn.stages.train import train
 
-    config = TrainConfig(role=role, episodes=episodes, learner=learner)
+    config = TrainConfig(role=role, episodes=episodes, learner=learner, seed=seed)
     wall0, cpu0 = time.perf_counter(), cpu_seconds()
     train(config, models, out, passer=passer, workers=workers)
     wall, cpu = time.perf_counter() - wall0, cpu_seconds() - cpu0
@@ -77,6 +77,7 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=None, help="default: every core")
     for role in ("passer", "shooter"):
         ap.add_argument(f"--{role}-learner", choices=("paper", "ppo"), default="paper")
+    ap.add_argument("--seed", type=int, default=0, help="both robots' training seed")
     args = ap.parse_args(argv)
     world = bench_sim(args.models, steps=3000)
     rows = [
@@ -87,6 +88,7 @@ def main(argv=None) -> int:
             args.passer_episodes,
             args.workers,
             learner=args.passer_learner,
+            seed=args.seed,
         )
     ]
     rows.append(
@@ -98,6 +100,7 @@ def main(argv=None) -> int:
             args.workers,
             passer=args.out / "passer",
             learner=args.shooter_learner,
+            seed=args.seed,
         )
     )
     passer, shooter = str(args.out / "passer"), str(args.out / "shooter")

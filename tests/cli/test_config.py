@@ -15,7 +15,7 @@ from vslearn.sysid.config import IdentifyConfig
 def test_a_config_file_fills_settings_and_the_command_line_overrides_it(tmp_path):
     path = tmp_path / "vslearn.toml"
     path.write_text(
-        "[train]\nrole = 'shooter'\nepisodes = 40\nbins = '3,4'\neval_episodes = 7\n"
+        "[train]\nrole = 'shooter'\nlearner = 'paper'\nepisodes = 40\nbins = '3,4'\neval_episodes = 7\n"
         "[train.schedule]\ngamma = 0.9\n"
         "[identify.search]\nlmax = 4\n"
     )

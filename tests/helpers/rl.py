@@ -163,7 +163,8 @@ def write_feature_table(
 
 def train_role(models, role: str, out, **kw):
     """``vslearn.stages.train.train`` with the config's fields among ``kw`` (and ``shaping``,
-    the schedule's weight) put into a :class:`~vslearn.rl.config.TrainConfig`; the rest are
+    the schedule's weight; ``learner`` paper unless given) put into a
+    :class:`~vslearn.rl.config.TrainConfig`; the rest are
     the stage's own arguments (data, passer, resume, stop_after, ...)."""
     import dataclasses
 
@@ -172,6 +173,9 @@ def train_role(models, role: str, out, **kw):
 
     names = {f.name for f in dataclasses.fields(TrainConfig)}
     settings = {k: kw.pop(k) for k in list(kw) if k in names}
+    # these tests are of the paper's learner unless they name one (the default, auto, would
+    # take ppo for a soccer robot in the world: tests/rl/test_ppo.py)
+    settings.setdefault("learner", "paper")
     if "shaping" in kw:
         shaping = kw.pop("shaping")
         if shaping is not None:

@@ -276,3 +276,22 @@ def test_what_needs_q_tables_refuses_a_ppo_policy(tmp_path, models, cli):
         code, out, err = cli(*args)
         assert code == 2, (args, err)
         assert "--learner ppo policy" in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_auto_takes_ppo_where_it_can_learn_and_paper_elsewhere():
+    from vslearn.rl.config import TrainConfig
+
+    assert TrainConfig(role="shooter").learner == TrainConfig(role="passer").learner == "ppo"
+    assert TrainConfig(role="shooter", env="log").learner == "paper"
+    assert TrainConfig(role="robot", env="model").learner == "paper"
+    assert TrainConfig(role="shooter", init_policy="p").learner == "paper"
+    assert TrainConfig(role="shooter", learner="paper").learner == "paper"
+
+
+def test_the_paper_learners_options_are_refused_with_ppo(tmp_path, models, cli):
+    base = ["train", "--models", models, "--role", "shooter", "--out", tmp_path / "p"]
+    for extra in (["--tilings", "4"], ["--restarts", "1", "--gamma", "0.9"]):
+        code, _, err = cli(*base, *extra)
+        assert code == 2 and len(err.strip().splitlines()) == 1, err
+        assert all(flag in err for flag in extra[::2]) and "--learner paper" in err
+    assert not (tmp_path / "p").exists()

@@ -93,7 +93,7 @@ def _learn_chase(models, shaping: float):
     )
     controller = ModularController([Module(spec, "passer", disc)])
     sched = Schedule(gamma=0.9, alpha0=1.0, alpha_min=1.0, replay_backward=False, shaping=shaping)
-    config = TrainConfig(role="passer", schedule=sched)
+    config = TrainConfig(role="passer", schedule=sched, learner="paper")
     env = ShapedChase(models)
     rows = [
         run_episode(env, controller, "pass", config, episode_rng(0, 0, e), 0.6) for e in range(150)

@@ -201,7 +201,17 @@ def test_bad_input_is_one_line_and_exit_2(cli, tmp_path, models):
     code, _, err = cli("train", "--models", only_ball, "--role", "passer", "--out", out)
     assert code == 2 and "no model for passer/shooter" in err
     code, _, err = cli(
-        "train", "--models", models, "--role", "shooter", "--out", out, "--area-min-spread", "-1"
+        "train",
+        "--models",
+        models,
+        "--role",
+        "shooter",
+        "--out",
+        out,
+        "--area-min-spread",
+        "-1",
+        "--learner",
+        "paper",
     )
     assert code == 2 and "--area-min-spread must be >= 0" in err
     assert not out.exists()
@@ -492,7 +502,9 @@ def test_restarts_begin_again_from_the_start_q_and_keep_the_best_run(models):
     from vslearn.rl.learner import Progress, train_online
     from vslearn.rl.setup import build_modules, role_models, sample_states
 
-    config = TrainConfig(role="passer", episodes=40, seed=3, restarts=3, eval_points=1)
+    config = TrainConfig(
+        role="passer", episodes=40, seed=3, restarts=3, eval_points=1, learner="paper"
+    )
     config.warmup_episodes, config.eval_episodes, config.select_episodes = 4, 6, 10
     loaded = role_models(load_models(models), "passer", models)
     env = ChaseEnv("passer", loaded, config)
@@ -516,7 +528,17 @@ def test_restarts_begin_again_from_the_start_q_and_keep_the_best_run(models):
 
 def test_restarts_must_be_positive(cli, tmp_path, models):
     code, _, err = cli(
-        "train", "--models", models, "--role", "passer", "--out", tmp_path / "p", "--restarts", "0"
+        "train",
+        "--models",
+        models,
+        "--role",
+        "passer",
+        "--out",
+        tmp_path / "p",
+        "--restarts",
+        "0",
+        "--learner",
+        "paper",
     )
     assert code == 2 and "--restarts must be >= 1" in err and "Traceback" not in err
     assert not (tmp_path / "p").exists()
@@ -553,7 +575,9 @@ def test_the_split_guard_keeps_the_split_only_if_it_does_not_cost_the_task(tmp_p
     loaded = role_models(load_models(models), "shooter", models)
     outcomes = {}
     for split_episodes in (0, 12):
-        config = TrainConfig(role="shooter", episodes=30, seed=4, restarts=1, eval_points=1)
+        config = TrainConfig(
+            role="shooter", episodes=30, seed=4, restarts=1, eval_points=1, learner="paper"
+        )
         config.warmup_episodes, config.eval_episodes = 3, 4
         config.split_episodes = split_episodes
         env = ChaseEnv("shooter", loaded, config)
@@ -575,7 +599,7 @@ def test_the_split_guard_keeps_the_split_only_if_it_does_not_cost_the_task(tmp_p
         calls.append((phase, scenario, learn))
         return {"success": phase == "shoot", "steps": 1}
 
-    config = TrainConfig(role="shooter", split_episodes=5)
+    config = TrainConfig(role="shooter", split_episodes=5, learner="paper")
     controller.kernels = outcomes[0][1]
     progress = Progress()
     original = learner.run_episode

@@ -93,7 +93,8 @@ def test_cli_restarts_on_workers_equal_one_worker(cli, tmp_path, models, monkeyp
     """Through the CLI, on the real sim world: --workers 2 against --workers 1."""
     few = tmp_path / "few.toml"
     few.write_text(
-        "[train]\nwarmup_episodes = 2\neval_points = 2\neval_episodes = 2\nselect_episodes = 3\n"
+        "[train]\nlearner = 'paper'\nwarmup_episodes = 2\neval_points = 2\neval_episodes = 2\n"
+        "select_episodes = 3\n"
     )
     outs = []
     for workers in ("1", "2"):

@@ -13,6 +13,7 @@ from tests.helpers.rl import chase_factory, train_role, write_feature_table
 from vslearn.rl.config import TrainConfig
 
 TINY = """[train]
+learner = "paper"
 warmup_episodes = 2
 eval_points = 1
 eval_episodes = 2
@@ -160,11 +161,12 @@ def test_default_budgets_are_the_documented_ones():
     from pathlib import Path
 
     docs = (Path(__file__).resolve().parents[2] / "docs" / "learning.md").read_text()
-    shooter, passer = TrainConfig(role="shooter").plan(), TrainConfig(role="passer").plan()
+    shooter = TrainConfig(role="shooter", learner="paper").plan()
+    passer = TrainConfig(role="passer", learner="paper").plan()
     assert (shooter["learning"], shooter["greedy"], shooter["total"]) == (9600, 5100, 14700)
     assert (passer["learning"], passer["greedy"], passer["total"]) == (6000, 2100, 8100)
     assert "8100 and 14700 episodes by default" in docs
-    one = TrainConfig(role="passer", restarts=1, split_episodes=0).plan()
+    one = TrainConfig(role="passer", restarts=1, split_episodes=0, learner="paper").plan()
     assert one["learning"] == 2000 and one["phases"][0]["selection_episodes"] == 0
     log = TrainConfig(role="shooter", env="log").plan()
     assert log["unit"] == "sweeps" and log["total"] == log["learning"] == 900

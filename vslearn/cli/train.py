@@ -62,7 +62,8 @@ def train(
     json_out: bool = JsonOpt,
     config: TrainConfig = None,
 ) -> None:
-    """Learn a robot's behaviour by modular Q-learning on the states of its CVA models."""
+    """Learn a robot's behaviour on the states of its CVA models: by PPO (the soccer robots in
+    the world) or by the paper's modular Q-learning (every env, your own robot)."""
     from vslearn.stages.train import train as run_train
 
     inputs = dict(data=data, passer=passer, resume=resume, checkpoint_every=checkpoint_every)

@@ -25,10 +25,22 @@ from vslearn.rl.qlearning import Schedule
 
 ROLES = ("passer", "shooter")
 ENVS = ("sim", "log", "model")
-#: paper: modular Q-learning on bins of the CVA states; ppo: a neural policy on the states
-LEARNERS = ("paper", "ppo")
+#: paper: modular Q-learning on bins of the CVA states; ppo: a neural policy on the states;
+#: auto: ppo where it can learn (passer or shooter in the world, no --init-policy), else paper
+LEARNERS = ("auto", "paper", "ppo")
+#: the paper learner's own options, with the flag that sets them: ppo refuses them when given
+PAPER_ONLY = {
+    "restarts": "--restarts",
+    "split_episodes": "--split-episodes",
+    "dims": "--dims",
+    "bins": "--bins",
+    "tilings": "--tilings",
+    "lost_codes": "--lost-codes",
+    "area_min_spread": "--area-min-spread",
+}
+PAPER_ONLY_SCHEDULE = {"gamma": "--gamma", "exploration": "--exploration", "epsilon0": "--epsilon"}
 #: --learner ppo: learning episodes per role (its default budget, --env sim)
-PPO_EPISODES = {"passer": 20000, "shooter": 36000}
+PPO_EPISODES = {"passer": 10000, "shooter": 20000}
 #: --learner ppo: the occlusion carry-over of its inputs unless --carry is given
 PPO_CARRY = 10
 #: how --init-policy initialises: map its Q onto new models, continue the policy itself, or
@@ -52,6 +64,13 @@ METHOD = f"{ADVANCED}: method"
 WARM = f"{ADVANCED}: warm start"
 EXPERIMENT = f"{ADVANCED}: experiments"
 ENVIRONMENT = f"{ADVANCED}: environment"
+
+
+def _given(obj, fields, name: str) -> bool:
+    """Whether ``obj.name`` was set away from its field's default."""
+    f = fields[name]
+    default = f.default if f.default_factory is dataclasses.MISSING else f.default_factory()
+    return getattr(obj, name) != default
 
 
 def parse_bins(bins) -> int | list[int]:
@@ -97,11 +116,13 @@ class TrainConfig:
         flag="--env",
     )
     learner: str = setting(
-        "paper",
-        "paper (the paper's modular Q-learning on bins of the CVA states) or ppo (a neural "
-        "policy on the whole CVA states, PPO; passer or shooter, --env sim only: it learns "
-        "from its own play; no --restarts, --init-policy or transfer re-learning)",
+        "auto",
+        "ppo (a neural policy on the whole CVA states, trained by PPO: passer or shooter, "
+        "--env sim only, as it learns from its own play; no --init-policy or transfer "
+        "re-learning), paper (the paper's modular Q-learning on bins of the CVA states: every "
+        "env, your own robot, warm starts) or auto: ppo where it can learn, else paper",
         flag="--learner",
+        panel=METHOD,
     )
     episodes: int | None = setting(
         None,
@@ -272,6 +293,9 @@ class TrainConfig:
             raise VslearnError(f"--env must be one of {', '.join(ENVS)}, got {self.env!r}")
         check_choice(self.init_mode, INIT_MODES, "--init-mode")
         check_choice(self.learner, LEARNERS, "--learner")
+        if self.learner == "auto":
+            can = soccer_role(self.role) and self.env == "sim" and self.init_policy is None
+            self.learner = "ppo" if can else "paper"
         if self.learner == "ppo":
             self._check_ppo()
         if soccer_role(self.role):
@@ -348,6 +372,15 @@ class TrainConfig:
             )
         if self.init_policy is not None:
             raise VslearnError("--init-policy is for --learner paper (its Q tables)")
+        defaults = TrainConfig.__dataclass_fields__
+        given = [f for name, f in PAPER_ONLY.items() if _given(self, defaults, name)]
+        schedule = Schedule.__dataclass_fields__
+        given += [f for n, f in PAPER_ONLY_SCHEDULE.items() if _given(self.schedule, schedule, n)]
+        if given:
+            raise VslearnError(
+                f"{', '.join(given)}: the paper learner's, and this trains with ppo "
+                "(add --learner paper)"
+            )
         if self.carry is None:
             self.carry = PPO_CARRY
         self.ppo.check()

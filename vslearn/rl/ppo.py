@@ -49,7 +49,7 @@ class PPOSettings:
     """PPO's settings (``[train.ppo]`` in a --config file); stored in policy.json."""
 
     hidden: int = 64  # units of each of the two tanh layers (policy and value net)
-    lr: float = 3e-4  # Adam step of the policy
+    lr: float = 1e-3  # Adam step of the policy (3e-4: slow and seed-bound take-off)
     value_lr: float = 1e-3  # Adam step of the value net
     clip: float = 0.2  # the ratio's clip range
     epochs: int = 4  # passes over a batch

@@ -168,7 +168,8 @@ def plan(config: PipelineConfig, execution: list[str] | None = None) -> list[Ste
     def opt(flag: str, value) -> list[str]:
         return [] if value is None else [flag, str(value)]
 
-    train_common = ["--models", str(d / "models")]
+    # the paper's schedule: its transfer re-learns the Q tables of the paper's learner
+    train_common = ["--models", str(d / "models"), "--learner", "paper"]
     train_common += opt("--restarts", b.restarts) + opt("--split-episodes", b.split_episodes)
     if b.train_settings:
         train_common += ["--config", str(d / TRAIN_SETTINGS)]
