@@ -44,6 +44,7 @@ def _train(args, out: Path, workers: int) -> float:
     from vslearn.cli import run
 
     argv = ["train", "--models", str(args.models), "--role", args.role, "--out", str(out)]
+    argv += ["--learner", "paper"]  # its restarts
     argv += ["--episodes", str(args.episodes), "--restarts", str(args.restarts)]
     argv += ["--seed", str(args.seed), "--workers", str(workers)]
     if args.config:

@@ -150,11 +150,11 @@ def study(
         identify(config, [table], models, workers=1)
         report["identify_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    passer = TrainConfig(role="passer", episodes=passer_episodes, seed=seed)
+    passer = TrainConfig(role="passer", episodes=passer_episodes, seed=seed, learner="paper")
     report["passer_train"] = train(passer, models, out / "passer")
     report["passer_train"]["total_s"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    shooter = TrainConfig(role="shooter", episodes=shooter_episodes, seed=seed)
+    shooter = TrainConfig(role="shooter", episodes=shooter_episodes, seed=seed, learner="paper")
     report["shooter_train"] = train(shooter, models, out / "shooter", passer=out / "passer")
     report["shooter_train"]["total_s"] = time.perf_counter() - t0
     ev = {}
@@ -183,7 +183,12 @@ def retrain_shooter(study_dir: Path, out: Path, seed: int, trials: int = 200) ->
     from vslearn.stages.train import train
 
     passer = study_dir / "passer"
-    t = train(TrainConfig(role="shooter", seed=seed), study_dir / "models", out, passer=passer)
+    t = train(
+        TrainConfig(role="shooter", seed=seed, learner="paper"),
+        study_dir / "models",
+        out,
+        passer=passer,
+    )
     policy = load_policy(out)
     report = {
         "shooter_train": {k: t[k] for k in ("episodes", "steps", "wall_time_s")},
@@ -284,7 +289,9 @@ def module_alone(
     rest = {k: v for k, v in settings.items() if k not in sched_names}
     out = []
     for seed in seeds:
-        config = TrainConfig(role=role, seed=seed, schedule=schedule, **{"restarts": 1, **rest})
+        config = TrainConfig(
+            role=role, seed=seed, schedule=schedule, learner="paper", **{"restarts": 1, **rest}
+        )
         config.phases = lambda n=episodes * config.runs(module): [(module, n)]  # this phase only
         make = truth_state_env if truth_states else lambda *a: make_env("sim", *a)
         env = make(role, models, config)

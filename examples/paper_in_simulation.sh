@@ -11,8 +11,10 @@ vslearn collect --out "$out/logs/shoot" --episodes 100 --behaviour random --scen
 # 2. one CVA model per (observer, target): the paper's Table 1
 vslearn identify "$out/logs" --out "$out/models" --lmax 4 --nmax 6
 # 3. modular Q-learning on the estimated states: the passer first, then the shooter with it
-vslearn train --models "$out/models" --role passer --out "$out/passer" --seed 0
-vslearn train --models "$out/models" --role shooter --passer "$out/passer" --out "$out/shooter" --seed 1
+# the paper's learner: transfer re-learns its Q tables (without --learner: PPO, docs/learning.md)
+vslearn train --models "$out/models" --role passer --out "$out/passer" --seed 0 --learner paper
+vslearn train --models "$out/models" --role shooter --passer "$out/passer" --out "$out/shooter" --seed 1 \
+    --learner paper
 # 4. trials of the pair, beside the scripted baseline: report.md with Table 2 in simulation
 vslearn evaluate --passer "$out/passer" --shooter "$out/shooter" --out "$out/evaluate" --trials 200 \
     --training "$out/passer" --training "$out/shooter" --seed 2
