@@ -260,7 +260,7 @@ def test_passer_learns_with_ppo_in_the_world(tmp_path):
 
 
 def test_what_needs_q_tables_refuses_a_ppo_policy(tmp_path, models, cli):
-    """act, --init-policy and transfer read the paper learner's Q tables: one line, exit 2."""
+    """act, the paper learner's --init-policy and transfer read Q tables: one line, exit 2."""
     from tests.helpers.rl import write_feature_table
 
     train_role(models, "shooter", tmp_path / "p", workers=1, **TINY, ppo=tiny_ppo())
@@ -268,7 +268,7 @@ def test_what_needs_q_tables_refuses_a_ppo_policy(tmp_path, models, cli):
     runs = [
         ["act", table, "--policy", tmp_path / "p"],
         ["train", "--models", models, "--role", "shooter", "--out", tmp_path / "q",
-         "--init-policy", tmp_path / "p"],
+         "--init-policy", tmp_path / "p", "--learner", "paper"],
         ["transfer", "--models", models, "--passer", tmp_path / "p", "--shooter", tmp_path / "p",
          "--out", tmp_path / "tr"],
     ]  # fmt: skip
@@ -284,7 +284,7 @@ def test_auto_takes_ppo_where_it_can_learn_and_paper_elsewhere():
     assert TrainConfig(role="shooter").learner == TrainConfig(role="passer").learner == "ppo"
     assert TrainConfig(role="shooter", env="log").learner == "paper"
     assert TrainConfig(role="robot", env="model").learner == "paper"
-    assert TrainConfig(role="shooter", init_policy="p").learner == "paper"
+    assert TrainConfig(role="shooter", init_policy="p").learner == "paper"  # none there
     assert TrainConfig(role="shooter", learner="paper").learner == "paper"
 
 
@@ -295,3 +295,39 @@ def test_the_paper_learners_options_are_refused_with_ppo(tmp_path, models, cli):
         assert code == 2 and len(err.strip().splitlines()) == 1, err
         assert all(flag in err for flag in extra[::2]) and "--learner paper" in err
     assert not (tmp_path / "p").exists()
+
+
+def test_ppo_goes_on_from_a_ppo_policy_its_critic_first(tmp_path, models, cli):
+    """--init-policy with a ppo policy (auto takes ppo): the first ppo.critic_warmup updates
+    fit the fresh value net alone, so a run of only those keeps the policy net to the bit and
+    moves the input moments on; a longer run learns on from it."""
+    from vslearn.rl.config import TrainConfig
+
+    first = tmp_path / "first"
+    train_role(models, "shooter", first, workers=1, **TINY, ppo=tiny_ppo(candidates=1))
+    assert TrainConfig(role="shooter", init_policy=str(first)).learner == "ppo"
+    kw = dict(seed=5, learner="auto", init_policy=first, workers=1)
+    frozen = tiny_ppo(candidates=1, critic_warmup=2)
+    s = train_role(models, "shooter", tmp_path / "w", episodes=20, ppo=frozen, **kw)
+    assert s["complete"] and s["learner"] == "ppo"
+    a, b = dict(np.load(first / "policy.npz")), dict(np.load(tmp_path / "w" / "policy.npz"))
+    assert all(np.array_equal(a[k], b[k]) for k in a if k.startswith("net__"))
+    assert not np.array_equal(a["input_mean"], b["input_mean"])
+    doc = json.loads((tmp_path / "w" / "policy.json").read_text())
+    assert doc["estimator"]["carry"] == 10 and doc["config"]["init_policy"] == str(first)
+    train_role(models, "shooter", tmp_path / "on", episodes=30, ppo=frozen, **kw)
+    c = dict(np.load(tmp_path / "on" / "policy.npz"))
+    assert not np.array_equal(a["net__w0"], c["net__w0"])
+
+
+def test_ppo_refuses_a_policy_it_cannot_go_on_from(tmp_path, models, cli):
+    paper = tmp_path / "paper"
+    train_role(models, "shooter", paper, episodes=4, warmup_episodes=2, restarts=1, workers=1)
+    passer_models = write_role_models(tmp_path / "pm", "passer", l=2)
+    passer = tmp_path / "passer"
+    train_role(passer_models, "passer", passer, workers=1, **TINY, ppo=tiny_ppo(candidates=1))
+    base = ["train", "--models", models, "--role", "shooter", "--out", tmp_path / "o"]
+    for policy, message in [(paper, "--learner paper policy"), (passer, "expected shooter")]:
+        code, _, err = cli(*base, "--learner", "ppo", "--init-policy", policy)
+        assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "o").exists()

@@ -26,7 +26,8 @@ from vslearn.rl.qlearning import Schedule
 ROLES = ("passer", "shooter")
 ENVS = ("sim", "log", "model")
 #: paper: modular Q-learning on bins of the CVA states; ppo: a neural policy on the states;
-#: auto: ppo where it can learn (passer or shooter in the world, no --init-policy), else paper
+#: auto: ppo where it can learn (passer or shooter in the world, from no --init-policy or a
+#: ppo one), else paper
 LEARNERS = ("auto", "paper", "ppo")
 #: the paper learner's own options, with the flag that sets them: ppo refuses them when given
 PAPER_ONLY = {
@@ -37,6 +38,9 @@ PAPER_ONLY = {
     "tilings": "--tilings",
     "lost_codes": "--lost-codes",
     "area_min_spread": "--area-min-spread",
+    "init_mode": "--init-mode",
+    "prior_cap": "--prior-cap",
+    "prior_min_count": "--prior-min-count",
 }
 PAPER_ONLY_SCHEDULE = {"gamma": "--gamma", "exploration": "--exploration", "epsilon0": "--epsilon"}
 #: --learner ppo: learning episodes per role (its default budget, --env sim)
@@ -64,6 +68,18 @@ METHOD = f"{ADVANCED}: method"
 WARM = f"{ADVANCED}: warm start"
 EXPERIMENT = f"{ADVANCED}: experiments"
 ENVIRONMENT = f"{ADVANCED}: environment"
+
+
+def policy_learner(folder) -> str:
+    """The learner of a policy folder ("paper" when its policy.json does not say, or cannot
+    be read: the warm start then says why)."""
+    import json
+
+    try:
+        learner = json.loads((Path(folder) / "policy.json").read_text()).get("learner")
+    except (OSError, ValueError, AttributeError):
+        return "paper"
+    return "ppo" if learner == "ppo" else "paper"
 
 
 def _given(obj, fields, name: str) -> bool:
@@ -118,9 +134,10 @@ class TrainConfig:
     learner: str = setting(
         "auto",
         "ppo (a neural policy on the whole CVA states, trained by PPO: passer or shooter, "
-        "--env sim only, as it learns from its own play; no --init-policy or transfer "
-        "re-learning), paper (the paper's modular Q-learning on bins of the CVA states: every "
-        "env, your own robot, warm starts) or auto: ppo where it can learn, else paper",
+        "--env sim only, as it learns from its own play; --init-policy: a ppo policy to go on "
+        "from; no transfer re-learning), paper (the paper's modular Q-learning on bins of the "
+        "CVA states: every env, your own robot, Q warm starts) or auto: ppo where it can "
+        "learn, else paper",
         flag="--learner",
         panel=METHOD,
     )
@@ -243,7 +260,8 @@ class TrainConfig:
     )
     init_policy: str | None = setting(
         None,
-        "initialise the Q tables from this policy folder of the same role (e.g. sim -> real)",
+        "start from this policy folder of the same role (e.g. sim -> real): the paper's "
+        "learner maps its Q tables, ppo goes on from its net",
         flag="--init-policy",
         panel=WARM,
         type=Path,
@@ -294,7 +312,8 @@ class TrainConfig:
         check_choice(self.init_mode, INIT_MODES, "--init-mode")
         check_choice(self.learner, LEARNERS, "--learner")
         if self.learner == "auto":
-            can = soccer_role(self.role) and self.env == "sim" and self.init_policy is None
+            warm = self.init_policy is None or policy_learner(self.init_policy) == "ppo"
+            can = soccer_role(self.role) and self.env == "sim" and warm
             self.learner = "ppo" if can else "paper"
         if self.learner == "ppo":
             self._check_ppo()
@@ -370,8 +389,6 @@ class TrainConfig:
             raise VslearnError(
                 f"--learner ppo learns from its own play in the world: --env sim, not {self.env}"
             )
-        if self.init_policy is not None:
-            raise VslearnError("--init-policy is for --learner paper (its Q tables)")
         defaults = TrainConfig.__dataclass_fields__
         given = [f for name, f in PAPER_ONLY.items() if _given(self, defaults, name)]
         schedule = Schedule.__dataclass_fields__
@@ -381,7 +398,7 @@ class TrainConfig:
                 f"{', '.join(given)}: the paper learner's, and this trains with ppo "
                 "(add --learner paper)"
             )
-        if self.carry is None:
+        if self.carry is None and self.init_policy is None:  # a warm start: the policy's
             self.carry = PPO_CARRY
         self.ppo.check()
         if self.role != "shooter" and float(self.ppo.full_play) > 0:

@@ -65,11 +65,14 @@ class PPOSettings:
     candidates: int = 2  # runs started from their own seeds; the best at the probe goes on
     probe: float = 0.1  # share of the episodes each candidate plays before the choice
     full_play: float = 0.0  # shooter: share of its episodes in full play with the --passer
+    critic_warmup: int = 3  # --init-policy: updates that fit the fresh value net alone
 
     def check(self) -> None:
         from vslearn.errors import VslearnError
 
         names = ("hidden", "epochs", "minibatch", "batch_episodes", "eval_every", "max_age")
+        if int(self.critic_warmup) < 0:
+            raise VslearnError(f"ppo.critic_warmup must be >= 0, got {self.critic_warmup}")
         for name in (*names, "candidates"):
             if int(getattr(self, name)) < 1:
                 raise VslearnError(f"ppo.{name} must be >= 1, got {getattr(self, name)}")
@@ -296,6 +299,7 @@ class PPOState:
     episodes: int = 0
     steps: int = 0
     full_play: int = 0  # of the episodes, those in full play
+    frozen: int = 0  # the policy net learns from this update on (a warm start's critic first)
     rows: list[dict] = field(default_factory=list)
     evals: list[dict] = field(default_factory=list)
     wall_time_s: float = 0.0
@@ -338,13 +342,15 @@ class PPOState:
             "episodes": self.episodes,
             "steps": self.steps,
             "full_play": self.full_play,
+            "frozen": self.frozen,
             "rows": self.rows,
             "evals": self.evals,
             "wall_time_s": self.wall_time_s,
         }
 
     def load_counters(self, data: dict) -> None:
-        for key in ("updates", "episodes", "steps", "full_play", "rows", "evals", "wall_time_s"):
+        keys = ("updates", "episodes", "steps", "full_play", "frozen", "rows", "evals")
+        for key in (*keys, "wall_time_s"):
             setattr(self, key, data[key])
 
 
@@ -368,7 +374,9 @@ def advantages(ep: Episode, value: list[np.ndarray], mean, scale, gamma: float, 
 def update(
     state: PPOState, episodes: list[Episode], mean, scale, settings: PPOSettings, rng
 ) -> None:
-    """One PPO update on a batch of episodes (inputs scaled as they were played)."""
+    """One PPO update on a batch of episodes (inputs scaled as they were played); before
+    update ``state.frozen`` the value net alone."""
+    learn_policy = state.updates >= state.frozen
     parts = [
         advantages(ep, state.value, mean, scale, settings.gamma, settings.lam) for ep in episodes
     ]
@@ -398,7 +406,8 @@ def update(
             logp_all = np.log(p + 1e-12)
             entropy = -(p * logp_all).sum(axis=1, keepdims=True)
             g += settings.entropy * p * (logp_all + entropy) / m  # minus the entropy bonus
-            state.opt_policy.step(state.policy, backward(state.policy, acts, g))
+            if learn_policy:
+                state.opt_policy.step(state.policy, backward(state.policy, acts, g))
             v, vacts = forward(state.value, z)
             gv = (v[:, 0] - ret[idx])[:, None] / m
             state.opt_value.step(state.value, backward(state.value, vacts, gv))
@@ -541,9 +550,20 @@ class PPORun:
     scores: list[float] = field(default_factory=list)  # greedy success at each probe's end
 
     @classmethod
-    def start(cls, seed: int, size: int, settings: PPOSettings) -> PPORun:
+    def start(cls, seed: int, size: int, settings: PPOSettings, warm=None) -> PPORun:
+        """Fresh candidates, or (``warm``: a :class:`~vslearn.rl.net_policy.NetPolicy`)
+        candidates that go on from its policy net and input moments, each with a fresh value
+        net that learns alone for ``critic_warmup`` updates first."""
         k = int(settings.candidates)
         states = [PPOState.start(candidate_seed(seed, i), size, settings) for i in range(k)]
+        if warm is not None:
+            count = float(warm.meta.get("training", {}).get("steps", 0)) or 1.0
+            for st in states:
+                st.policy = [np.array(p, dtype=np.float64) for p in warm.params]
+                st.opt_policy = Adam(st.policy, settings.lr, settings.max_grad_norm)
+                st.norm.count, st.norm.mean = count, np.array(warm.mean, dtype=np.float64)
+                st.norm.m2 = (np.asarray(warm.scale) - 1e-6) ** 2 * count
+                st.frozen = int(settings.critic_warmup)
         return cls(states, 0 if k == 1 else None)
 
     @property

@@ -80,6 +80,14 @@ def train(
 
     remove_leftovers(out)  # the temporary files of a killed run (its checkpoint stays)
     model_set = role_models(load_models(models), role, models)
+    if config.learner == "ppo":
+        warm = None
+        if config.init_policy is not None:
+            config, warm = _ppo_warm_start(config, model_set)
+        _partner(passer, config)
+        recipe = EnvRecipe(config, model_set, data, passer, env_factory)
+        run = dict(resume=resume, checkpoint_every=checkpoint_every, stop_after=stop_after)
+        return _train_ppo(config, model_set, out, recipe, run, executor, scheduler, workers, warm)
     start = None
     if config.init_policy is not None:
         from vslearn.rl.warm_start import WarmStart, inherit
@@ -87,10 +95,6 @@ def train(
         start, model_set = WarmStart.load(config, model_set, models, data, log)
         config = inherit(config, start.policy)
     partner = _partner(passer, config)
-    if config.learner == "ppo":
-        recipe = EnvRecipe(config, model_set, data, passer, env_factory)
-        run = dict(resume=resume, checkpoint_every=checkpoint_every, stop_after=stop_after)
-        return _train_ppo(config, model_set, out, recipe, run, executor, scheduler, workers)
     env, dataset, config = _environment(config, model_set, data, partner, env_factory)
 
     # kept (for --resume) when the run stops or fails after its first checkpoint, else
@@ -345,7 +349,55 @@ def _partner(passer, config: TrainConfig):
     return partner
 
 
-def _train_ppo(config, model_set, out, recipe, run, executor, scheduler, workers) -> dict:
+def _ppo_warm_start(config, model_set):
+    """``--learner ppo --init-policy DIR``: the ppo policy to go on from, checked against the
+    run (its role, the state orders of the ``--models``, its layers), and the config with the
+    settings it leaves open (``--carry``, the shaping weight) taken from it."""
+    from vslearn.rl.net_policy import NetPolicy
+    from vslearn.rl.policy import load_policy
+    from vslearn.rl.ppo import task_module
+    from vslearn.rl.qlearning import Schedule
+
+    folder, settings = config.init_policy, config.ppo
+    policy = load_policy(folder)
+    if not isinstance(policy, NetPolicy):
+        raise BadInput(
+            folder,
+            "is a --learner paper policy; --learner ppo goes on from a ppo policy "
+            "(warm start its Q tables with --learner paper)",
+        )
+    if policy.role != config.role:
+        raise BadInput(folder, f"policy role is {policy.role!r}, expected {config.role}")
+    keys = [f"{config.role}/{t}" for t in task_module(config.role).targets]
+    dims = [model_set[k].n for k in keys]
+    if policy.inputs.keys != keys or policy.inputs.dims != dims:
+        theirs = dict(zip(policy.inputs.keys, policy.inputs.dims, strict=True))
+        raise BadInput(
+            folder,
+            f"reads states of orders {theirs}, the --models give "
+            f"{dict(zip(keys, dims, strict=True))}: it goes on only on states of its orders",
+        )
+    net = policy.meta["net"]
+    if net["hidden"] != [int(settings.hidden)] * 2 or net["max_age"] != int(settings.max_age):
+        raise BadInput(
+            folder,
+            f"has layers of {net['hidden']} units and max_age {net['max_age']}; this run's "
+            f"ppo.hidden is {settings.hidden} and ppo.max_age {settings.max_age}",
+        )
+    values = {}
+    if config.carry is None:
+        values["carry"] = policy.carry
+    if config.schedule.shaping is None:
+        saved = policy.meta.get("config", {}).get("schedule", {})
+        values["schedule"] = dataclasses.replace(
+            config.schedule, shaping=float(Schedule.from_json(saved).shaping)
+        )
+    return dataclasses.replace(config, **values), policy
+
+
+def _train_ppo(
+    config, model_set, out, recipe, run, executor, scheduler, workers, warm=None
+) -> dict:
     """``--learner ppo`` (:mod:`vslearn.rl.ppo`): the same staging, checkpoints, progress
     lines and policy folder contract as the paper's learner."""
     from vslearn.parallel import get_executor
@@ -368,7 +420,7 @@ def _train_ppo(config, model_set, out, recipe, run, executor, scheduler, workers
         out, POLICY_FOLDER, "a policy folder", keep_if=CHECKPOINT_MARK, resume=run["resume"]
     )
     ckpt = stage / CHECKPOINT_DIR
-    ppo_run = PPORun.start(config.seed, inputs.size, settings)
+    ppo_run = PPORun.start(config.seed, inputs.size, settings, warm)
     if run["resume"] and (ckpt / "state.json").is_file():
         load_ppo_checkpoint(ckpt, config, ppo_run)
         log(f"train: resuming from {ckpt} at episode {ppo_run.episodes}")
