@@ -231,7 +231,7 @@ def test_policy_folder_plays_in_evaluate_and_is_checked(tmp_path, models, cli):
     [
         (["--env", "log", "--data", "x.parquet"], "--env sim"),
         (["--role", "r1"], "passer or shooter"),
-        (["--init-policy", "somewhere"], "--init-policy"),
+        (["--init-policy", "somewhere"], "somewhere: no such policy folder"),
     ],
 )
 def test_what_ppo_refuses(tmp_path, models, cli, args, message):
@@ -269,13 +269,19 @@ def test_what_needs_q_tables_refuses_a_ppo_policy(tmp_path, models, cli):
         ["act", table, "--policy", tmp_path / "p"],
         ["train", "--models", models, "--role", "shooter", "--out", tmp_path / "q",
          "--init-policy", tmp_path / "p", "--learner", "paper"],
-        ["transfer", "--models", models, "--passer", tmp_path / "p", "--shooter", tmp_path / "p",
-         "--out", tmp_path / "tr"],
     ]  # fmt: skip
     for args in runs:
         code, out, err = cli(*args)
         assert code == 2, (args, err)
         assert "--learner ppo policy" in err and len(err.strip().splitlines()) == 1, err
+    # transfer re-learns a ppo policy online in the target world only
+    transfer = ["transfer", "--models", models, "--passer", tmp_path / "p", "--shooter",
+                tmp_path / "p", "--out", tmp_path / "tr"]  # fmt: skip
+    for extra, message in [(["--relearn-env", "log"], "--relearn-env sim"),
+                           (["--world", str(tmp_path)], "not a folder of logs")]:  # fmt: skip
+        code, out, err = cli(*transfer, *extra)
+        assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "tr").exists()
 
 
 def test_auto_takes_ppo_where_it_can_learn_and_paper_elsewhere():

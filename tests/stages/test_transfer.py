@@ -433,3 +433,36 @@ def test_the_guard_pairs_only_runs_of_the_same_trials(tmp_path):
     )
     with pytest.raises(VslearnError, match="did not play the same trials"):
         paired_outcomes(runs, ("passed",))
+
+
+def test_ppo_policies_go_on_learning_in_the_target_world(cli, sim_results, tmp_path):
+    """Policies of --learner ppo through the whole schedule: the 80/20 trials, the
+    re-identification (Table 1), then each robot goes on learning online in the target world
+    from its simulation policy, with the PPO settings it was trained with, on its own models."""
+    from tests.helpers.rl import train_role
+    from vslearn.rl.ppo import PPOSettings
+
+    tiny = PPOSettings(batch_episodes=4, eval_every=1, eval_episodes=2, minibatch=32, candidates=1)
+    sim = tmp_path / "sim"
+    models = sim_results / "models"
+    train_role(models, "passer", sim / "passer", learner="ppo", episodes=4, ppo=tiny, workers=1)
+    train_role(
+        models, "shooter", sim / "shooter", learner="ppo", episodes=4, ppo=tiny, workers=1,
+        passer=sim / "passer",
+    )  # fmt: skip
+    out = tmp_path / "transfer"
+    code, stdout, err = cli(
+        "transfer", "--models", models, "--passer", sim / "passer", "--shooter", sim / "shooter",
+        "--out", out, "--trials", "6", "--eval-trials", "3", "--relearn-episodes", "8",
+        "--workers", "1", "--task-trials", "0", "--json",
+    )  # fmt: skip
+    assert code == 0, err
+    summary = json.loads(stdout)
+    for role in ("passer", "shooter"):
+        plan = summary["relearn"][role]
+        assert plan["learner"] == "ppo" and plan["mode"] == "continue" and plan["grew"] == []
+        doc = json.loads((out / role / "policy.json").read_text())
+        assert doc["learner"] == "ppo" and doc["config"]["world"] == "real"
+        assert doc["config"]["env"] == "sim" and doc["training"]["episodes"]["ppo"] == 8
+        assert doc["config"]["ppo"]["batch_episodes"] == 4  # the simulation policy's settings
+    assert summary["after"]["trials"] == 3 and summary["before"]["trials"] == 6

@@ -49,7 +49,9 @@ def save_net_policy(
     from vslearn.rl.policy import POLICY_FORMAT, copy_models
 
     out = Path(out)
-    entries = copy_models(out, models, inputs.keys)
+    # every model of the role, not only those the net reads: a run that goes on from the
+    # policy on its own models/ (transfer) plays the world with all the role's estimators
+    entries = copy_models(out, models, sorted(models))
     save_npz_atomic(out / "policy.npz", **net_arrays(params, mean, scale))
     hidden = [int(params[i].shape[1]) for i in range(0, len(params) - 2, 2)]
     doc = {

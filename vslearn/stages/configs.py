@@ -282,18 +282,20 @@ class TransferConfig:
     )
     seed: int = seed_setting()
     scenario: str = scenario_setting(RELEARN)
-    relearn_env: str = setting(
-        "log",
-        "log (replay the new data), model, or sim (online in the target world)",
+    relearn_env: str | None = setting(
+        None,
+        "log (replay the new data), model, or sim (online in the target world); a ppo "
+        "policy re-learns in sim only",
         flag="--relearn-env",
         panel=RELEARN,
+        default_text="log; sim for a ppo policy",
     )
     relearn_episodes: int | None = setting(
         None,
         "training budget of the re-learning",
         flag="--relearn-episodes",
         panel=RELEARN,
-        default_text="train's",
+        default_text="train's; a ppo policy: 2000 (passer), 4000 (shooter)",
     )
     prior_cap: float | None = setting(
         None,
@@ -351,4 +353,5 @@ class TransferConfig:
             raise VslearnError("--prior-min-count must be at least 1")
         if self.prior_cap is not None and self.prior_cap < 0:
             raise VslearnError("--prior-cap must be >= 0")
-        check_choice(self.relearn_env, RELEARN_ENVS, "--relearn-env")
+        if self.relearn_env is not None:
+            check_choice(self.relearn_env, RELEARN_ENVS, "--relearn-env")

@@ -49,13 +49,26 @@ def _check(cfg: TransferConfig) -> None:
         path = Path(getattr(cfg, name))
         if not path.is_dir():
             raise BadInput(path, f"--{name} must be a folder")
-    for role in ("passer", "shooter"):
-        if not (Path(getattr(cfg, role)) / "policy.json").is_file():
-            raise BadInput(getattr(cfg, role), "not a policy folder (no policy.json)")
-        from vslearn.rl.policy import load_tabular_policy
+    from vslearn.rl.config import policy_learner
+    from vslearn.rl.policy import load_policy
 
-        # the one check, before any trial is collected
-        load_tabular_policy(getattr(cfg, role), "transfer (its re-learning)")
+    for role in ("passer", "shooter"):
+        folder = getattr(cfg, role)
+        if not (Path(folder) / "policy.json").is_file():
+            raise BadInput(folder, "not a policy folder (no policy.json)")
+        load_policy(folder)  # the one check, before any trial is collected
+        if policy_learner(folder) != "ppo":
+            continue
+        if cfg.relearn_env not in (None, "sim"):
+            raise VslearnError(
+                f"--relearn-env {cfg.relearn_env}: the {role} is a --learner ppo policy, which "
+                "re-learns only online in the target world (--relearn-env sim)"
+            )
+        if _is_log_folder(cfg.world):
+            raise VslearnError(
+                f"the {role} is a --learner ppo policy, which re-learns online in the target "
+                "world: --world must be a world profile, not a folder of logs"
+            )
     if cfg.relearn_env == "sim" and _is_log_folder(cfg.world):
         raise VslearnError("--relearn-env sim needs a world profile, not a folder of logs")
     if not _is_log_folder(cfg.world):
@@ -102,11 +115,13 @@ def model_inputs_of(models: str | Path) -> list[str] | None:
 def relearn_plan(policy_dir: str | Path, real_models: Path) -> dict:
     """How one robot re-learns: ``rebase`` when one of its models grew in order n (the new
     model in the simulation state's basis, :mod:`vslearn.rl.rebase`), else ``continue`` its
-    simulation policy; with the orders compared."""
+    simulation policy; with the orders compared. A ppo policy always continues, online in
+    the target world, on its own models (its net reads their states)."""
     from vslearn.rl.estimator import load_models
     from vslearn.rl.policy import load_policy
 
     policy = load_policy(policy_dir)
+    learner = getattr(policy, "learner", "paper")
     real = load_models(real_models)
     orders = {}
     for key, model in sorted(policy.models.items()):
@@ -115,9 +130,17 @@ def relearn_plan(policy_dir: str | Path, real_models: Path) -> dict:
             raise BadInput(real_models, f"re-identification gave no model for {key}")
         orders[key] = {"sim_n": model.n, "real_n": new.n, "sim_l": model.l, "real_l": new.l}
     grew = [k for k, o in orders.items() if o["real_n"] > o["sim_n"]]
+    if learner == "ppo":
+        grew = []
     mode = "rebase" if grew else "continue"
     models = real_models if grew else Path(policy_dir) / "models"
-    return {"mode": mode, "grew": grew, "orders": orders, "models": str(models)}
+    return {
+        "mode": mode,
+        "grew": grew,
+        "orders": orders,
+        "models": str(models),
+        "learner": learner,
+    }
 
 
 def collect_data(cfg: TransferConfig, out: Path, executor: str, scheduler, workers) -> dict:
@@ -230,6 +253,21 @@ def transfer(
     return summary
 
 
+def _ppo_settings_of(folder):
+    """The PPO settings a ppo policy was trained with: its re-learning goes on with them."""
+    import json
+
+    from vslearn.rl.ppo import PPOSettings
+
+    saved = json.loads((Path(folder) / "policy.json").read_text()).get("config", {}).get("ppo")
+    known = PPOSettings.__dataclass_fields__
+    return PPOSettings(**{k: v for k, v in (saved or {}).items() if k in known})
+
+
+#: a ppo policy's re-learning in the target world, episodes per robot (--relearn-episodes)
+PPO_RELEARN_EPISODES = {"passer": 2000, "shooter": 4000}
+
+
 def relearn(cfg: TransferConfig, out: Path, models_real: Path, features: Path, real_world: bool):
     """Step 3: the passer, then the shooter, each by its :func:`relearn_plan`; returns the
     policy folders and the plans."""
@@ -240,6 +278,20 @@ def relearn(cfg: TransferConfig, out: Path, models_real: Path, features: Path, r
     for role in ("passer", "shooter"):
         policies[role] = out / role
         plan = plans[role] = relearn_plan(getattr(cfg, role), models_real)
+        partner = policies["passer"] if role == "shooter" else None
+        if plan["learner"] == "ppo":
+            log(f"transfer: {role}: a ppo policy: it goes on learning in the target world")
+            config = TrainConfig(
+                role=role,
+                learner="ppo",
+                episodes=cfg.relearn_episodes or PPO_RELEARN_EPISODES[role],
+                seed=cfg.seed,
+                world=cfg.world,
+                init_policy=str(getattr(cfg, role)),
+                ppo=_ppo_settings_of(getattr(cfg, role)),
+            )
+            train(config, plan["models"], policies[role], passer=partner)
+            continue
         log(
             f"transfer: {role}: "
             + (
@@ -249,9 +301,11 @@ def relearn(cfg: TransferConfig, out: Path, models_real: Path, features: Path, r
                 else "no order grew: the simulation policy goes on learning"
             )
         )
+        env = cfg.relearn_env or "log"
         config = TrainConfig(
             role=role,
-            env=cfg.relearn_env,
+            learner="paper",
+            env=env,
             episodes=cfg.relearn_episodes,
             seed=cfg.seed,
             world=cfg.world if real_world else "sim",
@@ -264,8 +318,8 @@ def relearn(cfg: TransferConfig, out: Path, models_real: Path, features: Path, r
             config,
             plan["models"],
             policies[role],
-            data=features if cfg.relearn_env != "sim" or plan["grew"] else None,
-            passer=policies["passer"] if role == "shooter" else None,
+            data=features if env != "sim" or plan["grew"] else None,
+            passer=partner,
         )
     return policies, plans
 
