@@ -165,7 +165,7 @@ def test_the_best_candidate_at_the_probe_goes_on_as_its_run_alone(tmp_path, mode
 
 def test_a_run_stopped_between_candidates_resumes_to_the_same_policy(tmp_path, models):
     """Stopped half-way through the second candidate's probe, resumed with 2 workers."""
-    kw = dict(TINY, episodes=60, ppo=tiny_ppo(probe=0.34), checkpoint_every=10)
+    kw = dict(TINY, episodes=60, ppo=tiny_ppo(candidates=2, probe=0.34), checkpoint_every=10)
     a = train_role(models, "shooter", tmp_path / "a", workers=1, **kw)
     stopped = train_role(models, "shooter", tmp_path / "b", workers=1, stop_after=40, **kw)
     assert not stopped["complete"] and stopped["episodes_done"] == 40
@@ -195,7 +195,7 @@ def test_bad_ppo_settings_are_refused(tmp_path, models, cli):
     for role, body, message in [
         ("shooter", "[train.ppo]\nprobe = 1.5\n", "ppo.probe"),
         ("shooter", "[train.ppo]\ncandidates = 0\n", "ppo.candidates"),
-        ("shooter", "[train.ppo]\neval_episodes = 0\n", "ppo.candidates > 1"),
+        ("shooter", "[train.ppo]\ncandidates = 2\neval_episodes = 0\n", "ppo.candidates > 1"),
         ("shooter", "[train.ppo]\nfull_play = -0.1\n", "ppo.full_play"),
         ("passer", "[train.ppo]\nfull_play = 0.3\n", "the shooter's"),
     ]:

@@ -62,7 +62,7 @@ class PPOSettings:
     eval_every: int = 10  # updates between greedy evaluations
     eval_episodes: int = 100  # the fixed set of episodes each greedy evaluation plays
     max_age: int = 10  # the steps-since-seen input saturates here
-    candidates: int = 2  # runs started from their own seeds; the best at the probe goes on
+    candidates: int = 1  # runs from their own seeds; the best at the probe goes on
     probe: float = 0.1  # share of the episodes each candidate plays before the choice
     full_play: float = 0.0  # shooter: share of its episodes in full play with the --passer
     critic_warmup: int = 3  # --init-policy: updates that fit the fresh value net alone
