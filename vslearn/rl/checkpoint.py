@@ -78,8 +78,9 @@ def save_checkpoint(
     )
 
 
-def load_checkpoint(folder: Path, config: TrainConfig):
-    """(controller, samples, progress) of a checkpoint made with the same ``config``."""
+def _read_checkpoint(folder: Path, config: TrainConfig) -> tuple[dict, dict]:
+    """(state.json, state.npz) of a checkpoint whose files belong together and that was made
+    with the same ``config``."""
     meta = read_json(folder / "state.json")
     arrays = load_npz(folder / "state.npz")
     if str(arrays.get("token", np.array([""]))[0]) != meta.get("token"):
@@ -92,6 +93,12 @@ def load_checkpoint(folder: Path, config: TrainConfig):
             f"{folder}: the checkpoint was made with other settings ({saved}); "
             "rerun without --resume to start over"
         )
+    return meta, arrays
+
+
+def load_checkpoint(folder: Path, config: TrainConfig):
+    """(controller, samples, progress) of a checkpoint made with the same ``config``."""
+    meta, arrays = _read_checkpoint(folder, config)
     controller = build_controller(config.role, meta, arrays, folder / "state.json")
     p = meta["progress"]
     progress = Progress(
@@ -134,18 +141,7 @@ def save_ppo_checkpoint(folder: Path, config: TrainConfig, state) -> None:
 
 def load_ppo_checkpoint(folder: Path, config: TrainConfig, state) -> None:
     """Fill ``state`` (a fresh PPORun of the same config) from a checkpoint."""
-    meta = read_json(folder / "state.json")
-    arrays = load_npz(folder / "state.npz")
-    if str(arrays.get("token", np.array([""]))[0]) != meta.get("token"):
-        raise BadInput(
-            folder, "checkpoint files do not belong together (interrupted while saving?)"
-        )
-    saved = meta["config"]
-    if json.dumps(saved, sort_keys=True) != json.dumps(config.to_json(), sort_keys=True):
-        raise VslearnError(
-            f"{folder}: the checkpoint was made with other settings ({saved}); "
-            "rerun without --resume to start over"
-        )
+    meta, arrays = _read_checkpoint(folder, config)
     try:
         state.load_arrays(arrays)
         state.load_counters(meta["progress"])

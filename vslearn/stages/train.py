@@ -184,13 +184,7 @@ def train(
         "partner": None if partner is None else str(passer),
         "data": None if data is None else str(data),
     }
-    extra = {
-        "schedule": config.schedule.to_json(),
-        "seed": config.seed,
-        "env": config.env,
-        "config": config.to_json(),
-        "training": training,
-    }
+    extra = _policy_record(config, training)
     if dataset is not None and not dataset.action_set.robot:  # your own robot
         extra.update(own_robot_record(dataset, data, dataset.extra.get("reward", "reward")))
     title = f"{role}: {config.env}, seed {config.seed}"
@@ -347,6 +341,17 @@ def _partner(passer, config: TrainConfig):
     if partner.role != "passer":
         raise BadInput(passer, f"policy role is {partner.role!r}, expected passer")
     return partner
+
+
+def _policy_record(config: TrainConfig, training: dict) -> dict:
+    """What policy.json records of the run, for either learner."""
+    return {
+        "schedule": config.schedule.to_json(),
+        "seed": config.seed,
+        "env": config.env,
+        "config": config.to_json(),
+        "training": training,
+    }
 
 
 def _ppo_warm_start(config, model_set):
@@ -518,13 +523,7 @@ def _train_ppo(
         "partner": None if recipe.passer is None else str(recipe.passer),
         "data": None,
     }
-    extra = {
-        "schedule": config.schedule.to_json(),
-        "seed": config.seed,
-        "env": config.env,
-        "config": config.to_json(),
-        "training": training,
-    }
+    extra = _policy_record(config, training)
     write_curves(
         state.rows, stage, title=f"{role}: sim, ppo, seed {config.seed}", evals=state.evals
     )
