@@ -203,3 +203,24 @@ def test_a_worker_killed_mid_run_is_replaced_and_the_result_is_the_same(cli, tmp
         code, _, err = cli(*train, "--seed", seed, "--out", tmp_path / f"single-{seed}")
         assert code == 0, err
         _same_policy(tmp_path / "sweep" / f"seed-{seed}", tmp_path / f"single-{seed}")
+
+
+def test_ppo_rollouts_on_a_cluster_equal_the_local_run(cli, cluster, tmp_path):
+    """train's default learner for the soccer robots in the world (ppo) plays its rollouts
+    on the cluster's workers: the policy of one local process, to the bit."""
+    from tests.helpers.rl import write_role_models
+
+    models = write_role_models(tmp_path / "models", "shooter", l=1)
+    tiny = tmp_path / "tiny.toml"
+    tiny.write_text(
+        "[train.ppo]\nbatch_episodes = 5\neval_every = 1\neval_episodes = 3\nminibatch = 32\n"
+    )
+    base = ["train", "--models", models, "--role", "shooter", "--episodes", "10"]
+    base += ["--config", tiny, "--seed", "2"]
+    dask = ["--executor", "dask", "--scheduler", cluster.address]
+    code, _, err = cli(*base, "--out", tmp_path / "dask", *dask)
+    assert code == 0, err
+    code, _, err = cli(*base, "--out", tmp_path / "local", "--workers", "1")
+    assert code == 0, err
+    assert json.loads((tmp_path / "dask" / "policy.json").read_text())["learner"] == "ppo"
+    _same_policy(tmp_path / "dask", tmp_path / "local")
