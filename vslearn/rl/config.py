@@ -77,7 +77,7 @@ def policy_learner(folder) -> str:
 
     try:
         learner = json.loads((Path(folder) / "policy.json").read_text()).get("learner")
-    except (OSError, ValueError, AttributeError):
+    except (OSError, ValueError, AttributeError, RecursionError):
         return "paper"
     return "ppo" if learner == "ppo" else "paper"
 

@@ -61,13 +61,13 @@ def _check(cfg: TransferConfig) -> None:
             continue
         if cfg.relearn_env not in (None, "sim"):
             raise VslearnError(
-                f"--relearn-env {cfg.relearn_env}: the {role} is a --learner ppo policy, which "
-                "re-learns only online in the target world (--relearn-env sim)"
+                f"--relearn-env {cfg.relearn_env}: the {role} is a ppo policy, which re-learns "
+                "only online in the target world (--relearn-env sim)"
             )
         if _is_log_folder(cfg.world):
             raise VslearnError(
-                f"the {role} is a --learner ppo policy, which re-learns online in the target "
-                "world: --world must be a world profile, not a folder of logs"
+                f"the {role} is a ppo policy, which re-learns online in the target world: "
+                "--world must be a world profile, not a folder of logs"
             )
     if cfg.relearn_env == "sim" and _is_log_folder(cfg.world):
         raise VslearnError("--relearn-env sim needs a world profile, not a folder of logs")
