@@ -295,7 +295,7 @@ class TransferConfig:
         "training budget of the re-learning",
         flag="--relearn-episodes",
         panel=RELEARN,
-        default_text="train's; a ppo policy: 2000 (passer), 4000 (shooter)",
+        default_text="train's; a ppo policy: 4000",
     )
     prior_cap: float | None = setting(
         None,

@@ -265,7 +265,7 @@ def _ppo_settings_of(folder):
 
 
 #: a ppo policy's re-learning in the target world, episodes per robot (--relearn-episodes)
-PPO_RELEARN_EPISODES = {"passer": 2000, "shooter": 4000}
+PPO_RELEARN_EPISODES = {"passer": 4000, "shooter": 4000}
 
 
 def relearn(cfg: TransferConfig, out: Path, models_real: Path, features: Path, real_world: bool):
