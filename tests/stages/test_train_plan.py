@@ -179,3 +179,25 @@ def test_evaluations_per_run_match_the_learner(span):
     config = TrainConfig(role="passer")
     due = sum(_eval_due(config, e, span) for e in range(span))
     assert config.evaluations_per_run(span) == due
+
+
+def test_a_ppo_run_in_a_batch_log_gives_its_plan_and_its_own_lines(
+    cli, tmp_path, models, batch_log
+):
+    """One plan line, then the run's own progress lines (its greedy success once there is
+    one), none of the maps inside it: a batch log of a default run stays readable."""
+    (tmp_path / "tiny.toml").write_text(
+        "[train.ppo]\nbatch_episodes = 5\neval_every = 1\neval_episodes = 2\nminibatch = 32\n"
+    )
+    (tmp_path / "short.toml").write_text(SHORT)
+    code, _, err = cli(
+        "train", "--models", models, "--role", "shooter", "--out", tmp_path / "p",
+        "--episodes", "10", "--config", tmp_path / "tiny.toml", "--world", tmp_path / "short.toml",
+        "--workers", "2",
+    )  # fmt: skip
+    assert code == 0, err
+    assert "plan, 10 learning episodes in updates of 5, + about 2 greedy evaluations" in err
+    lines = re.findall(r"^train shooter \(sim, ppo\): (\d+)/(\d+) episodes", err, re.M)
+    assert lines and lines[-1] == ("10", "10")
+    assert "greedy success" in err
+    assert "rollouts" not in err and "greedy evaluation:" not in err

@@ -263,6 +263,10 @@ def _play(task: RolloutTask) -> list[Episode]:
     return out
 
 
+def _quiet(n: int = 1) -> None:
+    """An ``advance`` that shows nothing."""
+
+
 def _seed_int(*words: int) -> int:
     return int(np.random.SeedSequence([int(w) for w in words]).generate_state(1)[0])
 
@@ -454,8 +458,15 @@ def train_ppo(
             )
             for c in chunks
         ]
+        # no bar of the map's own: the run's bar counts the episodes (one line an update in a
+        # batch log would bury it)
         results = executor.map(
-            play_episodes, tasks, label, unit="episodes", sizes=[len(c) for c in chunks]
+            play_episodes,
+            tasks,
+            label,
+            unit="episodes",
+            sizes=[len(c) for c in chunks],
+            advance=_quiet,
         )
         # back in the order of the seeds, whatever the chunks
         played: list = [None] * len(seeds)

@@ -443,8 +443,8 @@ def _train_ppo(
     )
     log(
         f"train {role} (sim, ppo): plan, {probes}{config.episodes} learning episodes in "
-        f"updates of {batch}, + about {evals} greedy evaluations x {settings.eval_episodes} "
-        "episodes"
+        f"updates of {batch}, + about {evals} greedy evaluation{'s' if evals != 1 else ''} x "
+        f"{settings.eval_episodes} episodes"
     )
     every_episodes = run["checkpoint_every"] or max(batch, int(config.episodes) // 10)
     every = max(1, int(every_episodes) // batch)
