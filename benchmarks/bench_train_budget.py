@@ -11,7 +11,8 @@ greedy trials each on trial seeds 10**6 + i that no training used. Beside it, in
 run, the world's own step rate with the shooter's estimators (``bench_rl.bench_sim``), so the
 training rate reads as a share of what the world allows: training steps (every step of the
 policy.json ``training.steps``: learning, greedy evaluations, selection) per CPU-second of
-the training process and its workers, against sim env steps per second on one core.
+the training process and its workers, against sim env steps per second on one core alone and
+per core with every core running it at once (as training keeps them).
 """
 
 from __future__ import annotations
@@ -63,6 +64,23 @@ def train_role(
     }
 
 
+def _sim_rate(models: Path) -> float:
+    from bench_rl import bench_sim
+
+    return bench_sim(models, steps=3000)["sim_env_steps_per_s"]
+
+
+def busy_rate(models: Path, workers: int) -> float:
+    """The world's rate with the estimators per core while every one of ``workers`` cores runs
+    it at once: training keeps every core busy, and a core then does less than alone (shared
+    cache and memory; on this machine 0.7 of its rate alone)."""
+    from multiprocessing import get_context
+
+    with get_context("spawn").Pool(workers) as pool:
+        rates = pool.map(_sim_rate, [models] * workers)
+    return sum(rates) / len(rates)
+
+
 def main(argv=None) -> int:
     from bench_rl import bench_sim
 
@@ -80,6 +98,8 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0, help="both robots' training seed")
     args = ap.parse_args(argv)
     world = bench_sim(args.models, steps=3000)
+    cores = args.workers or os.cpu_count() or 1
+    busy = busy_rate(args.models, cores)
     rows = [
         train_role(
             args.models,
@@ -115,15 +135,18 @@ def main(argv=None) -> int:
         f"{env_rate:,.0f} with the shooter's {world['estimators']} estimators (one core)"
     )
     print(
-        "| role | learning episodes | steps | wall s | CPU s | steps per CPU-s | share of the "
-        "world's rate |"
+        f"world with the estimators, every one of {cores} cores at once: {busy:,.0f} steps/s a core"
     )
-    print("|---|---|---|---|---|---|---|")
+    print(
+        "| role | learning episodes | steps | wall s | CPU s | steps per CPU-s | share of the "
+        "world's rate, one core alone | every core busy |"
+    )
+    print("|---|---|---|---|---|---|---|---|")
     for r in rows:
         print(
             f"| {r['role']} | {r['learning_episodes']} | {r['steps']:,} | {r['wall_s']:.0f} | "
             f"{r['cpu_s']:.0f} | {r['steps_per_cpu_s']:,.0f} | "
-            f"{r['steps_per_cpu_s'] / env_rate:.2f} |"
+            f"{r['steps_per_cpu_s'] / env_rate:.2f} | {r['steps_per_cpu_s'] / busy:.2f} |"
         )
     wall = sum(r["wall_s"] for r in rows)
     n = args.trials
