@@ -2,8 +2,8 @@
 
     python benchmarks/ppo_replay_rate.py --models M --policy DIR [--episodes 200]
 
-The world's rate on random play (``bench_rl.bench_sim``) is not the rate of a policy's play:
-a shooter that drives the ball makes more contacts for pymunk to solve. So this plays
+The world's rate on random play (``bench_rl.bench_sim``) need not be the rate of a policy's
+play (a shooter that drives the ball gives pymunk other contacts to solve). So this plays
 ``--episodes`` episodes of the policy's task scenario as training plays them (greedy, and
 sampling its actions), records every action, then replays the actions alone from the same
 seeds (the same trajectories, the world being deterministic) and times only the world and

@@ -72,14 +72,15 @@ ENVIRONMENT = f"{ADVANCED}: environment"
 
 def policy_learner(folder) -> str:
     """The learner of a policy folder ("paper" when its policy.json does not say, or cannot
-    be read: the warm start then says why)."""
-    import json
+    be read: the warm start's checked read then says why)."""
+    from vslearn.errors import BadInput
+    from vslearn.logs.artifacts import read_json
 
     try:
-        learner = json.loads((Path(folder) / "policy.json").read_text()).get("learner")
-    except (OSError, ValueError, AttributeError, RecursionError):
+        doc = read_json(Path(folder) / "policy.json")
+    except BadInput:
         return "paper"
-    return "ppo" if learner == "ppo" else "paper"
+    return "ppo" if isinstance(doc, dict) and doc.get("learner") == "ppo" else "paper"
 
 
 def _given(obj, fields, name: str) -> bool:

@@ -16,7 +16,7 @@ import numpy as np
 
 from vslearn.actions import N_ACTIONS, ROBOT_ACTIONS, action_command
 from vslearn.errors import BadInput
-from vslearn.logs.artifacts import MAX_NPZ_BYTES, ArraySpec, save_npz_atomic, write_json_atomic
+from vslearn.logs.artifacts import MAX_NPZ_BYTES, ArraySpec, save_npz_atomic
 from vslearn.rl.estimator import CvaModel, StateEstimator, observe
 from vslearn.rl.net import forward
 from vslearn.rl.ppo import StateInputs, scaled
@@ -46,7 +46,7 @@ def save_net_policy(
     carry: int,
 ) -> Path:
     """Write the policy folder (policy.json last: it marks a complete policy)."""
-    from vslearn.rl.policy import POLICY_FORMAT, copy_models
+    from vslearn.rl.policy import copy_models, write_policy_doc
 
     out = Path(out)
     # every model of the role, not only those the net reads: a run that goes on from the
@@ -54,16 +54,8 @@ def save_net_policy(
     entries = copy_models(out, models, sorted(models))
     save_npz_atomic(out / "policy.npz", **net_arrays(params, mean, scale))
     hidden = [int(params[i].shape[1]) for i in range(0, len(params) - 2, 2)]
-    doc = {
-        "format": POLICY_FORMAT,
-        "role": role,
+    body = {
         "learner": LEARNER,
-        "models": entries,
-        "estimator": {
-            "fill": True,
-            "carry": int(carry),
-            "state": "mu(t+1) with u~(t) = 0 (vslearn.rl.estimator)",
-        },
         "net": {
             "inputs": [
                 {"model": k, "dims": d} for k, d in zip(inputs.keys, inputs.dims, strict=True)
@@ -73,10 +65,8 @@ def save_net_policy(
             "actions": N_ACTIONS,
         },
         **extra,
-        "arrays": "policy.npz",
     }
-    write_json_atomic(out / "policy.json", doc)
-    return out
+    return write_policy_doc(out, role, entries, carry, body)
 
 
 def expected_net_arrays(f, meta: dict, models: dict[str, CvaModel]) -> dict[str, ArraySpec]:

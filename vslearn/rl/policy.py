@@ -185,6 +185,13 @@ def save_policy(
     out = Path(out)
     entries = copy_models(out, models, sorted({k for m in controller.modules for k in m.keys}))
     save_npz_atomic(out / "policy.npz", **controller_arrays(controller))
+    return write_policy_doc(out, role, entries, carry, {**controller_meta(controller), **extra})
+
+
+def write_policy_doc(out: Path, role: str, entries: list[dict], carry: int, body: dict) -> Path:
+    """policy.json of either learner, written last (it marks a complete policy): the format,
+    the role, the models (``entries`` of :func:`copy_models`), the estimators, the learner's
+    own ``body``, and the arrays file."""
     doc = {
         "format": POLICY_FORMAT,
         "role": role,
@@ -194,10 +201,9 @@ def save_policy(
             "carry": int(carry),
             "state": "mu(t+1) with u~(t) = 0 (vslearn.rl.estimator)",
         },
-        **controller_meta(controller),
-        **extra,
+        **body,
+        "arrays": "policy.npz",
     }
-    doc["arrays"] = "policy.npz"
     write_json_atomic(out / "policy.json", doc)
     return out
 
@@ -270,6 +276,8 @@ class Policy:
     ``rng``, or the policy's own generator ``ties``, seeded at every reset); ``epsilon`` > 0 with an
     ``rng`` gives semi-uniform exploration (the paper's 80 % learned / 20 % random).
     """
+
+    learner = "paper"
 
     def __init__(
         self,

@@ -26,7 +26,6 @@ improving, which logged data and the models' rollouts cannot give.
 
 from __future__ import annotations
 
-import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -71,13 +70,12 @@ class PPOSettings:
         from vslearn.errors import VslearnError
 
         names = ("hidden", "epochs", "minibatch", "batch_episodes", "eval_every", "max_age")
-        if int(self.critic_warmup) < 0:
-            raise VslearnError(f"ppo.critic_warmup must be >= 0, got {self.critic_warmup}")
         for name in (*names, "candidates"):
             if int(getattr(self, name)) < 1:
                 raise VslearnError(f"ppo.{name} must be >= 1, got {getattr(self, name)}")
-        if int(self.eval_episodes) < 0:
-            raise VslearnError(f"ppo.eval_episodes must be >= 0, got {self.eval_episodes}")
+        for name in ("eval_episodes", "critic_warmup"):
+            if int(getattr(self, name)) < 0:
+                raise VslearnError(f"ppo.{name} must be >= 0, got {getattr(self, name)}")
         for name in ("lr", "value_lr", "clip", "max_grad_norm"):
             if not float(getattr(self, name)) > 0:
                 raise VslearnError(f"ppo.{name} must be > 0, got {getattr(self, name)}")
@@ -97,6 +95,11 @@ class PPOSettings:
 def task_module(role: str):
     """The role's task module (its targets, rewards, scenario, success event)."""
     return role_modules(role)[0]
+
+
+def task_keys(role: str) -> list[str]:
+    """The model keys the policy reads: the role's task module's targets."""
+    return [f"{role}/{t}" for t in task_module(role).targets]
 
 
 class StateInputs:
@@ -214,6 +217,7 @@ def _play(task: RolloutTask) -> list[Episode]:
     inputs = StateInputs(list(task.keys), list(task.dims), task.settings.max_age)
     gamma = float(task.settings.gamma)
     params = list(task.policy)
+    estimators = getattr(env, "estimators", None)
     out = []
     modules = role_modules(env.role)
     for world_seed, action_seed, scenario in task.seeds:
@@ -226,7 +230,7 @@ def _play(task: RolloutTask) -> list[Episode]:
         xs, acts, logps, rewards = [], [], [], []
         prev, events_so_far, task_return = None, [], 0.0
         while True:
-            x = inputs(getattr(env, "estimators", None), states, prev)
+            x = inputs(estimators, states, prev)
             z = scaled(x, task.mean, task.scale)
             p = softmax(forward(params, z[None])[0][0])
             if task.greedy:
@@ -245,7 +249,7 @@ def _play(task: RolloutTask) -> list[Episode]:
             rewards.append(r + gamma * phi_next - phi)
             phi, prev, states = phi_next, a, step.states
             if step.done:
-                last = inputs(getattr(env, "estimators", None), states, prev)
+                last = inputs(estimators, states, prev)
                 out.append(
                     Episode(
                         np.array(xs),
@@ -353,8 +357,7 @@ class PPOState:
         }
 
     def load_counters(self, data: dict) -> None:
-        keys = ("updates", "episodes", "steps", "full_play", "frozen", "rows", "evals")
-        for key in (*keys, "wall_time_s"):
+        for key in self.counters():
             setattr(self, key, data[key])
 
 
@@ -625,9 +628,9 @@ class PPORun:
 
 def train_run(executor, recipe, config, keys, dims, run: PPORun, **kw) -> PPORun:
     """A run with candidates: each plays :func:`probe_episodes`, the one with the best greedy
-    success there (the first of equals) goes on to ``config.episodes``. PPO's early episodes
-    decide much of where a seed ends, and a candidate that has not taken off by then seldom
-    does (docs/learning.md); the losers' probes cost (candidates - 1) x probe episodes.
+    success there (the first of equals) goes on to ``config.episodes``: worth it where a
+    seed's take-off comes before the probe (at lr 3e-4, not at 1e-3: docs/learning.md); the
+    losers' probes cost (candidates - 1) x probe episodes.
     ``kw``: :func:`train_ppo`'s keywords; ``stop_after`` counts every episode of the run."""
     stop_after = kw.pop("stop_after", None)
     checkpoint = kw.pop("checkpoint", None)
@@ -656,7 +659,3 @@ def train_run(executor, recipe, config, keys, dims, run: PPORun, **kw) -> PPORun
         run.chosen = int(np.argmax(run.scores))
     go(run.chosen, int(config.episodes))
     return run
-
-
-def settings_json(settings: PPOSettings) -> dict:
-    return dataclasses.asdict(settings)

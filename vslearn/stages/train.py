@@ -84,7 +84,8 @@ def train(
         warm = None
         if config.init_policy is not None:
             config, warm = _ppo_warm_start(config, model_set)
-        _partner(passer, config)
+        if passer is not None or config.ppo.full_play > 0:  # only full play plays a passer
+            _partner(passer, config)
         recipe = EnvRecipe(config, model_set, data, passer, env_factory)
         run = dict(resume=resume, checkpoint_every=checkpoint_every, stop_after=stop_after)
         return _train_ppo(config, model_set, out, recipe, run, executor, scheduler, workers, warm)
@@ -360,7 +361,7 @@ def _ppo_warm_start(config, model_set):
     settings it leaves open (``--carry``, the shaping weight) taken from it."""
     from vslearn.rl.net_policy import NetPolicy
     from vslearn.rl.policy import load_policy
-    from vslearn.rl.ppo import task_module
+    from vslearn.rl.ppo import task_keys
     from vslearn.rl.qlearning import Schedule
 
     folder, settings = config.init_policy, config.ppo
@@ -373,7 +374,7 @@ def _ppo_warm_start(config, model_set):
         )
     if policy.role != config.role:
         raise BadInput(folder, f"policy role is {policy.role!r}, expected {config.role}")
-    keys = [f"{config.role}/{t}" for t in task_module(config.role).targets]
+    keys = task_keys(config.role)
     dims = [model_set[k].n for k in keys]
     if policy.inputs.keys != keys or policy.inputs.dims != dims:
         theirs = dict(zip(policy.inputs.keys, policy.inputs.dims, strict=True))
@@ -414,12 +415,12 @@ def _train_ppo(
         StateInputs,
         candidate_seed,
         probe_episodes,
-        task_module,
+        task_keys,
         train_run,
     )
 
     role, settings = config.role, config.ppo
-    keys = [f"{role}/{t}" for t in task_module(role).targets]
+    keys = task_keys(role)
     inputs = StateInputs(keys, [model_set[k].n for k in keys], settings.max_age)
     stage = outputs.new_staging(
         out, POLICY_FOLDER, "a policy folder", keep_if=CHECKPOINT_MARK, resume=run["resume"]
@@ -453,11 +454,11 @@ def _train_ppo(
         outputs.replace_folder(ckpt, lambda f: save_ppo_checkpoint(f, config, st))
 
     def status() -> str:
-        state = ppo_run.state if ppo_run.chosen is not None else None
-        if state is None:
-            done = [c for c in ppo_run.candidates if c.episodes >= probe]
-            state = ppo_run.candidates[min(len(done), len(ppo_run.candidates) - 1)]
-        where = "ppo" if ppo_run.chosen is not None else "ppo probe"
+        if ppo_run.chosen is None:  # the candidate probing now
+            probed = sum(c.episodes >= probe for c in ppo_run.candidates)
+            state, where = ppo_run.candidates[min(probed, len(ppo_run.candidates) - 1)], "ppo probe"
+        else:
+            state, where = ppo_run.state, "ppo"
         if not state.evals:
             return where
         return f"{where}; greedy success {state.evals[-1]['success_rate']:.2f}"

@@ -49,15 +49,14 @@ def _check(cfg: TransferConfig) -> None:
         path = Path(getattr(cfg, name))
         if not path.is_dir():
             raise BadInput(path, f"--{name} must be a folder")
-    from vslearn.rl.config import policy_learner
     from vslearn.rl.policy import load_policy
 
     for role in ("passer", "shooter"):
         folder = getattr(cfg, role)
         if not (Path(folder) / "policy.json").is_file():
             raise BadInput(folder, "not a policy folder (no policy.json)")
-        load_policy(folder)  # the one check, before any trial is collected
-        if policy_learner(folder) != "ppo":
+        # the one check, before any trial is collected
+        if load_policy(folder).learner != "ppo":
             continue
         if cfg.relearn_env not in (None, "sim"):
             raise VslearnError(
@@ -121,7 +120,7 @@ def relearn_plan(policy_dir: str | Path, real_models: Path) -> dict:
     from vslearn.rl.policy import load_policy
 
     policy = load_policy(policy_dir)
-    learner = getattr(policy, "learner", "paper")
+    learner = policy.learner
     real = load_models(real_models)
     orders = {}
     for key, model in sorted(policy.models.items()):
@@ -255,17 +254,16 @@ def transfer(
 
 def _ppo_settings_of(folder):
     """The PPO settings a ppo policy was trained with: its re-learning goes on with them."""
-    import json
-
+    from vslearn.logs.artifacts import read_json
     from vslearn.rl.ppo import PPOSettings
 
-    saved = json.loads((Path(folder) / "policy.json").read_text()).get("config", {}).get("ppo")
+    saved = read_json(Path(folder) / "policy.json").get("config", {}).get("ppo")
     known = PPOSettings.__dataclass_fields__
     return PPOSettings(**{k: v for k, v in (saved or {}).items() if k in known})
 
 
-#: a ppo policy's re-learning in the target world, episodes per robot (--relearn-episodes)
-PPO_RELEARN_EPISODES = {"passer": 4000, "shooter": 4000}
+#: a ppo policy's re-learning in the target world, episodes of each robot (--relearn-episodes)
+PPO_RELEARN_EPISODES = 4000
 
 
 def relearn(cfg: TransferConfig, out: Path, models_real: Path, features: Path, real_world: bool):
@@ -284,7 +282,7 @@ def relearn(cfg: TransferConfig, out: Path, models_real: Path, features: Path, r
             config = TrainConfig(
                 role=role,
                 learner="ppo",
-                episodes=cfg.relearn_episodes or PPO_RELEARN_EPISODES[role],
+                episodes=cfg.relearn_episodes or PPO_RELEARN_EPISODES,
                 seed=cfg.seed,
                 world=cfg.world,
                 init_policy=str(getattr(cfg, role)),
