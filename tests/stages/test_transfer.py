@@ -191,12 +191,12 @@ def test_transfer_rejects_bad_folders(cli, sim_results, tmp_path):
     assert not (tmp_path / "t").exists()
 
 
-def test_transfer_selection_keeps_a_relearned_policy_only_if_its_pair_is_significantly_better(
+def test_transfer_selection_keeps_a_relearned_policy_only_if_it_is_significantly_better(
     cli, sim_results, tmp_path, monkeypatch
 ):
-    """The guard decides per robot by the one-sided exact McNemar test on the two pairs'
-    paired trials (same trial index, same start); with 4 trials it warns that it has no
-    power."""
+    """The guard decides per robot by the one-sided exact McNemar test on paired trials (same
+    trial index, same start) of the robot's own task, played alone with its simulation and
+    its re-learned policy; with 4 trials it warns that it has no power."""
     from scipy.stats import binomtest
 
     from vslearn.mcnemar import power, trials_needed
@@ -221,24 +221,27 @@ def test_transfer_selection_keeps_a_relearned_policy_only_if_its_pair_is_signifi
     sel = json.loads(stdout)["selection"]
     assert sel["trials"] == 4 and sel["alpha"] == 0.7
     rows = {}
-    for name in ("simulation", "relearned"):
-        done = json.loads((out / "select" / name / "summary.json").read_text())
-        assert done["trials"] == 4
-        assert sel["scores"][name] == {
-            "pass_success": done["pass_success"],
-            "shoot_success": done["shoot_success"],
-        }
-        played = pq.read_table(out / "select" / name / "results.parquet").to_pylist()
-        rows[name] = sorted(played, key=lambda r: r["trial"])
-        assert [r["trial"] for r in rows[name]] == [0, 1, 2, 3]
+    for task, role, key in (("pass", "passer", "pass_success"), ("shoot", "shooter", "shoot_success")):
+        for name in ("simulation", "relearned"):
+            done = json.loads((out / "select" / task / name / "summary.json").read_text())
+            # alone at its own task: the other robot stands still
+            assert done["trials"] == 4 and done["scenario"] == task
+            assert done["agents"] == {
+                role: str(out / role if name == "relearned" else sim_results / role),
+                ("shooter" if role == "passer" else "passer"): "stationary",
+            }
+            assert sel["scores"][name][key] == done[key]
+            played = pq.read_table(out / "select" / task / name / "results.parquet").to_pylist()
+            rows[role, name] = sorted(played, key=lambda r: r["trial"])
+            assert [r["trial"] for r in rows[role, name]] == [0, 1, 2, 3]
     played = json.loads((out / "evaluate" / "summary.json").read_text())["agents"]
     report = (out / "report.md").read_text()
     for role, key, column in (
         ("passer", "pass_success", "passed"),
         ("shooter", "shoot_success", "scored"),
     ):
-        new = [r[column] for r in rows["relearned"]]
-        old = [r[column] for r in rows["simulation"]]
+        new = [r[column] for r in rows[role, "relearned"]]
+        old = [r[column] for r in rows[role, "simulation"]]
         b = sum(n and not o for n, o in zip(new, old, strict=True))
         c = sum(o and not n for n, o in zip(new, old, strict=True))
         rates = (sum(old) / 4, sum(old) / 4 + 0.1, 0.7)
@@ -246,6 +249,7 @@ def test_transfer_selection_keeps_a_relearned_policy_only_if_its_pair_is_signifi
         decision = "relearned" if p < 0.7 else "simulation"
         assert sel["robots"][role] == {
             "task": key,
+            "scenario": "pass" if role == "passer" else "shoot",
             "simulation": sum(old),
             "relearned": sum(new),
             "b": b,

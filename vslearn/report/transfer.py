@@ -158,8 +158,10 @@ def table2(summary: dict) -> list[dict]:
 #: the evaluation folders transfer writes (relative to its --out), with what they hold
 EVALUATIONS = (
     ("evaluate", "Table 2's after: the deployed policies, greedy"),
-    ("select/simulation", "the guard (--select-trials): the simulation pair"),
-    ("select/relearned", "the guard (--select-trials): the re-learned pair"),
+    ("select/shoot/simulation", "the guard (--select-trials): the simulation shooter alone"),
+    ("select/shoot/relearned", "the guard (--select-trials): the re-learned shooter alone"),
+    ("select/pass/simulation", "the guard (--select-trials): the simulation passer alone"),
+    ("select/pass/relearned", "the guard (--select-trials): the re-learned passer alone"),
     ("tasks/shoot/before", "the shooter alone in shoot, simulation policy"),
     ("tasks/shoot/after", "the shooter alone in shoot, deployed policy"),
     ("tasks/pass/before", "the passer alone in pass, simulation policy"),
@@ -201,8 +203,9 @@ def evaluation_lines(out: Path) -> list[str]:
 
 
 def selection_lines(summary: dict) -> list[str]:
-    """The guard (--select-trials): per robot both pairs' successes on the same trials, the
-    discordant counts b and c, the one-sided exact McNemar p-value, alpha and the decision."""
+    """The guard (--select-trials): per robot both policies' successes alone at its task on
+    the same trials, the discordant counts b and c, the one-sided exact McNemar p-value,
+    alpha and the decision."""
     sel = summary.get("selection") or {}
     robots = sel.get("robots")
     if not robots:
@@ -212,8 +215,8 @@ def selection_lines(summary: dict) -> list[str]:
         {
             "robot": role,
             "task": r["task"],
-            "simulation pair": rate(r["simulation"], n),
-            "re-learned pair": rate(r["relearned"], n),
+            "simulation policy": rate(r["simulation"], n),
+            "re-learned policy": rate(r["relearned"], n),
             "b (only re-learned)": r["b"],
             "c (only simulation)": r["c"],
             "p": f"{r['p_value']:.3g}",
@@ -228,8 +231,10 @@ def selection_lines(summary: dict) -> list[str]:
     return [
         "## The guard: simulation or re-learned policy",
         "",
-        f"Both pairs played the same {n} greedy trials; a robot keeps its re-learned policy "
-        f"only if p = P(Binomial(b + c, 1/2) >= b) < {alpha} (one-sided exact McNemar test). "
+        f"Each robot played {n} greedy trials of its own task alone (the other standing) with "
+        "its simulation and its re-learned policy, on the same starts; it keeps the re-learned "
+        f"one only if p = P(Binomial(b + c, 1/2) >= b) < {alpha} (one-sided exact McNemar "
+        "test). "
         "The power assumes the two outcomes of a trial independent.",
         "",
         md_table(rows),

@@ -262,11 +262,11 @@ class TransferConfig:
     eval_trials: int = setting(50, "greedy trials after re-learning", flag="--eval-trials")
     select_trials: int = setting(
         0,
-        "before the evaluation the simulation and the re-learned pair each play this many "
-        "greedy trials on the same starts, and a robot keeps its re-learned policy only if "
-        "that pair is significantly better at its task on those paired trials (one-sided "
-        "exact McNemar test, p < --select-alpha), else it plays its simulation policy (0: "
-        "deploy the re-learned policies)",
+        "before the evaluation each robot plays this many greedy trials of its own task "
+        "alone with its simulation and its re-learned policy on the same starts, and keeps "
+        "the re-learned one only if it is significantly better on those paired trials "
+        "(one-sided exact McNemar test, p < --select-alpha), else it plays its simulation "
+        "policy (0: deploy the re-learned policies)",
         flag="--select-trials",
         panel=NOT_IN_PAPER,
     )

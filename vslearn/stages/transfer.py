@@ -12,8 +12,8 @@
    data (``train --init-mode continue``).
 4. ``eval_trials`` greedy trials of the re-learned policies in the target world ("after").
    With ``select_trials`` > 0 (not in the paper) a robot plays its re-learned policy only if
-   its re-learned pair was significantly better at its task than the simulation pair on that
-   many paired trials (one-sided exact McNemar, p < ``select_alpha``), else its simulation one.
+   it was significantly better alone at its own task than its simulation policy on that many
+   paired trials (one-sided exact McNemar, p < ``select_alpha``), else its simulation one.
 5. Each robot's own task (not in the paper's schedule): ``task_trials`` greedy trials of the
    shooter in the ``shoot`` scenario and of the passer in the ``pass`` scenario, the other
    robot standing still, with the simulation policy and with the deployed one. The paper
@@ -234,7 +234,10 @@ def transfer(
     rows1 = table1(model_docs(Path(cfg.models)), model_docs(models_real))
     swap = model_swap(models_real, features)
     if real_world and cfg.select_trials > 0:
-        log(f"transfer: choosing per robot, {cfg.select_trials} greedy trials of each pair")
+        log(
+            f"transfer: choosing per robot, {cfg.select_trials} greedy trials of its task "
+            "with each policy"
+        )
         policies, summary["selection"] = select_policies(
             cfg, policies, out / "select", executor, scheduler, workers
         )
@@ -320,10 +323,6 @@ def relearn(cfg: TransferConfig, out: Path, models_real: Path, features: Path, r
             passer=partner,
         )
     return policies, plans
-
-
-#: the success each robot is judged by when the pairs are compared
-ROLE_SUCCESS = {role: key for _, _, role, key in OWN_TASKS}
 
 
 def play_robots(
@@ -414,29 +413,42 @@ def guard_power(trials: int, rate: float, alpha: float) -> dict:
 
 
 def select_policies(cfg: TransferConfig, relearned: dict, out: Path, *engine):
-    """Guard against a re-learned policy that plays worse than the one it came from: the
-    simulation pair and the re-learned pair each play ``select_trials`` greedy trials in the
-    target world on the same starts (seeds no other trials use); a robot keeps its re-learned
-    policy only if the one-sided exact McNemar test on those paired trials of its task
-    (passes, goals) gives p < ``select_alpha`` (:mod:`vslearn.mcnemar`): a count one trial
-    ahead is noise, not evidence. Not in the paper, which deploys the re-learned policies as
-    they are; it costs 2 x select_trials trials in the target world."""
+    """Guard against a re-learned policy that plays worse than the one it came from: per
+    robot, its simulation policy and its re-learned one each play ``select_trials`` greedy
+    trials of its own task in the target world (the scenario it learned, the other robot
+    standing still) on the same starts (seeds no other trials use); the robot keeps its
+    re-learned policy only if the one-sided exact McNemar test on those paired trials gives
+    p < ``select_alpha`` (:mod:`vslearn.mcnemar`): a count one trial ahead is noise, not
+    evidence. Alone, because in the pair's play one robot's count moves with the other's
+    policy (a re-learned shooter that meets the ball elsewhere changes the passer's passes),
+    and the two pairs differ in both. Not in the paper, which deploys the re-learned policies
+    as they are; it costs 2 x select_trials trials of each task in the target world."""
     from vslearn.mcnemar import decide
 
-    pairs = {"simulation": {r: Path(getattr(cfg, r)) for r in ROLE_SUCCESS}, "relearned": relearned}
-    scores = {}
-    for name, pair in pairs.items():
-        res = play_robots(cfg, out / name, pair, cfg.select_trials, cfg.seed + 2, *engine)
-        scores[name] = {k: int(res[k]) for k in ROLE_SUCCESS.values()}
+    names = ("simulation", "relearned")
+    scores: dict[str, dict] = {name: {} for name in names}
     kept, choice, robots = {}, {}, {}
-    played = paired_outcomes({name: out / name for name in pairs}, tuple(ROLE_OUTCOME.values()))
-    for role, key in ROLE_SUCCESS.items():
+    for task, scenario, role, key in OWN_TASKS:
+        pair = {"simulation": Path(getattr(cfg, role)), "relearned": relearned[role]}
+        for name in names:
+            res = play_robots(
+                cfg,
+                out / task / name,
+                {role: pair[name]},
+                cfg.select_trials,
+                cfg.seed + 2,
+                *engine,
+                scenario=scenario,
+            )
+            scores[name][key] = int(res[key])
         column = ROLE_OUTCOME[role]
+        played = paired_outcomes({name: out / task / name for name in names}, (column,))
         test = decide(played["relearned"][column], played["simulation"][column], cfg.select_alpha)
         choice[role] = "relearned" if test["keep_new"] else "simulation"
-        kept[role] = pairs[choice[role]][role]
+        kept[role] = pair[choice[role]]
         robots[role] = {
             "task": key,
+            "scenario": scenario,
             "simulation": test["old_successes"],
             "relearned": test["new_successes"],
             "b": test["b"],
