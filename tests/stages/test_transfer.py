@@ -221,7 +221,10 @@ def test_transfer_selection_keeps_a_relearned_policy_only_if_it_is_significantly
     sel = json.loads(stdout)["selection"]
     assert sel["trials"] == 4 and sel["alpha"] == 0.7
     rows = {}
-    for task, role, key in (("pass", "passer", "pass_success"), ("shoot", "shooter", "shoot_success")):
+    for task, role, key in (
+        ("pass", "passer", "pass_success"),
+        ("shoot", "shooter", "shoot_success"),
+    ):
         for name in ("simulation", "relearned"):
             done = json.loads((out / "select" / task / name / "summary.json").read_text())
             # alone at its own task: the other robot stands still
