@@ -522,14 +522,15 @@ def train_ppo(
                 state.norm.scale(),
                 "ppo greedy evaluation",
             )
-            state.steps += sum(len(ep.actions) for ep in greedy)
+            greedy_steps = int(sum(len(ep.actions) for ep in greedy))
+            state.steps += greedy_steps
             state.evals.append(
                 {
                     "phase": "ppo",
                     "phase_episode": state.episodes,
                     "run": 0,
                     "success_rate": float(np.mean([ep.success for ep in greedy])),
-                    "steps": int(sum(len(ep.actions) for ep in greedy)),
+                    "steps": greedy_steps,
                 }
             )
         state.wall_time_s += time.perf_counter() - t0

@@ -351,24 +351,35 @@ def play_robots(
     return evaluate(config, out, executor=executor, scheduler=scheduler, workers=workers)
 
 
+def play_alone(
+    cfg: TransferConfig,
+    out: Path,
+    role: str,
+    scenario: str,
+    policies: dict,
+    trials: int,
+    seed: int,
+    *engine,
+) -> dict:
+    """Each of one robot's ``policies`` (name -> folder) plays ``trials`` greedy trials of
+    ``scenario`` alone in the target world (the other robot standing still, as in training)
+    into ``out/<name>``, all on the same trial seeds; {name: evaluate's summary}."""
+    return {
+        name: play_robots(cfg, out / name, {role: folder}, trials, seed, *engine, scenario=scenario)
+        for name, folder in policies.items()
+    }
+
+
 def task_rates(cfg: TransferConfig, out: Path, deployed: dict, trials: int, *engine) -> dict:
     """Each robot alone at its task in the target world: ``trials`` greedy trials of its
-    scenario with the simulation policy ("before") and with the deployed one ("after"), the
-    other robot standing still (as in training); the same trial seeds for both."""
+    scenario with the simulation policy ("before") and with the deployed one ("after")."""
     rates = {}
     for task, scenario, role, key in OWN_TASKS:
-        counts = {}
-        for name, policy in (("before", getattr(cfg, role)), ("after", deployed[role])):
-            res = play_robots(
-                cfg,
-                out / task / name,
-                {role: policy},
-                trials,
-                cfg.seed + 3,
-                *engine,
-                scenario=scenario,
-            )
-            counts[name] = int(res[key])
+        policies = {"before": getattr(cfg, role), "after": deployed[role]}
+        played = play_alone(
+            cfg, out / task, role, scenario, policies, trials, cfg.seed + 3, *engine
+        )
+        counts = {name: int(res[key]) for name, res in played.items()}
         rates[task] = {"scenario": scenario, "trials": trials, **counts}
     return rates
 
@@ -430,16 +441,10 @@ def select_policies(cfg: TransferConfig, relearned: dict, out: Path, *engine):
     kept, choice, robots = {}, {}, {}
     for task, scenario, role, key in OWN_TASKS:
         pair = {"simulation": Path(getattr(cfg, role)), "relearned": relearned[role]}
-        for name in names:
-            res = play_robots(
-                cfg,
-                out / task / name,
-                {role: pair[name]},
-                cfg.select_trials,
-                cfg.seed + 2,
-                *engine,
-                scenario=scenario,
-            )
+        played = play_alone(
+            cfg, out / task, role, scenario, pair, cfg.select_trials, cfg.seed + 2, *engine
+        )
+        for name, res in played.items():
             scores[name][key] = int(res[key])
         column = ROLE_OUTCOME[role]
         played = paired_outcomes({name: out / task / name for name in names}, (column,))
