@@ -12,7 +12,11 @@ run, the world's own step rate with the shooter's estimators (``bench_rl.bench_s
 training rate reads as a share of what the world allows: training steps (every step of the
 policy.json ``training.steps``: learning, greedy evaluations, selection) per CPU-second of
 the training process and its workers, against sim env steps per second on one core alone and
-per core with every core running it at once (as training keeps them).
+per core with every core running it at once (as training keeps them). Random play is not
+the play a robot trains on (the passer's short episodes pushing the ball cost the world about
+a third more a step), so for a ppo robot the reference is also the world and its own
+estimators replaying the trained policy's own sampled play (``ppo_replay_rate``), on every
+core at once, measured right after its training.
 """
 
 from __future__ import annotations
@@ -81,6 +85,18 @@ def busy_rate(models: Path, workers: int) -> float:
     return sum(rates) / len(rates)
 
 
+def own_play_rate(models: Path, policy: Path, workers: int, episodes: int = 200) -> float:
+    """The world and the robot's estimators replaying its policy's sampled play, steps/s a
+    core with every one of ``workers`` cores replaying at once."""
+    from multiprocessing import get_context
+
+    from ppo_replay_rate import replay_rate
+
+    with get_context("spawn").Pool(workers) as pool:
+        rates = pool.map(replay_rate, [(str(models), str(policy), episodes)] * workers)
+    return sum(rates) / len(rates)
+
+
 def main(argv=None) -> int:
     from bench_rl import bench_sim
 
@@ -123,6 +139,10 @@ def main(argv=None) -> int:
             seed=args.seed,
         )
     )
+    for r in rows:
+        if r["role"].endswith("(ppo)"):
+            folder = args.out / r["role"].split()[0]
+            r["own_play_rate"] = own_play_rate(args.models, folder, cores)
     passer, shooter = str(args.out / "passer"), str(args.out / "shooter")
     alone_pass = run_trials("pass", args.trials, 10**6, passer=passer, keep_rows=False)
     alone_shoot = run_trials("shoot", args.trials, 10**6, shooter=shooter, keep_rows=False)
@@ -139,14 +159,17 @@ def main(argv=None) -> int:
     )
     print(
         "| role | learning episodes | steps | wall s | CPU s | steps per CPU-s | share of the "
-        "world's rate, one core alone | every core busy |"
+        "world's rate, one core alone | every core busy | world on the robot's own play, "
+        "every core busy |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     for r in rows:
+        own = r.get("own_play_rate")
         print(
             f"| {r['role']} | {r['learning_episodes']} | {r['steps']:,} | {r['wall_s']:.0f} | "
             f"{r['cpu_s']:.0f} | {r['steps_per_cpu_s']:,.0f} | "
-            f"{r['steps_per_cpu_s'] / env_rate:.2f} | {r['steps_per_cpu_s'] / busy:.2f} |"
+            f"{r['steps_per_cpu_s'] / env_rate:.2f} | {r['steps_per_cpu_s'] / busy:.2f} | "
+            + (f"{r['steps_per_cpu_s'] / own:.2f} ({own:,.0f} steps/s a core) |" if own else "|")
         )
     wall = sum(r["wall_s"] for r in rows)
     n = args.trials

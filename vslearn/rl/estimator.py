@@ -273,6 +273,12 @@ class StateEstimator:
             return not self._run
         return self._run < self._lag
 
+    @property
+    def in_view(self) -> bool:
+        """Whether the target is in the current frame (``output()`` is not None), without
+        computing the outputs: the learners ask it every step."""
+        return bool(self._run)
+
     def output(self) -> np.ndarray | None:
         """y(t), the newest outputs in their own units; None when not in the frame."""
         if not self._run:

@@ -37,6 +37,18 @@ def forward(params: list[np.ndarray], x: np.ndarray) -> tuple[np.ndarray, tuple]
     return h, tuple(acts)
 
 
+def logits(params: list[np.ndarray], x: np.ndarray) -> np.ndarray:
+    """The outputs of :func:`forward` alone, for play (the same products, nothing kept)."""
+    h = x
+    last = len(params) - 2
+    for i in range(0, len(params), 2):
+        h = h @ params[i]
+        h += params[i + 1]
+        if i < last:
+            np.tanh(h, out=h)
+    return h
+
+
 def backward(params: list[np.ndarray], acts: tuple, grad_out: np.ndarray) -> list[np.ndarray]:
     """The gradient of every parameter, given the gradient of the outputs."""
     grads: list[np.ndarray] = [np.empty(0)] * len(params)
@@ -51,6 +63,10 @@ def backward(params: list[np.ndarray], acts: tuple, grad_out: np.ndarray) -> lis
 
 
 def softmax(z: np.ndarray) -> np.ndarray:
+    if z.ndim == 1:  # one row, as play asks every step: the same sums without the axis
+        e = np.exp(z - z.max())
+        e /= e.sum()
+        return e
     e = np.exp(z - z.max(axis=-1, keepdims=True))
     return e / e.sum(axis=-1, keepdims=True)
 

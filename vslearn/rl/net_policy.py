@@ -18,7 +18,7 @@ from vslearn.actions import N_ACTIONS, ROBOT_ACTIONS, action_command
 from vslearn.errors import BadInput
 from vslearn.logs.artifacts import MAX_NPZ_BYTES, ArraySpec, save_npz_atomic
 from vslearn.rl.estimator import CvaModel, StateEstimator, observe
-from vslearn.rl.net import forward
+from vslearn.rl.net import logits
 from vslearn.rl.ppo import StateInputs, scaled
 
 LEARNER = "ppo"
@@ -158,7 +158,7 @@ class NetPolicy:
         from vslearn.rl.net import softmax
 
         x = self.inputs(self.estimators, self.states(observation), self._prev_action)
-        return softmax(forward(self.params, scaled(x, self.mean, self.scale)[None])[0][0])
+        return softmax(logits(self.params, scaled(x, self.mean, self.scale)[None])[0])
 
     def act(self, observation, rng: np.random.Generator | None = None, epsilon: float = 0.0) -> int:
         a = int(np.argmax(self.probabilities(observation)))

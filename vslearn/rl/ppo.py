@@ -34,7 +34,7 @@ import numpy as np
 from vslearn.actions import N_ACTIONS
 from vslearn.rl.estimator import HIGH, LOW, UNSEEN
 from vslearn.rl.modular import COMPOSITE_SCENARIO, role_modules
-from vslearn.rl.net import Adam, backward, forward, init_mlp, softmax
+from vslearn.rl.net import Adam, backward, forward, init_mlp, logits, softmax
 from vslearn.rl.shaping import module_potential
 from vslearn.sysid.linalg import single_threaded_blas
 
@@ -117,22 +117,22 @@ class StateInputs:
     def __call__(self, estimators: dict, states: dict, prev_action: int | None) -> np.ndarray:
         x = np.zeros(self.size)
         at = 0
+        age = self.age
         for key, d in zip(self.keys, self.dims, strict=True):
             # an environment without estimators (a test's, another simulator's) gives states
             est = estimators.get(key) if estimators else None
             s = states.get(key)
-            seen = s is not None if est is None else est.output() is not None
+            seen = s is not None if est is None else est.in_view
             side = UNSEEN if est is None else est.side
-            self.age[key] = 0 if seen else min(self.age[key] + 1, self.max_age)
+            age[key] = 0 if seen else min(age[key] + 1, self.max_age)
             if s is not None:
                 x[at : at + d] = s[:d]
-            x[at + d : at + d + 5] = (
-                float(seen),
-                float(s is not None),
-                self.age[key] / self.max_age,
-                float(side == LOW),
-                float(side == HIGH),
-            )
+            # element by element: a tuple into a slice costs more than the five of them
+            x[at + d] = seen
+            x[at + d + 1] = s is not None
+            x[at + d + 2] = age[key] / self.max_age
+            x[at + d + 3] = side == LOW
+            x[at + d + 4] = side == HIGH
             at += d + 5
         if prev_action is not None:
             x[at + int(prev_action)] = 1.0
@@ -164,8 +164,25 @@ class Normaliser:
 
 
 def scaled(X: np.ndarray, mean: np.ndarray, scale: np.ndarray) -> np.ndarray:
-    """Inputs standardised by the moments they were played with, clipped."""
-    return np.clip((X - mean) / scale, -CLIP_INPUT, CLIP_INPUT)
+    """Inputs standardised by the moments they were played with, clipped (the ufuncs in
+    place: this runs every rollout step, and np.clip's wrapper costs more than the work)."""
+    z = np.subtract(X, mean)
+    np.divide(z, scale, out=z)
+    np.maximum(z, -CLIP_INPUT, out=z)
+    return np.minimum(z, CLIP_INPUT, out=z)
+
+
+def draw(p: np.ndarray, u: float) -> int:
+    """The action of probabilities ``p`` at the uniform draw ``u``: the first whose running
+    sum exceeds ``u`` (the last if rounding leaves the sum below it). The same sums, added
+    left to right, as np.cumsum and searchsorted(side="right"), at a fifth of their cost on
+    seven actions."""
+    total = 0.0
+    for i, q in enumerate(p.tolist()):
+        total += q
+        if total > u:
+            return i
+    return len(p) - 1
 
 
 @dataclass(frozen=True)
@@ -232,14 +249,11 @@ def _play(task: RolloutTask) -> list[Episode]:
         while True:
             x = inputs(estimators, states, prev)
             z = scaled(x, task.mean, task.scale)
-            p = softmax(forward(params, z[None])[0][0])
-            if task.greedy:
-                a = int(np.argmax(p))
-            else:
-                a = int(min(np.searchsorted(np.cumsum(p), rng.random(), side="right"), len(p) - 1))
+            p = softmax(logits(params, z[None])[0])
+            a = int(np.argmax(p)) if task.greedy else draw(p, rng.random())
             step = env.step(a)
             events_so_far += step.events
-            r = sum(m.reward(step.events) for m in paid)
+            r = sum(m.reward(step.events) for m in paid) if step.events else 0.0
             task_return += r
             terminal = step.done and not step.truncated
             phi_next = 0.0 if terminal or potential is None else potential(env.outputs())

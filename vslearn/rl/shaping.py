@@ -79,7 +79,7 @@ class Potential:
         """Phi of one frame (outputs None: the target is not in view); ``batch`` in scalars,
         as the learner calls it every step."""
         ya, yb = outputs.get(self.near_key), outputs.get(self.align_key)
-        if ya is None or yb is None or not (np.all(np.isfinite(ya)) and np.all(np.isfinite(yb))):
+        if ya is None or yb is None or not (np.isfinite(ya).all() and np.isfinite(yb).all()):
             return 0.0
         near = 0.5 * (1.0 + math.tanh((float(ya[self._r]) - self._r_mean) / self._r_scale))
         gap = (float(ya[self._cx_a]) - float(yb[self._cx_b])) / self._cx_scale
