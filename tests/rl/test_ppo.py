@@ -337,3 +337,37 @@ def test_ppo_refuses_a_policy_it_cannot_go_on_from(tmp_path, models, cli):
         code, _, err = cli(*base, "--learner", "ppo", "--init-policy", policy)
         assert code == 2 and message in err and len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "o").exists()
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    weights=st.lists(st.floats(0.0, 1e3), min_size=1, max_size=9).filter(lambda w: sum(w) > 0),
+    u=st.floats(0.0, 1.0, exclude_max=True),
+)
+def test_draw_is_the_running_sums_search_of_numpy(weights, u):
+    """The rollouts' action draw: the same action as np.cumsum and searchsorted(side="right")
+    (the first whose running sum exceeds u, the last if rounding leaves every sum below it)."""
+    from vslearn.rl.ppo import draw
+
+    p = np.asarray(weights) / np.sum(weights)
+    expected = int(min(np.searchsorted(np.cumsum(p), u, side="right"), len(p) - 1))
+    assert draw(p, u) == expected
+
+
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31 - 1), sizes=st.lists(st.integers(1, 9), min_size=2, max_size=4))
+def test_the_play_step_computes_what_the_update_computes_to_the_bit(seed, sizes):
+    """logits = forward's outputs, the one-row softmax = the batch softmax's row, scaled = the
+    clipped standardisation: play and update see the same numbers."""
+    from vslearn.rl.net import logits
+    from vslearn.rl.ppo import CLIP_INPUT
+
+    rng = np.random.default_rng(seed)
+    params = init_mlp(rng, sizes, 1.0)
+    x = 3.0 * rng.standard_normal((1, sizes[0]))
+    assert np.array_equal(logits(params, x), forward(params, x)[0])
+    z = logits(params, x)[0]
+    assert np.array_equal(softmax(z), softmax(z[None])[0])
+    mean, scale = rng.standard_normal(sizes[0]), rng.uniform(0.1, 2.0, sizes[0])
+    expected = np.clip((x - mean) / scale, -CLIP_INPUT, CLIP_INPUT)
+    assert np.array_equal(scaled(x, mean, scale), expected)
