@@ -74,27 +74,28 @@ def _sim_rate(models: Path) -> float:
     return bench_sim(models, steps=3000)["sim_env_steps_per_s"]
 
 
-def busy_rate(models: Path, workers: int) -> float:
-    """The world's rate with the estimators per core while every one of ``workers`` cores runs
-    it at once: training keeps every core busy, and a core then does less than alone (shared
-    cache and memory; on this machine 0.7 of its rate alone)."""
+def every_core(rate, arg, workers: int) -> float:
+    """``rate(arg)`` (steps/s) on every one of ``workers`` cores at once, the mean a core:
+    training keeps every core busy, and a core then does less than alone (shared cache and
+    memory; on this machine 0.7 of its rate alone)."""
     from multiprocessing import get_context
 
     with get_context("spawn").Pool(workers) as pool:
-        rates = pool.map(_sim_rate, [models] * workers)
+        rates = pool.map(rate, [arg] * workers)
     return sum(rates) / len(rates)
+
+
+def busy_rate(models: Path, workers: int) -> float:
+    """The world's rate with the shooter's estimators on random play, every core busy."""
+    return every_core(_sim_rate, models, workers)
 
 
 def own_play_rate(models: Path, policy: Path, workers: int, episodes: int = 200) -> float:
-    """The world and the robot's estimators replaying its policy's sampled play, steps/s a
-    core with every one of ``workers`` cores replaying at once."""
-    from multiprocessing import get_context
-
+    """The world and the robot's estimators replaying its policy's sampled play, every core
+    busy."""
     from ppo_replay_rate import replay_rate
 
-    with get_context("spawn").Pool(workers) as pool:
-        rates = pool.map(replay_rate, [(str(models), str(policy), episodes)] * workers)
-    return sum(rates) / len(rates)
+    return every_core(replay_rate, (str(models), str(policy), episodes), workers)
 
 
 def main(argv=None) -> int:

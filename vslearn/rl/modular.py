@@ -62,6 +62,8 @@ class ModuleSpec:
     def reward(self, events, logged: float = 0.0) -> float:
         """The module's reward of a step's events (and, for a module rewarded by the logged
         ``reward`` column, that reward ``logged``)."""
+        if not events and not logged:  # most steps: nothing to look up
+            return 0.0
         table = dict(self.rewards)
         out = float(sum(table.get(e, 0.0) for e in events))
         if REWARD_COLUMN in table:

@@ -24,21 +24,11 @@ def init_mlp(rng: np.random.Generator, sizes: list[int], last_gain: float) -> li
     return params
 
 
-def forward(params: list[np.ndarray], x: np.ndarray) -> tuple[np.ndarray, tuple]:
-    """(outputs, what :func:`backward` needs) for a batch of rows ``x``."""
+def forward(params: list[np.ndarray], x: np.ndarray, keep: bool = True) -> tuple[np.ndarray, tuple]:
+    """(outputs, what :func:`backward` needs) for a batch of rows ``x``; with ``keep`` False
+    nothing is kept (play, every step). Each layer's sum and tanh are done in place on the
+    product's own array, which nothing else holds."""
     acts = [x]
-    h = x
-    last = len(params) // 2 - 1
-    for i in range(0, len(params), 2):
-        h = h @ params[i] + params[i + 1]
-        if i // 2 < last:
-            h = np.tanh(h)
-            acts.append(h)
-    return h, tuple(acts)
-
-
-def logits(params: list[np.ndarray], x: np.ndarray) -> np.ndarray:
-    """The outputs of :func:`forward` alone, for play (the same products, nothing kept)."""
     h = x
     last = len(params) - 2
     for i in range(0, len(params), 2):
@@ -46,7 +36,14 @@ def logits(params: list[np.ndarray], x: np.ndarray) -> np.ndarray:
         h += params[i + 1]
         if i < last:
             np.tanh(h, out=h)
-    return h
+            if keep:
+                acts.append(h)
+    return h, tuple(acts) if keep else ()
+
+
+def logits(params: list[np.ndarray], x: np.ndarray) -> np.ndarray:
+    """The outputs of :func:`forward` alone, for play."""
+    return forward(params, x, keep=False)[0]
 
 
 def backward(params: list[np.ndarray], acts: tuple, grad_out: np.ndarray) -> list[np.ndarray]:

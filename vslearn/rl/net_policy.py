@@ -18,7 +18,7 @@ from vslearn.actions import N_ACTIONS, ROBOT_ACTIONS, action_command
 from vslearn.errors import BadInput
 from vslearn.logs.artifacts import MAX_NPZ_BYTES, ArraySpec, save_npz_atomic
 from vslearn.rl.estimator import CvaModel, StateEstimator, observe
-from vslearn.rl.net import logits
+from vslearn.rl.net import logits, softmax
 from vslearn.rl.ppo import StateInputs, scaled
 
 LEARNER = "ppo"
@@ -155,8 +155,6 @@ class NetPolicy:
 
     def probabilities(self, observation) -> np.ndarray:
         """The policy's action probabilities after this observation (updates the estimators)."""
-        from vslearn.rl.net import softmax
-
         x = self.inputs(self.estimators, self.states(observation), self._prev_action)
         return softmax(logits(self.params, scaled(x, self.mean, self.scale)[None])[0])
 

@@ -253,7 +253,7 @@ def _play(task: RolloutTask) -> list[Episode]:
             a = int(np.argmax(p)) if task.greedy else draw(p, rng.random())
             step = env.step(a)
             events_so_far += step.events
-            r = sum(m.reward(step.events) for m in paid) if step.events else 0.0
+            r = sum(m.reward(step.events) for m in paid)
             task_return += r
             terminal = step.done and not step.truncated
             phi_next = 0.0 if terminal or potential is None else potential(env.outputs())
@@ -414,8 +414,8 @@ def update(
         for start in range(0, n, size):
             idx = order[start : start + size]
             z, a, m = Z[idx], A[idx], len(idx)
-            logits, acts = forward(state.policy, z)
-            p = softmax(logits)
+            out, acts = forward(state.policy, z)
+            p = softmax(out)
             logp = np.log(p[np.arange(m), a] + 1e-12)
             ratio = np.exp(logp - logp_old[idx])
             ad = adv[idx]

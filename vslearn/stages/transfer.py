@@ -447,8 +447,10 @@ def select_policies(cfg: TransferConfig, relearned: dict, out: Path, *engine):
         for name, res in played.items():
             scores[name][key] = int(res[key])
         column = ROLE_OUTCOME[role]
-        played = paired_outcomes({name: out / task / name for name in names}, (column,))
-        test = decide(played["relearned"][column], played["simulation"][column], cfg.select_alpha)
+        outcomes = paired_outcomes({name: out / task / name for name in names}, (column,))
+        test = decide(
+            outcomes["relearned"][column], outcomes["simulation"][column], cfg.select_alpha
+        )
         choice[role] = "relearned" if test["keep_new"] else "simulation"
         kept[role] = pair[choice[role]]
         robots[role] = {
